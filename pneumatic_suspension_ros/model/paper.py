@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-from .params import RoadParams
+import math
+
+from .params import (
+    Configuration,
+    ControllerParams,
+    ParameterError,
+    RoadParams,
+    RunParams,
+    SuiteConfig,
+)
 
 CASES = ("sine", "random", "step")
 CONFIGS = ("passive", "pneumatic", "integrated")
@@ -33,3 +42,47 @@ PAPER_METRICS = ("sprung_displacement_max_mm", "sprung_accel_max",
 
 def paper_value(case: str, configuration: str, metric: str) -> float:
     return PAPER[(case, configuration)][PAPER_METRICS.index(metric)]
+
+
+#: The integrated configuration's gains, from `pneumatic-suspension tune`
+#: (model.tuning.tune_gains): kp = 0.45 k_th of the Ziegler-Nichols experiment
+#: on the sampled loop (k_th = 1.703 V/(m/s^2), T_th = 6.40 ms); the classic
+#: Ti = 0.83 T_th = 5.3 ms makes the loop diverge, so Ti = 2 x its stability
+#: limit (0.075 s). test_tuning.py checks these against a fresh tuning run.
+DEFAULT_KP = 0.7665
+DEFAULT_TI = 0.1499
+
+#: Valve limit of configs meant for a rig (MODEL.md: paper configs have none).
+RIG_VALVE_LIMIT = 10.0
+
+
+def paper_suite_config(case: str, configuration: str, *, kp: float = DEFAULT_KP,
+                       Ti: float = DEFAULT_TI, valve_limit: float = math.inf,
+                       mode: str = "lockstep") -> SuiteConfig:
+    """The SuiteConfig of one paper run (case x configuration)."""
+    if case not in CASE_ROADS:
+        raise ParameterError(f"case: {case!r} is not one of {', '.join(CASES)}")
+    road, duration = CASE_ROADS[case]
+    return SuiteConfig(
+        run=RunParams(configuration=Configuration.parse(configuration).value,
+                      duration=duration, mode=mode),
+        road=road,
+        controller=ControllerParams(kp=kp, Ti=Ti, u_min=-valve_limit, u_max=valve_limit),
+    )
+
+
+CASE_NUMBERS = {"1": "sine", "2": "random", "3": "step"}
+
+
+def case_name(case: str) -> str:
+    """'1' / 'case1' / 'sine' -> 'sine'."""
+    key = case.lower().removeprefix("case")
+    name = CASE_NUMBERS.get(key, key)
+    if name not in CASES:
+        raise ParameterError(f"case: {case!r} is not one of 1, 2, 3, {', '.join(CASES)}")
+    return name
+
+
+def config_file_name(case: str, configuration: str) -> str:
+    number = {v: k for k, v in CASE_NUMBERS.items()}[case]
+    return f"case{number}_{case}_{configuration}.yaml"

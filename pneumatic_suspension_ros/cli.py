@@ -1,0 +1,374 @@
+"""`pneumatic-suspension`: the offline runner (no ROS needed).
+
+simulate     one configuration on one road, time series + metrics
+reproduce    the paper's 3 cases x 3 configurations beside its Tables 3 and 4
+tune         the Ziegler-Nichols experiment on the sampled loop
+sweep        PI gains against the paper's cases (does I-Pn beat Pn?)
+convergence  integrator sub-steps against scipy's Radau
+make-configs write config/*.yaml for every paper run
+report       tables and plots from recorded bags
+bag-recover  re-index a bag whose recorder was killed
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from .model import ParameterError, PlantDivergedError, SuiteConfig, run_closed_loop
+from .model.config_io import load_suite_config, save_suite_config
+from .model.paper import (
+    CASES,
+    CONFIGS,
+    PAPER,
+    PAPER_METRICS,
+    RIG_VALVE_LIMIT,
+    case_name,
+    config_file_name,
+    paper_suite_config,
+)
+
+METRIC_LABELS = {
+    "sprung_displacement_max_mm": "max dis [mm]",
+    "sprung_accel_max": "max acc [m/s²]",
+    "sprung_displacement_rms_mm": "RMS dis [mm]",
+    "sprung_accel_rms": "RMS acc [m/s²]",
+}
+SHORT = {"passive": "Pa", "pneumatic": "Pn", "integrated": "I-Pn"}
+
+
+def _progress(label: str):
+    start = time.monotonic()
+
+    def show(k: int, n: int) -> None:
+        if n >= 5000 and sys.stderr.isatty() or n >= 5000 and k == n:
+            pct = 100.0 * k / max(n, 1)
+            sys.stderr.write(f"\r{label}: {pct:5.1f}% ({time.monotonic() - start:.1f} s)")
+            if k >= n:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+    return show
+
+
+def _scenario(args: argparse.Namespace) -> SuiteConfig:
+    if args.params:
+        cfg = load_suite_config(args.params)
+    else:
+        cfg = paper_suite_config(case_name(args.case), args.config)
+    run = cfg.run
+    if args.config and args.params:
+        run = run.replace(configuration=args.config)
+    if args.duration is not None:
+        run = run.replace(duration=args.duration)
+    return cfg.replace(run=run)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    cfg = _scenario(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = run_closed_loop(cfg, progress=_progress(f"{cfg.run.configuration}"))
+    stem = out / f"{cfg.run.configuration}_{cfg.road.profile}"
+    if args.format == "npz":
+        np.savez_compressed(f"{stem}.npz", **result.series)
+    else:
+        names = list(result.series)
+        data = np.column_stack([result.series[n] for n in names])
+        np.savetxt(f"{stem}.csv", data, delimiter=",", header=",".join(names), comments="",
+                   fmt="%.10g")
+    Path(f"{stem}_metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
+    for key, label in METRIC_LABELS.items():
+        print(f"{label:>16}: {result.metrics[key]:.4g}")
+    print(f"wrote {stem}.{args.format} and {stem}_metrics.json")
+    return 0
+
+
+def _run_paper_case(job: tuple[str, str]) -> tuple[str, str, dict[str, float], dict]:
+    case, configuration = job
+    res = run_closed_loop(paper_suite_config(case, configuration))
+    keep = ("t", "sprung_displacement", "sprung_accel", "air_spring_pressure", "valve_voltage",
+            "road_height")
+    return case, configuration, res.metrics, {k: res.series[k] for k in keep}
+
+
+def paper_comparison(results: dict[tuple[str, str], dict[str, float]]) -> tuple[str, dict]:
+    """Markdown of ours beside the paper's, cell by cell with the ratio."""
+    lines: list[str] = []
+    table: dict[str, dict] = {}
+    for title, metrics in (("Maximum values (Table 3)", PAPER_METRICS[:2]),
+                           ("RMS values (Table 4)", PAPER_METRICS[2:])):
+        lines += [f"### {title}", "",
+                  "| case | quantity | " + " | ".join(
+                      f"{SHORT[c]} ours | {SHORT[c]} paper | ratio" for c in CONFIGS) + " |",
+                  "|---|---|" + "---|---|---|" * len(CONFIGS)]
+        for case in CASES:
+            for m in metrics:
+                cells = []
+                for c in CONFIGS:
+                    ours = results[(case, c)][m]
+                    paper = PAPER[(case, c)][PAPER_METRICS.index(m)]
+                    ratio = ours / paper
+                    table.setdefault(f"{case}/{c}", {})[m] = {
+                        "ours": ours, "paper": paper, "ratio": ratio}
+                    flag = "" if abs(ratio - 1) <= 0.10 else " ✗"
+                    cells.append(f"{ours:.4g} | {paper:g} | {ratio:.3f}{flag}")
+                lines.append(f"| {case} | {METRIC_LABELS[m]} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines), table
+
+
+def _plot_case(case: str, series: dict[str, dict], out: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    quantities = (("sprung_displacement", 1e3, "sprung displacement z1 [mm]", CONFIGS),
+                  ("sprung_accel", 1.0, "sprung acceleration z1'' [m/s²]", CONFIGS),
+                  ("air_spring_pressure", 1e-5, "air-spring pressure p_b [bar abs]",
+                   ("pneumatic", "integrated")))
+    for name, scale, label, configs in quantities:
+        fig, ax = plt.subplots(figsize=(8, 3.6), dpi=110)
+        for c in configs:
+            s = series[c]
+            ax.plot(s["t"], scale * s[name], label=SHORT[c], lw=1.0)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(label)
+        ax.set_title(f"case {case}: {label.split(' [')[0]}")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        path = out / f"{case}_{name}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        files.append(path)
+    return files
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(case, c) for case in CASES for c in CONFIGS]
+    results: dict[tuple[str, str], dict[str, float]] = {}
+    series: dict[str, dict[str, dict]] = {}
+    start = time.monotonic()
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for case, c, metrics, s in pool.map(_run_paper_case, jobs):
+            results[(case, c)] = metrics
+            series.setdefault(case, {})[c] = s
+            print(f"  {case:>6} {SHORT[c]:>4}: done", file=sys.stderr)
+    markdown, table = paper_comparison(results)
+    pa_pn = [v for k, row in table.items() if not k.endswith("integrated") for v in row.values()]
+    within = sum(abs(v["ratio"] - 1) <= 0.10 for v in pa_pn)
+    summary = f"{within} of {len(pa_pn)} Pa and Pn cells within ±10 % of the paper"
+    text = f"{markdown}\n{summary} (✗ marks a cell outside ±10 %).\n"
+    print(text)
+    (out / "reproduce.md").write_text(text)
+    (out / "reproduce.json").write_text(json.dumps(
+        {"cells": table, "pa_pn_within_10pct": within, "pa_pn_cells": len(pa_pn),
+         "metrics": {f"{k[0]}/{k[1]}": v for k, v in results.items()}}, indent=2) + "\n")
+    if not args.no_plots:
+        for case in CASES:
+            _plot_case(case, series[case], out)
+    print(f"wrote {out}/reproduce.md, reproduce.json and plots "
+          f"({time.monotonic() - start:.1f} s)", file=sys.stderr)
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from .model.tuning import tune_gains
+
+    cfg = load_suite_config(args.params) if args.params else paper_suite_config("random",
+                                                                               "integrated")
+    rep = tune_gains(cfg, ti_margin=args.ti_margin)
+    zn = rep.zn
+    print(f"Ziegler-Nichols second method on the {1 / cfg.run.dt:g} Hz sampled loop (P only):")
+    print(f"  critical gain    k_th = {zn.k_th:.4g} V/(m/s²)")
+    print(f"  period           T_th = {1e3 * zn.T_th:.4g} ms ({zn.ultimate_frequency:.4g} Hz, "
+          f"Nyquist {0.5 / cfg.run.dt:g} Hz)")
+    print(f"  classic PI       kp = {zn.delta} k_th = {zn.kp:.4g}, "
+          f"Ti = {zn.lam} T_th = {1e3 * zn.Ti:.4g} ms")
+    print(f"  linearized loop with the classic PI: largest pole |z| = {rep.classic_growth:.4f} "
+          f"({'diverges' if rep.classic_growth > 1 else 'stable'})")
+    print(f"  smallest stable Ti at that kp: {rep.min_stable_Ti:.4g} s")
+    print(f"chosen: kp = {rep.kp:.4g}, Ti = {rep.Ti:.4g} s"
+          + (f" (detuned: {rep.ti_margin:g} x the stability limit)" if rep.detuned else ""))
+    if args.json:
+        Path(args.json).write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
+    if args.write:
+        tuned = cfg.replace(controller=cfg.controller.replace(kp=rep.kp, Ti=rep.Ti))
+        save_suite_config(tuned, args.write,
+                          header=f"written by pneumatic-suspension tune: k_th={zn.k_th:.6g}, "
+                                 f"T_th={zn.T_th:.6g} s")
+        print(f"wrote {args.write}")
+    return 0
+
+
+def _sweep_one(job: tuple[float, float]) -> tuple[float, float, dict[str, dict[str, float]]]:
+    kp, ti = job
+    row = {}
+    for case in CASES:
+        try:
+            row[case] = run_closed_loop(paper_suite_config(case, "integrated", kp=kp, Ti=ti),
+                                        record=False).metrics
+        except PlantDivergedError:
+            row[case] = {}
+    return kp, ti, row
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .model.tuning import loop_growth
+
+    pn = {case: run_closed_loop(paper_suite_config(case, "pneumatic"), record=False).metrics
+          for case in CASES}
+    jobs = [(kp, ti) for kp in args.kp for ti in args.ti]
+    lines = ["| kp | Ti [s] | loop |z|max | " + " | ".join(
+        f"{c} RMS dis / acc (vs Pn)" for c in CASES) + " |", "|---|---|---|---|---|---|"]
+    cfg = paper_suite_config("random", "integrated")
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for kp, ti, row in pool.map(_sweep_one, jobs):
+            cells = []
+            for case in CASES:
+                m = row[case]
+                if not m:
+                    cells.append("diverged")
+                    continue
+                d = m["sprung_displacement_rms_mm"] / pn[case]["sprung_displacement_rms_mm"]
+                a = m["sprung_accel_rms"] / pn[case]["sprung_accel_rms"]
+                cells.append(f"{m['sprung_displacement_rms_mm']:.3g} / "
+                             f"{m['sprung_accel_rms']:.3g} ({d:.2f} / {a:.2f})")
+            growth = loop_growth(cfg, kp, ti)
+            lines.append(f"| {kp:g} | {ti:g} | {growth:.4f}{' ✗' if growth > 1 else ''} | "
+                         + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text)
+    return 0
+
+
+def cmd_convergence(args: argparse.Namespace) -> int:
+    from .model.reference import run_reference
+
+    print("| run | sub-steps | " + " | ".join(METRIC_LABELS[m] for m in PAPER_METRICS)
+          + " | (relative error vs Radau rtol=1e-10)")
+    print("|---|---|" + "---|" * len(PAPER_METRICS))
+    for case in CASES:
+        for c in CONFIGS:
+            cfg = paper_suite_config(case, c)
+            cfg = cfg.replace(run=cfg.run.replace(duration=min(cfg.run.duration,
+                                                                args.duration)))
+            ref = run_reference(cfg)
+            for sub in args.substeps:
+                run = cfg.replace(run=cfg.run.replace(substeps=sub))
+                try:
+                    m = run_closed_loop(run, record=False).metrics
+                    errs = [f"{abs(m[k] / ref[k] - 1):.1e}" for k in PAPER_METRICS]
+                except PlantDivergedError:
+                    errs = ["diverged"] * len(PAPER_METRICS)
+                print(f"| {case}/{SHORT[c]} | {sub} | " + " | ".join(errs) + " |", flush=True)
+    return 0
+
+
+def cmd_make_configs(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for case in CASES:
+        for c in CONFIGS:
+            path = out / config_file_name(case, c)
+            save_suite_config(paper_suite_config(case, c), path, header=(
+                f"Paper case {case}, {c} configuration (generated by "
+                "`pneumatic-suspension make-configs`).\nNo valve-voltage limit: the paper "
+                "states none (MODEL.md, Controller)."))
+            print(path)
+    rig = paper_suite_config("random", "integrated", valve_limit=RIG_VALVE_LIMIT,
+                             mode="realtime")
+    path = out / "rig_default.yaml"
+    save_suite_config(rig, path, header=(
+        "Defaults for a real rig: realtime mode and a +-10 V servo-valve limit with\n"
+        "anti-windup (generated by `pneumatic-suspension make-configs`)."))
+    print(path)
+    return 0
+
+
+def _delegate(module: str, argv: Sequence[str]) -> int:
+    import importlib
+
+    return int(importlib.import_module(module).main(list(argv)) or 0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pneumatic-suspension", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="one configuration on one road")
+    s.add_argument("--params", help="config/*.yaml (ros__parameters layout)")
+    s.add_argument("--case", default="random", help="1/2/3 or sine/random/step")
+    s.add_argument("--config", choices=CONFIGS, default=None)
+    s.add_argument("--duration", type=float, default=None)
+    s.add_argument("--format", choices=("csv", "npz"), default="csv")
+    s.add_argument("--out", default="results")
+    s.set_defaults(func=cmd_simulate)
+
+    r = sub.add_parser("reproduce", help="the paper's Tables 3 and 4 and Figures")
+    r.add_argument("--out", default="results/reproduce")
+    r.add_argument("--jobs", type=int, default=2)
+    r.add_argument("--no-plots", action="store_true")
+    r.set_defaults(func=cmd_reproduce)
+
+    t = sub.add_parser("tune", help="Ziegler-Nichols second method")
+    t.add_argument("--params", help="base config (default: case 2, integrated)")
+    t.add_argument("--ti-margin", type=float, default=2.0)
+    t.add_argument("--write", help="write a config file with the chosen gains")
+    t.add_argument("--json", help="write the tuning report as JSON")
+    t.set_defaults(func=cmd_tune)
+
+    w = sub.add_parser("sweep", help="PI gains vs the paper's cases")
+    w.add_argument("--kp", type=float, nargs="+", default=[0.3, 0.7665, 1.2, 1.6])
+    w.add_argument("--ti", type=float, nargs="+", default=[0.0053, 0.1499, 1.0, math.inf])
+    w.add_argument("--jobs", type=int, default=2)
+    w.add_argument("--out")
+    w.set_defaults(func=cmd_sweep)
+
+    c = sub.add_parser("convergence", help="RK4 sub-steps vs Radau")
+    c.add_argument("--substeps", type=int, nargs="+", default=[1, 2, 3, 4, 8])
+    c.add_argument("--duration", type=float, default=1.0)
+    c.set_defaults(func=cmd_convergence)
+
+    m = sub.add_parser("make-configs", help="write config/*.yaml")
+    m.add_argument("--out", default="config")
+    m.set_defaults(func=cmd_make_configs)
+
+    for name, module, text in (("report", "pneumatic_suspension_ros.report", "report from bags"),
+                               ("bag-recover", "pneumatic_suspension_ros.bag.recover",
+                                "recover a killed recorder's bag")):
+        d = sub.add_parser(name, help=text, add_help=False)
+        d.add_argument("rest", nargs=argparse.REMAINDER)
+        d.set_defaults(func=lambda a, module=module: _delegate(module, a.rest))
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ParameterError as exc:
+        print(f"pneumatic-suspension: error: {exc}", file=sys.stderr)
+        return 2
+    except PlantDivergedError as exc:
+        print(f"pneumatic-suspension: the model diverged: {exc}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())
