@@ -52,10 +52,12 @@ GROUPS: dict[str, tuple[str, type[ParamSet]]] = {
 #: A node that adds a parameter lists it here so config files may set it.
 NODE_PARAMETERS: dict[str, set[str]] = {
     ALL_NODES: {"use_sim_time"},
-    "road_profile": set(),
-    "plant": set(),
+    # names owned by nodes/road_profile.py, plant.py, pi_controller.py, rms_metrics.py
+    "road_profile": {"lookahead", "wait_subscribers", "exit_on_complete", "frame_id"},
+    "plant": {"clock_every", "wait_state_subscribers", "wait_accel_subscribers",
+              "wait_timeout", "stall_timeout", "stats_path", "frame_id"},
     "pi_controller": set(),
-    "rms_metrics": set(),
+    "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete"},
     "bag_recorder": set(),
     "bag_player": set(),
     "rig_adapter": set(),

@@ -1,0 +1,85 @@
+"""The offline runner: reproduce the paper's tables, simulate, tune, refuse bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pneumatic_suspension_ros.cli import main
+from pneumatic_suspension_ros.model import run_closed_loop
+from pneumatic_suspension_ros.model.config_io import load_suite_config
+from pneumatic_suspension_ros.model.paper import DEFAULT_KP, paper_suite_config
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("reproduce")
+    assert main(["reproduce", "--out", str(out)]) == 0
+    return out
+
+
+def test_reproduce_puts_at_least_20_of_24_pa_pn_cells_within_10_percent(reproduced: Path) -> None:
+    data = json.loads((reproduced / "reproduce.json").read_text())
+    cells = [v for run, row in data["cells"].items() if not run.endswith("integrated")
+             for v in row.values()]
+    assert len(cells) == 24
+    within = sum(abs(c["ratio"] - 1.0) <= 0.10 for c in cells)
+    assert within == data["pa_pn_within_10pct"] and within >= 20
+    # every I-Pn cell is reported too, beside the paper's value
+    ipn = [v for run, row in data["cells"].items() if run.endswith("integrated") for v in row.values()]
+    assert len(ipn) == 12 and all(c["paper"] > 0 and c["ours"] > 0 for c in ipn)
+    text = (reproduced / "reproduce.md").read_text()
+    assert "Table 3" in text and "Table 4" in text and "I-Pn paper" in text
+
+
+def test_reproduce_draws_each_case_and_quantity(reproduced: Path) -> None:
+    for case in ("sine", "random", "step"):
+        for q in ("sprung_displacement", "sprung_accel", "air_spring_pressure"):
+            png = reproduced / f"{case}_{q}.png"
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_simulate_writes_series_and_metrics_equal_to_the_core(tmp_path: Path) -> None:
+    assert main(["simulate", "--case", "3", "--config", "integrated", "--out", str(tmp_path)]) == 0
+    metrics = json.loads((tmp_path / "integrated_step_metrics.json").read_text())
+    expected = run_closed_loop(paper_suite_config("step", "integrated"), record=False).metrics
+    assert metrics == pytest.approx(expected, rel=1e-12)
+    data = np.genfromtxt(tmp_path / "integrated_step.csv", delimiter=",", names=True)
+    assert len(data) == 1001 and data["t"][-1] == pytest.approx(1.0)
+    assert np.max(np.abs(data["sprung_accel"])) == pytest.approx(expected["sprung_accel_max"], rel=1e-8)
+
+
+def test_simulate_from_a_config_file_with_npz(tmp_path: Path) -> None:
+    config = Path(__file__).resolve().parent.parent / "config" / "case1_sine_passive.yaml"
+    assert main(["simulate", "--params", str(config), "--duration", "2", "--format", "npz",
+                 "--out", str(tmp_path)]) == 0
+    series = np.load(tmp_path / "passive_sine.npz")
+    assert len(series["t"]) == 2001
+
+
+def test_bad_config_file_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("plant:\n  ros__parameters:\n    vehicle: {m1: -5.0}\n")
+    assert main(["simulate", "--params", str(bad), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "vehicle.m1: -5.0 is outside (0, 100000] kg" in err
+    assert not list(tmp_path.glob("*.csv"))
+
+
+def test_bad_case_is_a_clear_error(capsys: pytest.CaptureFixture) -> None:
+    assert main(["simulate", "--case", "7"]) == 2
+    assert "case: '7' is not one of" in capsys.readouterr().err
+
+
+def test_tune_writes_a_config_with_the_chosen_gains(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "tuned.yaml"
+    assert main(["tune", "--write", str(out), "--json", str(tmp_path / "t.json")]) == 0
+    printed = capsys.readouterr().out
+    assert "critical gain" in printed and "diverges" in printed
+    cfg = load_suite_config(out)
+    assert cfg.controller.kp == pytest.approx(DEFAULT_KP, rel=2e-3)
+    report = json.loads((tmp_path / "t.json").read_text())
+    assert report["ziegler_nichols"]["k_th"] == pytest.approx(cfg.controller.kp / 0.45)
