@@ -1,0 +1,58 @@
+# pneumatic_suspension_ros: the commands of the README.
+#   make run    set up (first time: venv + colcon build), then run the default suite
+#   make test   set up, then lint (ruff) and the test suite (pytest)
+# Everything runs inside .venv with the colcon install sourced (scripts/env.sh).
+
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := help
+
+ENV := . scripts/env.sh
+# Extra pytest arguments, e.g. make test PYTEST_ARGS='-k plant -x'
+PYTEST_ARGS ?=
+# Arguments for scripts/run_suite.sh (none: the default scenario)
+RUN_ARGS ?=
+
+.PHONY: help setup run test lint bench clean distclean
+
+help:
+	@echo 'make setup      create .venv (requirements.txt) and colcon-build install/ (idempotent, fast)'
+	@echo 'make run        setup, then scripts/run_suite.sh (default scenario)'
+	@echo 'make test       setup, then ruff check and pytest test/'
+	@echo 'make lint       ruff check only'
+	@echo 'make bench      setup, then every scripts/bench_*.py'
+	@echo 'make clean      remove build/ install/ log/ and caches (keeps .venv)'
+	@echo 'make distclean  clean, and remove .venv too'
+
+setup:
+	bash scripts/setup_env.sh
+
+run: setup
+	$(ENV) && bash scripts/run_suite.sh $(RUN_ARGS)
+
+# Lint and tests both run; the target fails if either failed. pytest's exit
+# code 5 (no tests collected) is a failure too.
+test: setup
+	@$(ENV); \
+	lint_rc=0; ruff check . || lint_rc=$$?; \
+	test_rc=0; python -m pytest test/ $(PYTEST_ARGS) || test_rc=$$?; \
+	if [ $$test_rc -eq 5 ]; then echo 'make test: pytest collected no tests' >&2; test_rc=1; fi; \
+	if [ $$lint_rc -ne 0 ]; then echo "make test: ruff check failed ($$lint_rc)" >&2; fi; \
+	if [ $$test_rc -ne 0 ]; then echo "make test: pytest failed ($$test_rc)" >&2; fi; \
+	[ $$lint_rc -eq 0 ] && [ $$test_rc -eq 0 ]
+
+lint:
+	@if [ ! -x .venv/bin/ruff ]; then bash scripts/setup_env.sh; fi
+	.venv/bin/ruff check .
+
+bench: setup
+	@$(ENV); shopt -s nullglob; benches=(scripts/bench_*.py); \
+	if [ $${#benches[@]} -eq 0 ]; then echo 'make bench: no scripts/bench_*.py'; exit 0; fi; \
+	for b in "$${benches[@]}"; do echo "== $$b"; python "$$b"; done
+
+clean:
+	rm -rf build install log .pytest_cache .ruff_cache .setup_env.lock
+	find . -path ./.venv -prune -o -type d -name __pycache__ -prune -exec rm -rf {} +
+
+distclean: clean
+	rm -rf .venv

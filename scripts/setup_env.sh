@@ -1,0 +1,149 @@
+#!/usr/bin/env bash
+# Set up everything this repo needs, from PyPI only (no ROS distro required):
+#   1. .venv/           Python venv with requirements.txt (rclpy + Fast DDS wheels,
+#                       numpy/scipy/..., colcon, pytest, ruff)
+#   2. build/ install/  `colcon build` of this package in the standard ament
+#                       layout: install/pneumatic_suspension_ros/lib/
+#                       pneumatic_suspension_ros/<executable>, ament index marker,
+#                       share/pneumatic_suspension_ros/{package.xml,config/}
+# Afterwards: `source scripts/env.sh` (or `source install/setup.bash` with
+# .venv/bin on PATH) and run the executables.
+#
+# Idempotent and fast when nothing changed: pip runs only when requirements.txt
+# or the interpreter changed, colcon only when a packaged file changed.
+#
+# Environment knobs:
+#   PYTHON=python3.12      interpreter for .venv (default: python3, >= 3.11); an
+#                          existing .venv of another Python version is recreated
+#   PSR_FORCE_BUILD=1      rebuild with colcon even if nothing changed
+#   PSR_SYMLINK_INSTALL=1  `colcon build --symlink-install` (edits to .py files
+#                          apply without rebuilding; see docs/INSTALL.md)
+#   PSR_VERBOSE=1          show colcon's full setup.py output
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+
+PKG=pneumatic_suspension_ros
+VENV="$ROOT/.venv"
+VPY="$VENV/bin/python"
+PSR_EXPLICIT_PYTHON="${PYTHON:-}"
+PYTHON="${PYTHON:-python3}"
+REQ_STAMP="$VENV/.psr-requirements.sha256"
+BUILD_STAMP="$ROOT/install/.psr-build.sha256"
+T0=$SECONDS
+
+log() { printf '[setup_env] %s\n' "$*"; }
+die() { printf '[setup_env] ERROR: %s\n' "$*" >&2; exit 1; }
+
+# One setup at a time (e.g. two `make test` in parallel).
+if command -v flock >/dev/null 2>&1; then
+    exec 9>"$ROOT/.setup_env.lock"
+    flock 9
+fi
+
+# ---------------------------------------------------------------- interpreter
+command -v "$PYTHON" >/dev/null 2>&1 \
+    || die "'$PYTHON' not found. Install Python >= 3.11 (Debian: apt-get install python3 python3-venv)."
+"$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))' \
+    || die "$("$PYTHON" -V 2>&1) is too old: Python >= 3.11 is required (set PYTHON=python3.X)."
+
+as_root() {
+    if [ "$(id -u)" -eq 0 ]; then "$@"
+    elif command -v sudo >/dev/null 2>&1; then sudo "$@"
+    else return 1
+    fi
+}
+
+# Debian/Ubuntu split venv/ensurepip out of the interpreter (python3-venv).
+ensure_venv_module() {
+    "$PYTHON" -c 'import venv, ensurepip' 2>/dev/null && return 0
+    command -v apt-get >/dev/null 2>&1 \
+        || die "'$PYTHON -m venv' is unavailable (no ensurepip); install your distribution's venv package."
+    local ver
+    ver="$("$PYTHON" -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")')"
+    log "python venv/ensurepip missing: apt-get install python3-venv python${ver}-venv"
+    export DEBIAN_FRONTEND=noninteractive
+    as_root apt-get install -y --no-install-recommends python3-venv "python${ver}-venv" \
+        || { as_root apt-get update && as_root apt-get install -y --no-install-recommends \
+                 python3-venv "python${ver}-venv"; } \
+        || die "could not install python3-venv (need root or sudo): apt-get install python3-venv"
+    "$PYTHON" -c 'import venv, ensurepip' 2>/dev/null || die "ensurepip still unavailable for $PYTHON"
+}
+
+# ----------------------------------------------------------------------- venv
+if [ -x "$VPY" ] && ! "$VPY" -c 'import sys' >/dev/null 2>&1; then
+    log "existing .venv is broken (its interpreter does not run); recreating it"
+    rm -rf "$VENV"
+fi
+py_version() { "$1" -c 'import sys; print("%d.%d" % sys.version_info[:2])'; }
+if [ -n "${PSR_EXPLICIT_PYTHON:-}" ] && [ -x "$VPY" ] \
+        && [ "$(py_version "$VPY")" != "$(py_version "$PYTHON")" ]; then
+    log ".venv has Python $(py_version "$VPY"), PYTHON=$PYTHON is $(py_version "$PYTHON"): recreating it"
+    rm -rf "$VENV"
+fi
+if [ ! -x "$VPY" ]; then
+    ensure_venv_module
+    log "creating .venv with $("$PYTHON" -V 2>&1) ($(command -v "$PYTHON"))"
+    rm -rf "$VENV"
+    "$PYTHON" -m venv "$VENV" || { rm -rf "$VENV"; die "python -m venv failed"; }
+fi
+
+# Hash of what the venv is made from: requirements and the exact interpreter.
+req_hash="$( { cat requirements.txt; "$VPY" -VV; } | sha256sum | cut -d' ' -f1)"
+if [ "$(cat "$REQ_STAMP" 2>/dev/null || true)" != "$req_hash" ]; then
+    log "installing requirements.txt into .venv (pip)"
+    pip_opts=(--disable-pip-version-check --no-input)
+    if [ -n "${CI:-}" ] || [ ! -t 1 ]; then pip_opts+=(--progress-bar off); fi
+    "$VPY" -m pip install "${pip_opts[@]}" -r requirements.txt
+    rm -f "$BUILD_STAMP"  # new tools or interpreter: rebuild the package too
+    printf '%s\n' "$req_hash" > "$REQ_STAMP"
+else
+    log "requirements up to date (.venv)"
+fi
+
+# ---------------------------------------------------------------------- build
+# Everything that ends up in install/: the package's files, the build inputs,
+# the tools (req_hash) and the absolute paths baked into shebangs/setup scripts.
+build_inputs=(setup.py setup.cfg package.xml resource "$PKG" config)
+build_hash="$( {
+    printf '%s\n' "$ROOT" "$req_hash" "${PSR_SYMLINK_INSTALL:-0}"
+    for p in "${build_inputs[@]}"; do
+        if [ -e "$p" ]; then
+            find "$p" -type f ! -name '*.py[co]' ! -path '*/__pycache__/*' -print0
+        fi
+    done | LC_ALL=C sort -z | xargs -0 -r sha256sum
+} | sha256sum | cut -d' ' -f1)"
+
+if [ -z "${PSR_FORCE_BUILD:-}" ] && [ -f "install/$PKG/share/$PKG/package.xml" ] \
+        && [ "$(cat "$BUILD_STAMP" 2>/dev/null || true)" = "$build_hash" ]; then
+    log "install/ up to date"
+else
+    log "colcon build -> install/$PKG"
+    # A clean build every time (~2 s): copy installs never delete files that
+    # left the source tree, and switching --symlink-install needs a clean tree.
+    rm -rf build install
+    colcon_args=(build --paths "$ROOT" --build-base build --install-base install)
+    if [ "${PSR_SYMLINK_INSTALL:-0}" = 1 ]; then colcon_args+=(--symlink-install); fi
+    if [ -n "${PSR_VERBOSE:-}" ]; then colcon_args+=(--event-handlers console_direct+); fi
+    # Isolated from the caller's shell: no underlay workspace gets chained into
+    # install/setup.*, no foreign PYTHONPATH leaks into setup.py; byte-compiling
+    # the install is allowed (else setuptools warns on stderr when it is off).
+    env -u AMENT_PREFIX_PATH -u COLCON_PREFIX_PATH -u CMAKE_PREFIX_PATH -u PYTHONPATH \
+        -u _ROS_WHEELS_BOOTSTRAP_COMPLETE -u PYTHONDONTWRITEBYTECODE \
+        PATH="$VENV/bin:$PATH" \
+        "$VENV/bin/colcon" --log-base log "${colcon_args[@]}" \
+        || die "colcon build failed (its stderr is above; full log: log/latest_build/$PKG/)"
+    [ -f "install/$PKG/share/ament_index/resource_index/packages/$PKG" ] \
+        || die "colcon build did not install the ament index marker"
+    [ -f "install/$PKG/share/$PKG/hook/ament_prefix_path.dsv" ] \
+        || die "colcon did not build $PKG as ament_python (does package.xml parse? see log/latest_build/)"
+    printf '%s\n' "$build_hash" > "$BUILD_STAMP"
+fi
+
+# The offline CLI on the venv's PATH (node executables stay in lib/$PKG, as in ROS).
+cli="$ROOT/install/$PKG/lib/$PKG/pneumatic-suspension"
+if [ -e "$cli" ]; then ln -sfn "$cli" "$VENV/bin/pneumatic-suspension"; fi
+
+n_exe="$(find "install/$PKG/lib/$PKG" -maxdepth 1 -type f -perm -u+x 2>/dev/null | wc -l)"
+log "ready in $((SECONDS - T0)) s: $n_exe executables in install/$PKG/lib/$PKG; use: source scripts/env.sh"

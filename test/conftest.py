@@ -1,0 +1,327 @@
+"""Shared fixtures for the pneumatic_suspension_ros test suite.
+
+In-process tests import the package from the source tree (``pythonpath = .`` in
+setup.cfg). Tests that exercise the ROS side run the *installed* executables of
+the colcon install made by ``make setup`` / ``scripts/setup_env.sh``:
+
+    install_exe('plant')        -> install/pneumatic_suspension_ros/lib/pneumatic_suspension_ros/plant
+    install_env                 -> os.environ + scripts/env.sh (AMENT_PREFIX_PATH, PYTHONPATH, PATH)
+    ros_env                     -> install_env + a ROS_DOMAIN_ID no other test on this machine
+                                   holds, localhost-only discovery, Fast DDS, per-test ROS_LOG_DIR
+    spawn(cmd, name=...)        -> subprocess.Popen in its own process group (session), output
+                                   to a log file; the whole group is stopped at teardown
+
+Example::
+
+    def test_plant_publishes(spawn, install_exe, ros_env):
+        plant = spawn([install_exe('plant'), '--ros-args', '-p', 'duration:=1.0'], name='plant')
+        spawn.wait_for_output(plant, 'ready', timeout=20)
+        ...
+        assert spawn.stop(plant) == 0
+
+Without an install (``make setup`` not run) the tests that need it are skipped,
+except under CI (``CI`` set), where that is a failure: CI must never pass by
+skipping them.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import functools
+import itertools
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = 'pneumatic_suspension_ros'
+VENV_BIN = REPO_ROOT / '.venv' / 'bin'
+INSTALL_BASE = REPO_ROOT / 'install'
+INSTALL_PREFIX = INSTALL_BASE / PACKAGE
+INSTALL_LIB_DIR = INSTALL_PREFIX / 'lib' / PACKAGE
+INSTALL_SHARE_DIR = INSTALL_PREFIX / 'share' / PACKAGE
+
+# ROS_DOMAIN_IDs handed out to tests (0 left to humans; <= 101 keeps the
+# DDS ports clear of Linux's ephemeral range).
+DOMAIN_ID_MIN = 1
+DOMAIN_ID_MAX = 101
+_DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'pneumatic_suspension_ros-domain-ids'
+_domain_counter = itertools.count()
+
+
+# --------------------------------------------------------------------- install
+
+def missing_install_reason() -> str | None:
+    """Why the colcon install is unusable, or None if it looks complete."""
+    if not (VENV_BIN / 'python').exists():
+        return f'{REPO_ROOT / ".venv"} missing: run `make setup`'
+    for path in (INSTALL_BASE / 'setup.sh', INSTALL_SHARE_DIR / 'package.xml'):
+        if not path.exists():
+            return f'{path} missing: run `make setup`'
+    return None
+
+
+def require_install() -> None:
+    """Skip (fail under CI) when ``make setup`` has not produced an install."""
+    reason = missing_install_reason()
+    if reason is None:
+        return
+    if os.environ.get('CI'):
+        pytest.fail(f'CI must run the install tests, but {reason}', pytrace=False)
+    pytest.skip(reason)
+
+
+@functools.lru_cache(maxsize=1)
+def _sourced_environ() -> tuple[tuple[str, str], ...]:
+    """os.environ after ``. scripts/env.sh``, computed by bash itself."""
+    out = subprocess.run(
+        ['bash', '-c', '. scripts/env.sh >/dev/null && env -0'],
+        cwd=REPO_ROOT, env=dict(os.environ), check=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60,
+    ).stdout.decode()
+    pairs = (item.split('=', 1) for item in out.split('\0') if '=' in item)
+    return tuple((key, value) for key, value in pairs if key not in ('_', 'SHLVL', 'PWD', 'OLDPWD'))
+
+
+def install_environ() -> dict[str, str]:
+    """A fresh copy of the environment for running installed executables."""
+    require_install()
+    return dict(_sourced_environ())
+
+
+def install_exe(name: str) -> Path:
+    """Path of an installed executable, as `ros2 run pneumatic_suspension_ros <name>` finds it."""
+    require_install()
+    path = INSTALL_LIB_DIR / name
+    if not path.is_file():
+        present = sorted(p.name for p in INSTALL_LIB_DIR.iterdir()) if INSTALL_LIB_DIR.is_dir() else []
+        pytest.fail(f'{path} is not installed (entry_points in setup.py? installed: {present})',
+                    pytrace=False)
+    return path
+
+
+@pytest.fixture(name='install_exe')
+def install_exe_fixture():
+    """The :func:`install_exe` helper as a fixture."""
+    return install_exe
+
+
+@pytest.fixture
+def install_env() -> dict[str, str]:
+    """os.environ plus scripts/env.sh: AMENT_PREFIX_PATH, PYTHONPATH, PATH of the install."""
+    return install_environ()
+
+
+# ------------------------------------------------------------------ domain IDs
+
+def acquire_domain_id() -> tuple[int, int]:
+    """Reserve a ROS_DOMAIN_ID machine-wide; returns (domain_id, lock_fd).
+
+    The first candidate is derived from the pid and a per-process counter, so
+    parallel pytest processes start far apart and consecutive tests in one
+    process do not reuse the previous test's domain; an flock() per ID makes
+    the reservation exclusive among every process using this helper. Close
+    lock_fd to release.
+    """
+    _DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+    try:
+        os.chmod(_DOMAIN_LOCK_DIR, 0o1777)  # shared by every user, like /tmp
+    except PermissionError:
+        pass
+    span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
+    start = os.getpid() * 37 + next(_domain_counter)
+    for offset in range(span):
+        domain_id = DOMAIN_ID_MIN + (start + offset) % span
+        try:
+            fd = os.open(_DOMAIN_LOCK_DIR / f'{domain_id}.lock', os.O_RDONLY | os.O_CREAT, 0o666)
+        except PermissionError:
+            continue  # another user's lock file
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                continue
+            raise
+        return domain_id, fd
+    raise RuntimeError(f'all ROS_DOMAIN_IDs {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are in use')
+
+
+@pytest.fixture
+def ros_env(tmp_path):
+    """Environment for ROS processes of one test, isolated from every other test.
+
+    A unique ROS_DOMAIN_ID (held until teardown), discovery limited to this host
+    (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; the deprecated ROS_LOCALHOST_ONLY
+    and any static peers removed), RMW_IMPLEMENTATION=rmw_fastrtps_cpp, node
+    logs in the test's tmp_path, unbuffered Python output.
+    """
+    env = install_environ()
+    domain_id, lock_fd = acquire_domain_id()
+    for key in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'FASTRTPS_DEFAULT_PROFILES_FILE',
+                'FASTDDS_DEFAULT_PROFILES_FILE', 'ROS_DISCOVERY_SERVER'):
+        env.pop(key, None)
+    env.update(
+        ROS_DOMAIN_ID=str(domain_id),
+        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+        RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
+        ROS_LOG_DIR=str(tmp_path / 'ros_log'),
+        PYTHONUNBUFFERED='1',
+    )
+    try:
+        yield env
+    finally:
+        os.close(lock_fd)
+
+
+# ------------------------------------------------------------- process groups
+
+class ProcessGroups:
+    """Start processes in their own process group; stop whole groups.
+
+    Each process is the leader of a new session, so everything it starts is
+    stopped with it: SIGINT first (rclpy shuts down cleanly, bag writers
+    finalize), then SIGTERM, then SIGKILL. stdout and stderr go to
+    ``<tmp_path>/<name>.log`` (no pipe to fill up and block the process).
+    """
+
+    def __init__(self, log_dir: Path, default_env: dict[str, str]):
+        self._log_dir = log_dir
+        self._default_env = default_env
+        self._procs: list[subprocess.Popen] = []
+        self._names = itertools.count()
+
+    def __call__(self, cmd, *, name: str | None = None, env: dict[str, str] | None = None,
+                 cwd=None, **popen_kwargs) -> subprocess.Popen:
+        """Start ``cmd``; the returned Popen has ``.log_path`` and ``.name``."""
+        cmd = [os.fspath(part) for part in cmd]
+        name = name or f'{Path(cmd[0]).name}-{next(self._names)}'
+        log_path = self._log_dir / f'{name}.log'
+        with open(log_path, 'wb') as log:
+            proc = subprocess.Popen(
+                cmd, env=self._default_env if env is None else env, cwd=cwd,
+                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                start_new_session=True, **popen_kwargs)
+        proc.log_path = log_path
+        proc.name = name
+        self._procs.append(proc)
+        return proc
+
+    start = __call__
+
+    @staticmethod
+    def output(proc: subprocess.Popen) -> str:
+        """Everything the process wrote so far (stdout and stderr)."""
+        return proc.log_path.read_text(errors='replace')
+
+    def wait_for_output(self, proc: subprocess.Popen, text: str, timeout: float) -> str:
+        """Wait until ``text`` appears in the process output; fail on exit or timeout."""
+        deadline = time.monotonic() + timeout
+        while True:
+            out = self.output(proc)
+            if text in out:
+                return out
+            if proc.poll() is not None:
+                pytest.fail(f'{proc.name} exited with {proc.returncode} before printing '
+                            f'{text!r}:\n{_tail(out)}', pytrace=False)
+            if time.monotonic() > deadline:
+                pytest.fail(f'{proc.name} did not print {text!r} within {timeout} s:\n'
+                            f'{_tail(out)}', pytrace=False)
+            time.sleep(0.05)
+
+    @staticmethod
+    def _signal_group(proc: subprocess.Popen, sig: int) -> bool:
+        """Send sig to the process group; False if the group is gone."""
+        try:
+            os.killpg(proc.pid, sig)
+            return True
+        except ProcessLookupError:
+            return False
+
+    @staticmethod
+    def _group_alive(proc: subprocess.Popen) -> bool:
+        try:
+            os.killpg(proc.pid, 0)
+            return True
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+
+    def stop(self, proc: subprocess.Popen, timeout: float = 10.0) -> int:
+        """Stop the process and its group; return the leader's exit code.
+
+        SIGINT, then SIGTERM after ``timeout`` s, then SIGKILL after 5 s more.
+        A process that already exited just has its leftover group killed.
+        """
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if proc.poll() is not None and not self._group_alive(proc):
+                break
+            if not self._signal_group(proc, sig):
+                break
+            deadline = time.monotonic() + wait
+            while time.monotonic() < deadline:
+                if proc.poll() is not None and not self._group_alive(proc):
+                    break
+                time.sleep(0.05)
+        try:
+            return proc.wait(timeout=5.0)
+        finally:
+            if proc in self._procs:
+                self._procs.remove(proc)
+
+    def stop_all(self) -> None:
+        # Signal every group first, so they shut down in parallel.
+        for proc in self._procs:
+            if proc.poll() is None:
+                self._signal_group(proc, signal.SIGINT)
+        for proc in list(self._procs):
+            self.stop(proc, timeout=5.0)
+
+    def dump_logs(self) -> None:
+        for proc in self._procs:
+            print(f'----- {proc.name} (pid {proc.pid}, {" ".join(proc.args)}) -----')
+            print(_tail(self.output(proc)))
+
+
+def _tail(text: str, lines: int = 60) -> str:
+    return '\n'.join(text.splitlines()[-lines:])
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    """Keep each phase's report on the item, so fixtures can see a failed test."""
+    report = yield
+    setattr(item, f'_psr_report_{report.when}', report)
+    return report
+
+
+@pytest.fixture
+def spawn(request, tmp_path, ros_env):
+    """Start processes (default env: ``ros_env``) that are stopped at teardown.
+
+    Depends on ros_env so its domain ID is released only after every process
+    of the test has been stopped. On failure, the tail of every still-running
+    process's output is printed in the teardown section of the report.
+    """
+    groups = ProcessGroups(tmp_path, ros_env)
+    try:
+        yield groups
+    finally:
+        report = getattr(request.node, '_psr_report_call', None)
+        if report is not None and report.failed:
+            groups.dump_logs()
+        groups.stop_all()
+
+
+def pytest_report_header(config):
+    reason = missing_install_reason()
+    state = f'install: {INSTALL_PREFIX}' if reason is None else f'install: NOT READY ({reason})'
+    return [f'pneumatic_suspension_ros: python {sys.version.split()[0]}, {state}']
