@@ -362,16 +362,22 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", default="config")
     m.set_defaults(func=cmd_make_configs)
 
-    for name, module, text in (("report", "pneumatic_suspension_ros.report", "report from bags"),
-                               ("bag-recover", "pneumatic_suspension_ros.bag.recover",
-                                "recover a killed recorder's bag")):
-        d = sub.add_parser(name, help=text, add_help=False)
-        d.add_argument("rest", nargs=argparse.REMAINDER)
-        d.set_defaults(func=lambda a, module=module: _delegate(module, a.rest))
+    for name, (_, text) in DELEGATED.items():
+        sub.add_parser(name, help=text, add_help=False)   # parsed by its own module
     return p
 
 
+#: sub-commands whose arguments their own module parses (main(argv) -> int)
+DELEGATED = {
+    "report": ("pneumatic_suspension_ros.report", "tables, CSV and plots from recorded bags"),
+    "bag-recover": ("pneumatic_suspension_ros.bag.recover", "recover a killed recorder's bag"),
+}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in DELEGATED:
+        return _delegate(DELEGATED[argv[0]][0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -1,0 +1,235 @@
+"""bag_player: replay a rosbag2 MCAP bag with its recorded timing (like `ros2 bag play`).
+
+    ros2 run pneumatic_suspension_ros bag_player runs/case1_ipn
+    ros2 run pneumatic_suspension_ros bag_player --ros-args -p bag:=runs/case1_ipn \
+        -p rate:=2.0 -p clock:=true -p "topics:=['/sprung_accel']" \
+        -p "remap:=['/sprung_accel:=/replayed/sprung_accel']"
+
+Plays bags of our bag_recorder and of `ros2 bag record -s mcap`. Messages go
+out in log-time (receive-time) order, spaced by their log-time differences
+divided by `rate`, as the recorded CDR bytes (Publisher.publish(bytes), no
+deserialisation). Each topic is offered with its recorded reliability and
+durability and KEEP_LAST `queue_depth`. With `clock` the node publishes
+/clock (bag time) at `clock_frequency`, as `ros2 bag play --clock` does, so
+nodes with use_sim_time follow the replay. The process exits with status 0
+once the bag (or, with `loop`, a stop signal) ends.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock
+
+from ..bag.errors import BagError
+from ..bag.reader import BagReader
+from .bag_ros import StopFlag, describe, message_class, offer_qos
+
+
+def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
+    """["old:=new", ...] -> {"/old": "new"}; the old side is matched as recorded (absolute)."""
+    out: dict[str, str] = {}
+    for rule in rules:
+        old, sep, new = rule.partition(":=")
+        if not sep or not old.strip() or not new.strip():
+            raise ValueError(f"remap rule {rule!r} is not of the form old:=new")
+        old = old.strip()
+        out[old if old.startswith("/") else "/" + old] = new.strip()
+    return out
+
+
+class BagPlayer(Node):
+    """Publishes one bag's messages on their topics with their recorded spacing."""
+
+    def __init__(self, bag: str | None = None, **kwargs: Any) -> None:
+        super().__init__("bag_player", **kwargs)
+        p = self._declare_parameters()
+        path = bag or p["bag"]
+        if not path:
+            raise ValueError("no bag given: pass it as the first argument or -p bag:=<dir>")
+        self.reader = BagReader(path)
+        self.rate: float = p["rate"]
+        self.loop: bool = p["loop"]
+        self.delay: float = p["delay"]
+        self.clock_period = 1.0 / p["clock_frequency"] if p["clock"] else None
+        self.wait_for_subscribers: int = p["wait_for_subscribers"]
+        self.wait_timeout: float = p["wait_timeout"]
+        remaps = parse_remaps(p["remap"])
+        wanted = {t if t.startswith("/") else "/" + t for t in p["topics"]}
+        unknown = sorted(wanted - set(self.reader.topics))
+        if unknown:
+            self.get_logger().warning(f"not in the bag, ignored: {', '.join(unknown)}")
+        self.topics = [name for name in self.reader.topics if not wanted or name in wanted]
+        self.start_ns = self.reader.start_ns + int(round(p["start_offset"] * 1e9))
+        self.publishers_by_topic: dict[str, Publisher] = {}
+        for name in self.topics:
+            meta = self.reader.topics[name]
+            try:
+                cls = message_class(meta.type)
+            except (LookupError, ValueError) as exc:
+                self.get_logger().warning(f"skipping {name}: {exc}")
+                continue
+            out_name = remaps.get(name, name)
+            self.publishers_by_topic[name] = self.create_publisher(
+                cls, out_name, offer_qos(meta.offered_qos_profiles, p["queue_depth"]))
+        self.clock_pub = None
+        if self.clock_period is not None:
+            # reliable depth 1: matches both best-effort (rclpy TimeSource) and reliable readers
+            self.clock_pub = self.create_publisher(
+                Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+        self.played = 0
+        self.get_logger().info(
+            f"playing {self.reader.path}: {len(self.publishers_by_topic)} topics, "
+            f"rate {self.rate:g}" + (f", /clock at {p['clock_frequency']:g} Hz"
+                                    if self.clock_pub else ""))
+
+    def _declare_parameters(self) -> dict[str, Any]:
+        specs: list[tuple[str, Any, Any]] = [
+            ("bag", "", describe("bag directory (or .mcap file) to play", read_only=True)),
+            ("rate", 1.0, describe("playback speed factor (2.0: twice as fast)",
+                                   lo=1e-3, hi=1e4, read_only=True)),
+            ("topics", Parameter.Type.STRING_ARRAY,
+             describe("recorded topics to play; empty: all", read_only=True)),
+            ("remap", Parameter.Type.STRING_ARRAY,
+             describe("'old:=new' rules applied to recorded topic names", read_only=True)),
+            ("start_offset", 0.0, describe("seconds into the bag to start from",
+                                           lo=0.0, hi=1e9, read_only=True)),
+            ("loop", False, describe("replay again from the start until stopped",
+                                     read_only=True)),
+            ("clock", False, describe("publish /clock with the bag time (use_sim_time "
+                                      "followers)", read_only=True)),
+            ("clock_frequency", 40.0, describe("/clock publish rate [Hz] (ros2 bag play "
+                                               "--clock default: 40)", lo=0.1, hi=1e4,
+                                               read_only=True)),
+            ("delay", 0.0, describe("seconds to wait before playing (discovery)",
+                                    lo=0.0, hi=3600.0, read_only=True)),
+            ("wait_for_subscribers", 0, describe("before playing, wait until every topic "
+                                                 "has this many subscribers",
+                                                 lo=0, hi=1000, integer=True,
+                                                 read_only=True)),
+            ("wait_timeout", 10.0, describe("give up waiting for subscribers after this "
+                                            "many seconds and play anyway",
+                                            lo=0.0, hi=3600.0, read_only=True)),
+            ("queue_depth", 1000, describe("publisher KEEP_LAST depth", lo=1, hi=1_000_000,
+                                           integer=True, read_only=True)),
+        ]
+        values: dict[str, Any] = {}
+        for name, default, descriptor in specs:
+            value = self.declare_parameter(name, default, descriptor).value
+            if default is Parameter.Type.STRING_ARRAY:
+                value = list(value or [])
+            values[name] = value
+        return values
+
+    # -- playback ------------------------------------------------------------------
+    def _wait(self, executor: SingleThreadedExecutor, stop: StopFlag, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while not stop and (left := end - time.monotonic()) > 0:
+            executor.spin_once(timeout_sec=min(left, 0.05))
+
+    def _wait_for_subscribers(self, executor: SingleThreadedExecutor, stop: StopFlag) -> None:
+        if self.wait_for_subscribers <= 0:
+            return
+        end = time.monotonic() + self.wait_timeout
+        while not stop and time.monotonic() < end:
+            if all(pub.get_subscription_count() >= self.wait_for_subscribers
+                   for pub in self.publishers_by_topic.values()):
+                return
+            executor.spin_once(timeout_sec=0.02)
+        missing = [t for t, pub in self.publishers_by_topic.items()
+                   if pub.get_subscription_count() < self.wait_for_subscribers]
+        if missing:
+            self.get_logger().warning(f"playing without enough subscribers on {missing}")
+
+    def _publish_clock(self, bag_ns: int) -> None:
+        assert self.clock_pub is not None
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(max(bag_ns, 0), 1_000_000_000)
+        self.clock_pub.publish(msg)
+
+    def play(self, executor: SingleThreadedExecutor, stop: StopFlag) -> int:
+        """Play once (or until stopped when looping); returns the messages published."""
+        self._wait_for_subscribers(executor, stop)
+        self._wait(executor, stop, self.delay)
+        while not stop:
+            self._play_once(executor, stop)
+            if not self.loop:
+                break
+        for pub in self.publishers_by_topic.values():
+            # reliable readers get the tail of the bag before the publisher goes away
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+        return self.played
+
+    def _play_once(self, executor: SingleThreadedExecutor, stop: StopFlag) -> None:
+        scale = 1.0 / self.rate
+        bag_start = self.start_ns
+        wall_start = time.monotonic()
+        next_clock = wall_start
+        pubs = self.publishers_by_topic
+
+        def bag_now(now: float) -> int:
+            return bag_start + int((now - wall_start) * self.rate * 1e9)
+
+        if self.clock_pub is not None:
+            self._publish_clock(bag_start)
+            next_clock += self.clock_period
+        for msg in self.reader.messages(topics=list(pubs), start_ns=bag_start):
+            due = wall_start + (msg.log_time - bag_start) * 1e-9 * scale
+            while True:
+                now = time.monotonic()
+                if self.clock_pub is not None and now >= next_clock:
+                    self._publish_clock(bag_now(now))
+                    next_clock = max(next_clock + self.clock_period, now)
+                if now >= due or stop:
+                    break
+                wake = due if self.clock_pub is None else min(due, next_clock)
+                executor.spin_once(timeout_sec=max(0.0, min(wake - now, 0.05)))
+            if stop:
+                return
+            pubs[msg.topic].publish(msg.data)
+            self.played += 1
+        if self.clock_pub is not None:
+            self._publish_clock(bag_now(time.monotonic()))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point `bag_player [BAG] [--ros-args ...]`; 0 when the bag was played out."""
+    args = list(sys.argv if argv is None else argv)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopFlag().install()
+    node: BagPlayer | None = None
+    try:
+        positional = remove_ros_args(args)[1:]
+        try:
+            node = BagPlayer(bag=positional[0] if positional else None)
+        except (BagError, ValueError) as exc:
+            rclpy.logging.get_logger("bag_player").error(str(exc))
+            return 1
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        t0 = time.monotonic()
+        played = node.play(executor, stop)
+        node.get_logger().info(f"played {played} messages in {time.monotonic() - t0:.2f} s"
+                               + (f" (stopped by {stop.signal_name})" if stop else ""))
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        stop.restore()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,355 @@
+#!/usr/bin/env python3
+"""Benchmark bag_recorder: CPU share and dropped messages at the suite's data rate.
+
+A synthetic publisher (this script re-run with --publish) sends the suite's
+five 1 kHz topics (road_height, sprung_accel, sprung_displacement,
+air_spring_pressure, suspension_state with every PlantSample field) for
+--duration seconds; bag_recorder records them. With --suite the real nodes
+(road_profile, plant, pi_controller, rms_metrics) run in realtime mode at
+1 kHz instead, six topics. CPU share is (utime + stime) / wall time of the
+recorder process from /proc/<pid>/stat, sampled every 0.1 s and taken over
+the span of the bag's messages; dropped = published - recorded per topic.
+
+    python scripts/bench_recorder.py [--duration 20] [--rate 1000] [--keep DIR]
+    python scripts/bench_recorder.py --suite [--params config/case1_sine_integrated.yaml]
+
+Run after `make setup` (uses the installed bag_recorder when present, else
+`python -m pneumatic_suspension_ros.nodes.bag_recorder` from the source tree).
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import fcntl
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+INSTALLED = ROOT / "install" / "pneumatic_suspension_ros" / "lib" / "pneumatic_suspension_ros"
+TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
+          "suspension_state")
+STATE_NAMES = ("sprung_displacement", "sprung_velocity", "sprung_accel",
+               "unsprung_displacement", "unsprung_velocity", "unsprung_accel",
+               "air_mass_displacement", "air_mass_velocity", "load_pressure",
+               "spool_position", "air_spring_pressure", "pneumatic_force", "actuator_force",
+               "suspension_travel", "tyre_force", "road_height", "valve_voltage")
+
+
+def publish(duration: float, rate: float, ready_file: str, done_file: str) -> int:
+    """The synthetic suite: one process, five RELIABLE KEEP_LAST 1000 publishers."""
+    import rclpy
+    from geometry_msgs.msg import PointStamped
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import FluidPressure, Imu, JointState
+
+    qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                     depth=1000, durability=DurabilityPolicy.VOLATILE)
+    types = {"road_height": PointStamped, "sprung_accel": Imu,
+             "sprung_displacement": PointStamped, "air_spring_pressure": FluidPressure,
+             "suspension_state": JointState}
+    rclpy.init()
+    node = Node("bench_publisher")
+    pubs = {t: node.create_publisher(types[t], t, qos) for t in TOPICS}
+    while any(p.get_subscription_count() == 0 for p in pubs.values()):
+        time.sleep(0.02)
+    time.sleep(0.5)
+    msgs = {t: types[t]() for t in TOPICS}
+    msgs["suspension_state"].name = list(STATE_NAMES)
+    Path(ready_file).write_text(str(time.time()))
+    n = round(duration * rate)
+    period = 1.0 / rate
+    start = time.monotonic()
+    for k in range(n):
+        delay = start + k * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        sec, nsec = divmod(round(k * period * 1e9), 1_000_000_000)
+        for t, msg in msgs.items():
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+            if t == "sprung_accel":
+                msg.linear_acceleration.z = float(k)
+            elif t == "air_spring_pressure":
+                msg.fluid_pressure = 4e5 + k
+            elif t == "suspension_state":
+                msg.position = [float(k)] * len(STATE_NAMES)
+            else:
+                msg.point.z = float(k)
+            pubs[t].publish(msg)
+    for p in pubs.values():
+        p.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
+    Path(done_file).write_text(json.dumps({"published": n, "seconds": time.monotonic() - start}))
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process (/proc/<pid>/stat fields 14 and 15)."""
+    stat = Path(f"/proc/{pid}/stat").read_text()
+    fields = stat[stat.rindex(")") + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def lock_domain_id() -> tuple[int, int]:
+    """A ROS_DOMAIN_ID no test or other bench holds (same lock files as test/conftest.py)."""
+    lock_dir = Path(tempfile.gettempdir()) / "pneumatic_suspension_ros-domain-ids"
+    lock_dir.mkdir(exist_ok=True)
+    for domain in range(101, 0, -1):
+        fd = os.open(lock_dir / f"{domain}.lock", os.O_RDONLY | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return domain, fd
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
+                raise
+    raise RuntimeError("no free ROS_DOMAIN_ID")
+
+
+def recorder_cmd() -> list[str]:
+    return exe_cmd("bag_recorder", "pneumatic_suspension_ros.nodes.bag_recorder")
+
+
+def exe_cmd(name: str, module: str) -> list[str]:
+    exe = INSTALLED / name
+    if exe.is_file():
+        return [str(exe)]
+    return [sys.executable, "-m", module]
+
+
+class CpuMonitor:
+    """(wall time, cpu seconds) samples of one process, to integrate over any window."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.samples: list[tuple[float, float]] = []
+
+    def sample(self) -> None:
+        try:
+            self.samples.append((time.time(), cpu_seconds(self.pid)))
+        except (FileNotFoundError, ProcessLookupError):
+            pass
+
+    def share(self, t0: float, t1: float) -> float:
+        """CPU seconds per wall second between t0 and t1 (linear between samples)."""
+        def at(t: float) -> float:
+            pts = self.samples
+            for (ta, ca), (tb, cb) in zip(pts, pts[1:]):
+                if ta <= t <= tb:
+                    return ca + (cb - ca) * (t - ta) / (tb - ta) if tb > ta else ca
+            return pts[0][1] if t < pts[0][0] else pts[-1][1]
+        return (at(t1) - at(t0)) / (t1 - t0) if t1 > t0 else float("nan")
+
+
+def _env(domain: int) -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1")
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    return env
+
+
+def _start(cmd: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
+    with open(log, "wb") as f:
+        return subprocess.Popen(cmd, env=env, stdout=f, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+
+
+def _wait_log(path: Path, text: str, proc: subprocess.Popen, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while text not in path.read_text(errors="replace"):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"{path.name}: no {text!r}:\n" + path.read_text()[-3000:])
+        time.sleep(0.02)
+
+
+def _result(bag: Path, rec_rc: int, monitor: CpuMonitor, expected: dict[str, int],
+            duration: float, rate: float, extra: dict) -> dict:
+    sys.path.insert(0, str(ROOT))
+    from pneumatic_suspension_ros.bag import BagReader
+
+    reader = BagReader(bag)
+    counts = reader.topic_counts()
+    size = sum(f.stat().st_size for f in bag.glob("*.mcap"))
+    t0, t1 = reader.start_ns * 1e-9, reader.end_ns * 1e-9
+    return {
+        "duration_s": duration, "rate_hz": rate, "topics": len(expected),
+        "recorder_exit_code": rec_rc,
+        "recorder_cpu_share": monitor.share(t0, t1),
+        "window_s": t1 - t0,
+        "expected": expected,
+        "recorded": {t: counts.get(t, 0) for t in expected},
+        "dropped": {t: n - counts.get(t, 0) for t, n in expected.items()},
+        "bag_bytes": size, "bag_mb_per_s": size / 1e6 / max(t1 - t0, 1e-9),
+        "bag": str(bag), **extra,
+    }
+
+
+def bench(duration: float, rate: float, keep: Path | None) -> dict:
+    """Synthetic suite: this script as publisher of the five 1 kHz topics."""
+    work = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
+    bag = (keep if keep is not None else work / "bag")
+    domain, lock_fd = lock_domain_id()
+    env = _env(domain)
+    ready, done = work / "ready", work / "done"
+    procs: list[subprocess.Popen] = []
+    try:
+        rec = _start([*recorder_cmd(), "--ros-args", "-p", f"output:={bag}",
+                      "-p", "topics:=[" + ", ".join(f"'{t}'" for t in TOPICS) + "]"],
+                     env, work / "recorder.log")
+        procs.append(rec)
+        pub = _start([sys.executable, __file__, "--publish", "--duration", str(duration),
+                      "--rate", str(rate), "--ready", str(ready), "--done", str(done)],
+                     env, work / "publisher.log")
+        procs.append(pub)
+        monitor, pub_monitor = CpuMonitor(rec.pid), CpuMonitor(pub.pid)
+        deadline = time.monotonic() + 60
+        while not done.exists():
+            if time.monotonic() > deadline + duration or rec.poll() is not None or \
+                    (pub.poll() is not None and not done.exists()):
+                raise RuntimeError("publisher/recorder failed:\n"
+                                   + (work / "recorder.log").read_text()
+                                   + (work / "publisher.log").read_text())
+            monitor.sample()
+            pub_monitor.sample()
+            time.sleep(0.1)
+        pub.wait(timeout=30)
+        time.sleep(0.5)  # the last drain
+        monitor.sample()
+        os.killpg(rec.pid, signal.SIGINT)
+        rc = rec.wait(timeout=60)
+        n = json.loads(done.read_text())["published"]
+        r = _result(bag, rc, monitor, {"/" + t: n for t in TOPICS}, duration, rate, {})
+        t0, t1 = float(ready.read_text()), time.time()
+        r["publisher_cpu_share"] = pub_monitor.share(t0, t1)
+        return r
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+        os.close(lock_fd)
+        if keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+SUITE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
+                "suspension_state", "valve_voltage")
+
+
+def bench_suite(duration: float, keep: Path | None, params: Path) -> dict:
+    """The real nodes in realtime mode (1 kHz wall clock), the recorder on their topics."""
+    work = Path(tempfile.mkdtemp(prefix="bench_recorder_suite_"))
+    bag = (keep if keep is not None else work / "bag")
+    domain, lock_fd = lock_domain_id()
+    env = _env(domain)
+    common = ["--params-file", str(params), "-p", f"duration:={duration}",
+              "-p", "mode:=realtime"]
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        procs["recorder"] = _start(
+            [*recorder_cmd(), "--ros-args", "-p", f"output:={bag}",
+             "-p", "topics:=[" + ", ".join(f"'{t}'" for t in SUITE_TOPICS) + "]"],
+            env, work / "recorder.log")
+        monitor = CpuMonitor(procs["recorder"].pid)
+        for name, extra in (("pi_controller", []), ("rms_metrics", []),
+                            ("road_profile", ["-p", "wait_subscribers:=2"])):
+            procs[name] = _start([*exe_cmd(name, f"pneumatic_suspension_ros.nodes.{name}"),
+                                  "--ros-args", *common, *extra], env, work / f"{name}.log")
+        for topic in ("road_height", "valve_voltage"):
+            _wait_log(work / "recorder.log", f"subscribed to /{topic}", procs["recorder"], 60)
+        procs["plant"] = _start(
+            [*exe_cmd("plant", "pneumatic_suspension_ros.nodes.plant"), "--ros-args", *common,
+             "-p", "wait_state_subscribers:=2", "-p", "wait_accel_subscribers:=2",
+             "-p", f"stats_path:={work / 'plant_stats.json'}"], env, work / "plant.log")
+        deadline = time.monotonic() + duration + 90
+        while procs["plant"].poll() is None:
+            if time.monotonic() > deadline:
+                raise RuntimeError("plant did not finish:\n" + (work / "plant.log").read_text())
+            monitor.sample()
+            time.sleep(0.1)
+        if procs["plant"].returncode != 0:
+            raise RuntimeError((work / "plant.log").read_text()[-3000:])
+        time.sleep(1.0)  # the last answers and drains
+        monitor.sample()
+        for name in ("pi_controller", "road_profile", "rms_metrics"):
+            if procs[name].poll() is None:
+                os.killpg(procs[name].pid, signal.SIGINT)
+                procs[name].wait(timeout=30)
+        os.killpg(procs["recorder"].pid, signal.SIGINT)
+        rc = procs["recorder"].wait(timeout=60)
+        n = round(duration * 1000) + 1
+        expected = {"/" + t: n for t in SUITE_TOPICS}
+        # valve_voltage: what pi_controller actually answered (it may be stopped early)
+        answered = re.search(r"answered (\d+) samples",
+                             (work / "pi_controller.log").read_text(errors="replace"))
+        if answered:
+            expected["/valve_voltage"] = int(answered.group(1))
+        stats = json.loads((work / "plant_stats.json").read_text())
+        return _result(bag, rc, monitor, expected, duration, 1000.0,
+                       {"plant_overruns": stats.get("overruns"),
+                        "plant_late_ticks": stats.get("late_ticks")})
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+        os.close(lock_fd)
+        if keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--keep", type=Path, default=None, help="keep the bag at this path")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON")
+    ap.add_argument("--suite", action="store_true",
+                    help="record the real nodes (realtime mode) instead of the synthetic "
+                         "publisher")
+    ap.add_argument("--params", type=Path,
+                    default=ROOT / "config" / "case1_sine_integrated.yaml",
+                    help="--suite: the run's params file")
+    ap.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--ready", help=argparse.SUPPRESS)
+    ap.add_argument("--done", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.publish:
+        return publish(args.duration, args.rate, args.ready, args.done)
+    if args.suite:
+        r = bench_suite(args.duration, args.keep, args.params)
+    else:
+        r = bench(args.duration, args.rate, args.keep)
+    if args.json:
+        print(json.dumps(r, indent=2))
+    else:
+        dropped = sum(r["dropped"].values())
+        what = "real suite (realtime)" if args.suite else "synthetic publisher"
+        print(f"bag_recorder, {what}: {r['topics']} topics x {r['rate_hz']:g} Hz for "
+              f"{r['duration_s']:g} s ({max(r['expected'].values())} messages per topic)")
+        print(f"  recorder CPU share : {100 * r['recorder_cpu_share']:.1f} % of one core "
+              f"(over the {r['window_s']:.1f} s the bag spans)")
+        if "publisher_cpu_share" in r:
+            print(f"  publisher CPU share: {100 * r['publisher_cpu_share']:.1f} % of one core")
+        if "plant_overruns" in r:
+            print(f"  plant              : {r['plant_overruns']} overruns, "
+                  f"{r['plant_late_ticks']} late ticks")
+        print(f"  dropped messages   : {dropped} "
+              + ", ".join(f"{t.lstrip('/')}={d}" for t, d in r["dropped"].items()))
+        print(f"  bag                : {r['bag_bytes'] / 1e6:.1f} MB "
+              f"({r['bag_mb_per_s']:.2f} MB/s), recorder exit {r['recorder_exit_code']}")
+    return 0 if r["recorder_exit_code"] == 0 and not sum(r["dropped"].values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

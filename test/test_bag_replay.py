@@ -1,0 +1,154 @@
+"""Replays of a recorded live run into the suite's nodes reproduce the run.
+
+Each test records a short lockstep run of the real suite (road_profile, plant,
+pi_controller, rms_metrics; paper case 3, I-Pn) with bag_recorder, then plays
+parts of the bag into fresh nodes with bag_player:
+
+1. sprung_accel -> pi_controller: the same valve voltages, bit for bit;
+2. suspension_state -> rms_metrics: the same metrics as the live run (and the
+   report computed from the bag agrees);
+3. road_height + valve_voltage -> plant: the same samples as the live plant.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from conftest import INSTALL_SHARE_DIR
+from rosbags.typesys import Stores, get_typestore
+
+from pneumatic_suspension_ros import report
+from pneumatic_suspension_ros.bag import BagReader
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+DURATION = 0.8  # the step comes at 0.5 s
+N_SAMPLES = round(DURATION / 1e-3) + 1
+SUITE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
+                "suspension_state", "valve_voltage")
+
+
+def config() -> Path:
+    return INSTALL_SHARE_DIR / "config" / "case3_step_integrated.yaml"
+
+
+def node(spawn, install_exe, name: str, *params: str, label: str | None = None):
+    cmd = [install_exe(name), "--ros-args", "--params-file", config(),
+           "-p", f"duration:={DURATION}", *params]
+    return spawn(cmd, name=label or name)
+
+
+def recorder(spawn, install_exe, bag: Path, topics, label: str):
+    listed = ", ".join(f"'{t}'" for t in topics)
+    rec = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
+                 "-p", f"topics:=[{listed}]", "-p", "custom_data:=['case=step', "
+                 "'configuration=integrated']"], name=label)
+    spawn.wait_for_output(rec, "recording to", timeout=30)
+    return rec
+
+
+def record_live_run(spawn, install_exe, tmp_path: Path) -> tuple[Path, dict]:
+    bag = tmp_path / "live"
+    summary = tmp_path / "live_metrics.json"
+    rec = recorder(spawn, install_exe, bag, SUITE_TOPICS, "recorder-live")
+    pi = node(spawn, install_exe, "pi_controller")
+    metrics = node(spawn, install_exe, "rms_metrics", "-p", f"summary_path:={summary}")
+    road = node(spawn, install_exe, "road_profile", "-p", "wait_subscribers:=2")
+    for topic in ("road_height", "valve_voltage"):
+        spawn.wait_for_output(rec, f"subscribed to /{topic}", timeout=30)
+    # the plant starts only when the recorder (as well as pi_controller and
+    # rms_metrics) listens, so the bag holds every sample of the run
+    plant = node(spawn, install_exe, "plant", "-p", "wait_state_subscribers:=2",
+                 "-p", "wait_accel_subscribers:=2")
+    assert plant.wait(timeout=40) == 0, spawn.output(plant)
+    assert metrics.wait(timeout=20) == 0, spawn.output(metrics)
+    assert road.wait(timeout=20) == 0, spawn.output(road)
+    assert spawn.stop(pi) == 0
+    assert spawn.stop(rec) == 0
+    counts = BagReader(bag).topic_counts()
+    for topic in SUITE_TOPICS:
+        assert counts[f"/{topic}"] >= N_SAMPLES, (topic, counts)
+    return bag, json.loads(summary.read_text())
+
+
+def by_stamp(bag: Path, topic: str, value) -> dict[int, object]:
+    out = {}
+    for m in BagReader(bag).messages(topics=[topic]):
+        msg = TS.deserialize_cdr(m.data, m.msgtype)
+        out[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = value(msg)
+    return out
+
+
+def play(spawn, install_exe, bag: Path, topics, *params: str) -> None:
+    listed = ", ".join(f"'{t}'" for t in topics)
+    player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p", f"topics:=[{listed}]",
+                    "-p", "wait_for_subscribers:=1", *params], name="player")
+    assert player.wait(timeout=40) == 0, spawn.output(player)
+
+
+@pytest.mark.timeout(120)
+def test_replayed_sprung_accel_gives_the_recorded_valve_voltages(spawn, install_exe, tmp_path):
+    live, _ = record_live_run(spawn, install_exe, tmp_path)
+    out = tmp_path / "replayed_valve"
+    rec = recorder(spawn, install_exe, out, ["valve_voltage"], "recorder-replay")
+    pi = node(spawn, install_exe, "pi_controller", label="pi_controller-replay")
+    spawn.wait_for_output(rec, "subscribed to /valve_voltage", timeout=30)
+    play(spawn, install_exe, live, ["/sprung_accel"], "-p", "rate:=2.0")
+    assert spawn.stop(pi) == 0
+    assert spawn.stop(rec) == 0
+
+    def effort(m):
+        return m.effort[0]
+
+    recorded = by_stamp(live, "/valve_voltage", effort)
+    replayed = by_stamp(out, "/valve_voltage", effort)
+    assert len(recorded) == N_SAMPLES
+    assert replayed == recorded  # exactly, sample by sample
+    assert any(v != 0.0 for v in replayed.values())
+
+
+@pytest.mark.timeout(120)
+def test_replayed_state_gives_the_live_metrics(spawn, install_exe, tmp_path):
+    live, live_summary = record_live_run(spawn, install_exe, tmp_path)
+    replay_summary = tmp_path / "replay_metrics.json"
+    metrics = node(spawn, install_exe, "rms_metrics", "-p", f"summary_path:={replay_summary}",
+                   label="rms_metrics-replay")
+    play(spawn, install_exe, live, ["/suspension_state"], "-p", "rate:=2.0")
+    assert metrics.wait(timeout=30) == 0, spawn.output(metrics)
+    replayed = json.loads(replay_summary.read_text())
+    assert replayed["complete"] and replayed["missing"] == 0
+    assert replayed["metrics"] == live_summary["metrics"]
+
+    # and the report computed from the bag: the same table
+    run = report.load_run(live)
+    assert run.label == "step I-Pn"
+    for key, value in live_summary["metrics"].items():
+        assert run.metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    expected = report.markdown_table([report.RunData(
+        label=run.label, bag=live, t=run.t, series=run.series,
+        metrics=live_summary["metrics"])])
+    assert report.markdown_table([run]) == expected
+
+
+@pytest.mark.timeout(120)
+def test_replayed_road_and_valve_drive_the_plant_like_live(spawn, install_exe, tmp_path):
+    live, _ = record_live_run(spawn, install_exe, tmp_path)
+    out = tmp_path / "replayed_plant"
+    rec = recorder(spawn, install_exe, out, ["suspension_state", "sprung_accel"],
+                   "recorder-replay")
+    plant = node(spawn, install_exe, "plant", "-p", "wait_state_subscribers:=1",
+                 "-p", "wait_accel_subscribers:=1", label="plant-replay")
+    spawn.wait_for_output(rec, "subscribed to /suspension_state", timeout=30)
+    spawn.wait_for_output(rec, "subscribed to /sprung_accel", timeout=30)
+    play(spawn, install_exe, live, ["/road_height", "/valve_voltage"])
+    assert plant.wait(timeout=40) == 0, spawn.output(plant)
+    assert spawn.stop(rec) == 0
+
+    def positions(m):
+        return (tuple(m.name), tuple(m.position))
+
+    recorded = by_stamp(live, "/suspension_state", positions)
+    replayed = by_stamp(out, "/suspension_state", positions)
+    assert len(replayed) == N_SAMPLES
+    assert replayed == recorded  # every PlantSample field of every sample, exactly
