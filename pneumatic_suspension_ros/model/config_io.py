@@ -53,10 +53,12 @@ GROUPS: dict[str, tuple[str, type[ParamSet]]] = {
 NODE_PARAMETERS: dict[str, set[str]] = {
     ALL_NODES: {"use_sim_time"},
     # names owned by nodes/road_profile.py, plant.py, pi_controller.py, rms_metrics.py
-    "road_profile": {"lookahead", "wait_subscribers", "exit_on_complete", "frame_id"},
+    "road_profile": {"lookahead", "wait_subscribers", "exit_on_complete", "frame_id",
+                     "sched_priority"},
     "plant": {"clock_every", "wait_state_subscribers", "wait_accel_subscribers",
-              "wait_timeout", "stall_timeout", "stats_path", "frame_id"},
-    "pi_controller": set(),
+              "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
+              "answer_window", "settle_time"},
+    "pi_controller": {"sched_priority"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete"},
     "bag_recorder": set(),
     "bag_player": set(),

@@ -1,0 +1,539 @@
+"""Shared node plumbing: parameters from the core, QoS, diagnostics, signals, main.
+
+Why one place: every node must declare its parameters from the same dataclass
+metadata the offline runner validates with (so a range is written once), refuse
+what the core refuses with the core's message, and exit the same way (0 on
+SIGINT/SIGTERM, 1 on a bad parameter or file, 2 on CLI misuse).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from contextlib import ExitStack
+from types import FrameType
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import (
+    ExternalShutdownException,
+    ShutdownException,
+    SingleThreadedExecutor,
+    TimeoutException,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from ..model.config_io import GROUPS, NODE_PARAMETERS, load_suite_config
+from ..model.params import FieldSpec, ParameterError, ParamSet, RunParams, param_fields
+
+#: the 1 kHz sample topics (ARCHITECTURE.md): every sample matters in lockstep
+QOS_SAMPLES = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: /clock: only the newest time matters; RELIABLE so the road never misses a tick
+QOS_CLOCK = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: slow status topics (/diagnostics, suspension_metrics)
+QOS_STATUS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+
+_ROS_ARGS_HELP = (
+    "ROS arguments go after --ros-args: --params-file FILE (config/*.yaml), "
+    "-p name:=value, -r from:=to (topics are relative, so remaps work), "
+    "--log-level LEVEL")
+
+
+class NodeParam:
+    """A node-level parameter (not part of the model): name, default, range, doc."""
+
+    def __init__(self, name: str, default: Any, doc: str, lo: float = -math.inf,
+                 hi: float = math.inf, unit: str = "", read_only: bool = True,
+                 choices: tuple[str, ...] = ()) -> None:
+        self.name = name
+        self.default = default
+        self.read_only = read_only
+        self.spec = FieldSpec(lo, hi, unit, doc, choices=choices)
+
+    def check(self, value: Any) -> Any:
+        d = self.default
+        if isinstance(d, bool):
+            if not isinstance(value, bool):
+                raise ParameterError(f"{self.name}: {value!r} is not true/false")
+            return value
+        if isinstance(d, int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ParameterError(f"{self.name}: {value!r} is not an integer")
+            self.spec.check("", self.name, value)
+            return value
+        if isinstance(d, str) and not self.spec.choices:
+            if not isinstance(value, str):
+                raise ParameterError(f"{self.name}: {value!r} is not a string")
+            return value
+        return self.spec.check("", self.name, value)
+
+
+def _descriptor(name: str, default: Any, spec: FieldSpec, read_only: bool) -> ParameterDescriptor:
+    """ParameterDescriptor carrying the core's doc, unit and range."""
+    unit = f" [{spec.unit}]" if spec.unit else ""
+    text = f"{spec.doc}{unit}"
+    if spec.choices:
+        text += f"; one of {', '.join(spec.choices)}"
+    elif not isinstance(default, (str, bool)):
+        text += f"; range {spec.range_text()}"
+    desc = ParameterDescriptor(name=name, description=text, read_only=read_only)
+    if isinstance(default, bool) or isinstance(default, str):
+        return desc
+    if isinstance(default, int):
+        if math.isfinite(spec.lo) and math.isfinite(spec.hi):
+            desc.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi),
+                                               step=1)]
+        return desc
+    if math.isfinite(spec.lo) or math.isfinite(spec.hi):
+        # rclpy checks ranges inclusively; an open lower bound is the core's check
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
+    return desc
+
+
+def stamp_of(t_ns: int, msg: Time | None = None) -> Time:
+    """builtin_interfaces/Time of t_ns nanoseconds (sim time = k*dt exactly)."""
+    msg = Time() if msg is None else msg
+    msg.sec, msg.nanosec = divmod(t_ns, 1_000_000_000)
+    return msg
+
+
+def index_of(stamp: Time, dt_ns: int) -> int:
+    """Sample index k of a header stamp k*dt."""
+    return (stamp.sec * 1_000_000_000 + stamp.nanosec + dt_ns // 2) // dt_ns
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; loops poll it so that every node ends cleanly."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+    def handler(self, signum: int, _frame: FrameType | None) -> None:
+        if self.signal is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt  # a second Ctrl-C: leave now
+        self.signal = signum
+
+
+STOP = StopFlag()
+
+
+def sched_priority_param() -> NodeParam:
+    return NodeParam("sched_priority", 0,
+                     "SCHED_FIFO priority of the process (0: normal scheduling); for realtime "
+                     "runs on a loaded machine (needs root or CAP_SYS_NICE)", 0, 99)
+
+
+class SuspensionNode(Node):
+    """A Node whose parameters are the core's dataclass fields plus NODE_PARAMS.
+
+    Subclasses set NAME, GROUPS (core groups they own, e.g. ("controller",))
+    and NODE_PARAMS, then read `self.run_params`, `self.groups[...]` and
+    `self.node_values[...]`, all validated by the core before any declaration.
+    """
+
+    NAME = "node"
+    GROUPS: tuple[str, ...] = ()
+    NODE_PARAMS: tuple[NodeParam, ...] = ()
+    #: core groups whose values may change while running (the rest are read_only)
+    MUTABLE_GROUPS: tuple[str, ...] = ()
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(self.NAME, **kwargs)
+        self.exit_code = EXIT_OK
+        self.done = False
+        self._declare_all()
+        if self.run_params.mode == "lockstep" and self.USE_SIM_TIME_IN_LOCKSTEP:
+            self._use_sim_time()
+        self.diagnostics: Diagnostics | None = None
+
+    USE_SIM_TIME_IN_LOCKSTEP = True
+
+    # -- parameters ----------------------------------------------------------
+    def _core_fields(self) -> Iterable[tuple[str, str, Any, FieldSpec, bool]]:
+        """(ros name, group, default, spec, read_only) of every core field."""
+        for name, default, spec in param_fields(RunParams):
+            yield name, "", default, spec, True
+        for group in self.GROUPS:
+            cls = GROUPS[group][1]
+            for name, default, spec in param_fields(cls):
+                yield f"{group}.{name}", group, default, spec, group not in self.MUTABLE_GROUPS
+
+    def _declare_all(self) -> None:
+        overrides: dict[str, Parameter] = getattr(self, "_parameter_overrides", {})
+        known_nodes = NODE_PARAMETERS.get(self.NAME, set()) | NODE_PARAMETERS["/**"]
+        node_params = {p.name: p for p in self.NODE_PARAMS}
+        for p in self.NODE_PARAMS:
+            if p.name not in known_nodes:  # config files could not set it: keep them in sync
+                self.get_logger().warning(
+                    f"{p.name} is missing from config_io.NODE_PARAMETERS[{self.NAME!r}]")
+        core = {name: (group, default, spec, ro)
+                for name, group, default, spec, ro in self._core_fields()}
+        allowed = set(core) | set(node_params) | {"use_sim_time"}
+        for name in sorted(overrides):
+            if name not in allowed and not name.startswith("qos_overrides."):
+                raise ParameterError(f"{self.NAME}.{name}: unknown parameter")
+        values: dict[str, Any] = {}
+        for name, (_, default, _, _) in core.items():
+            values[name] = self._override_value(overrides, name, default)
+        for name, p in node_params.items():
+            values[name] = self._override_value(overrides, name, p.default)
+        # validate with the core before declaring, so errors carry its wording
+        self.run_params = RunParams.from_mapping(
+            {n: values[n] for n, (g, *_) in core.items() if g == ""})
+        self.groups: dict[str, ParamSet] = {}
+        for group in self.GROUPS:
+            cls = GROUPS[group][1]
+            prefix = group + "."
+            self.groups[group] = cls.from_mapping(
+                {n[len(prefix):]: values[n] for n in core if n.startswith(prefix)})
+        self.node_values: dict[str, Any] = {
+            name: p.check(values[name]) for name, p in node_params.items()}
+        for name, (_, default, spec, ro) in core.items():
+            self.declare_parameter(name, self._typed(default, values[name]),
+                                   _descriptor(name, default, spec, ro))
+        for name, p in node_params.items():
+            self.declare_parameter(name, self.node_values[name],
+                                   _descriptor(name, p.default, p.spec, p.read_only))
+
+    def _override_value(self, overrides: dict[str, Parameter], name: str, default: Any) -> Any:
+        """The override's Python value; an integer for a double is promoted (YAML `2`)."""
+        if name not in overrides:
+            return default
+        value = overrides[name].value
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, value)
+        return value
+
+    @staticmethod
+    def _typed(default: Any, value: Any) -> Any:
+        return float(value) if isinstance(default, float) else value
+
+    def _use_sim_time(self) -> None:
+        if not self.get_parameter("use_sim_time").value:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+
+    def param(self, name: str) -> Any:
+        return self.node_values[name]
+
+    # -- time -----------------------------------------------------------------
+    @property
+    def dt_ns(self) -> int:
+        return int(round(self.run_params.dt * 1e9))
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.run_params.duration / self.run_params.dt))
+
+    # -- lifecycle --------------------------------------------------------------
+    def finish(self, code: int = EXIT_OK) -> None:
+        """Ask run() to return `code` after the current callback."""
+        self.exit_code = code
+        self.done = True
+
+    def run(self) -> int:
+        """Default loop: spin until finished or signalled."""
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        try:
+            while not self.done and not STOP and rclpy.ok(context=self.context):
+                executor.spin_once(timeout_sec=0.1)
+        finally:
+            executor.remove_node(self)
+        self.on_shutdown()
+        return self.exit_code
+
+    def on_shutdown(self) -> None:
+        """Called once when run() ends (signal, finish() or error); log and save here."""
+
+
+class Diagnostics:
+    """A 1 Hz /diagnostics publisher whose status comes from a node callback.
+
+    Runs on the steady clock so it keeps reporting when sim time stalls.
+    """
+
+    def __init__(self, node: Node, status: Callable[[], tuple[int, str, dict[str, Any]]],
+                 period: float = 1.0, hardware_id: str = "quarter_car",
+                 counter: Callable[[], int] | None = None) -> None:
+        self.node = node
+        self.status = status
+        self.counter = counter  # samples handled so far: reported as rate_hz
+        self._last = (time.monotonic(), counter() if counter else 0)
+        self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", QOS_STATUS)
+        self.name = f"{node.get_name()}: {node.get_name()}"
+        self.hardware_id = hardware_id
+        self.timer = node.create_timer(period, self.publish,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish(self) -> None:
+        level, message, values = self.status()
+        if self.counter is not None:
+            now, count = time.monotonic(), self.counter()
+            t0, c0 = self._last
+            if now > t0:
+                values = {"rate_hz": (count - c0) / (now - t0), **values}
+            self._last = (now, count)
+        self.publish_status(level, message, values)
+
+    def publish_status(self, level: int, message: str, values: dict[str, Any]) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        st = DiagnosticStatus(level=bytes([level]), name=self.name, message=message,
+                              hardware_id=self.hardware_id)
+        st.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+        arr.status = [st]
+        self.pub.publish(arr)
+
+
+OK = int.from_bytes(DiagnosticStatus.OK, "little")
+WARN = int.from_bytes(DiagnosticStatus.WARN, "little")
+ERROR = int.from_bytes(DiagnosticStatus.ERROR, "little")
+
+
+def _fmt(value: Any) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+class _NeverGroup(CallbackGroup):
+    """Entities that the executor leaves alone: HotLoop takes their messages itself."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+_HOT_GROUP = _NeverGroup()
+
+
+class HotLoop:
+    """Wait on a node's 1 kHz subscriptions with one reusable rcl wait set.
+
+    Why: SingleThreadedExecutor.spin_once rebuilds its wait set (and a timeout
+    timer) over every entity of the node on each call, which costs about as
+    much as the whole 1 ms tick; measured here a ping-pong runs 1400/s through
+    spin_once and 2600/s through this. Everything else of the node (parameter
+    services, diagnostics timers, the use_sim_time /clock subscription) is
+    serviced by a regular executor every `service_period` seconds.
+    """
+
+    def __init__(self, node: Node, subscriptions: Sequence[Any],
+                 service_period: float = 0.02) -> None:
+        self.node = node
+        self.subs = list(subscriptions)
+        self.executor = SingleThreadedExecutor(context=node.context)
+        self.executor.add_node(node)
+        self.service_period_ns = int(service_period * 1e9)
+        self._next_service = 0
+        self._stack = ExitStack()
+        self._ws = None
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            for sub in self.subs:
+                self._stack.enter_context(sub.handle)
+            self._stack.enter_context(node.context.handle)
+            self._ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
+            self._pointers = [sub.handle.pointer for sub in self.subs]
+            for sub in self.subs:  # the executor must never take a hot sample itself
+                sub.callback_group = _HOT_GROUP
+        except (ImportError, AttributeError, TypeError):  # another rclpy: the slow path
+            self._stack.close()
+            self._ws = None
+
+    def spin(self, timeout: float) -> None:
+        """Dispatch whatever hot samples arrive within `timeout` s (0: poll)."""
+        now = time.monotonic_ns()
+        if now >= self._next_service:
+            self._next_service = now + self.service_period_ns
+            self.service()
+            timeout = 0.0  # the caller's condition may hold now: let it look first
+        ws = self._ws
+        if ws is None:
+            self.executor.spin_once(timeout_sec=timeout)
+            return
+        ws.clear_entities()
+        for sub in self.subs:
+            ws.add_subscription(sub.handle)
+        ws.wait(int(timeout * 1e9))
+        ready = ws.get_ready_entities("subscription")
+        if not ready:
+            return
+        for sub, pointer in zip(self.subs, self._pointers):
+            if pointer in ready:
+                handle, msg_type, callback = sub.handle, sub.msg_type, sub.callback
+                while True:
+                    taken = handle.take_message(msg_type, False)
+                    if taken is None:
+                        break
+                    callback(taken[0])
+
+    def service(self, budget: int = 8) -> None:
+        """Run up to `budget` ready non-hot callbacks (services, timers, /clock)."""
+        for _ in range(budget):
+            try:
+                handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
+            except (TimeoutException, ShutdownException, ExternalShutdownException):
+                return
+            handler()
+            handler.result()  # re-raise what the callback raised
+
+    def close(self) -> None:
+        self._ws = None
+        self._stack.close()
+        self.executor.remove_node(self.node)
+
+
+# -- main ---------------------------------------------------------------------
+def set_realtime_priority(priority: int, logger: Any) -> bool:
+    """SCHED_FIFO at `priority` for every thread of this process (0: leave as is).
+
+    Why every thread: the middleware's receive threads wake the node's wait
+    set, so they must not queue behind other processes either. Measured here
+    with two busy neighbours: realtime overruns 4-34 -> 0 in 3 s.
+    """
+    if priority <= 0:
+        return False
+    try:
+        param = os.sched_param(priority)
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+    except (OSError, AttributeError) as exc:
+        logger.warning(f"sched_priority {priority}: SCHED_FIFO refused ({exc}); "
+                       "running at normal priority")
+        return False
+    logger.info(f"running SCHED_FIFO at priority {priority}")
+    return True
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(non-ROS args, ROS args) the way rcl splits them (--ros-args ... [--])."""
+    plain: list[str] = []
+    ros: list[str] = []
+    inside = False
+    for arg in argv:
+        if arg == "--ros-args":
+            inside = True
+        elif inside and arg == "--":
+            inside = False
+        elif inside:
+            ros.append(arg)
+        else:
+            plain.append(arg)
+    return plain, ros
+
+
+def params_files(ros_args: Sequence[str]) -> list[str]:
+    files = []
+    for i, arg in enumerate(ros_args):
+        if arg == "--params-file" and i + 1 < len(ros_args):
+            files.append(ros_args[i + 1])
+    return files
+
+
+def _error(prog: str, message: str) -> None:
+    # before (or instead of) a node, the only honest channel is stderr, one line
+    sys.stderr.write(f"{prog}: error: {message}\n")
+    sys.stderr.flush()
+
+
+def run_node(node_cls: type[SuspensionNode], argv: Sequence[str] | None = None) -> int:
+    """Parse the CLI, validate the params files with the core, run the node.
+
+    Returns the exit code: 0 done or signalled, 1 bad parameter/file/runtime
+    error, 2 CLI misuse (unknown argument).
+    """
+    argv = list(sys.argv if argv is None else argv)
+    prog = node_cls.NAME
+    plain, ros = split_ros_args(argv)
+    parser = argparse.ArgumentParser(
+        prog=prog, description=(node_cls.__doc__ or "").strip().splitlines()[0],
+        epilog=_ROS_ARGS_HELP)
+    parser.parse_args(plain[1:])  # --help exits 0, anything unknown exits 2
+    for path in params_files(ros):
+        try:
+            load_suite_config(path)
+        except ParameterError as exc:
+            _error(prog, str(exc))
+            return EXIT_ERROR
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # rcl's argument errors (unknown ROS args, bad remap)
+        _error(prog, f"invalid ROS arguments: {str(exc).splitlines()[0]}")
+        return EXIT_USAGE
+    previous = {s: signal.signal(s, STOP.handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    node: SuspensionNode | None = None
+    try:
+        try:
+            node = node_cls()
+        except ParameterError as exc:
+            _error(prog, str(exc))
+            return EXIT_ERROR
+        except Exception as exc:  # rclpy's own parameter exceptions
+            if type(exc).__name__.startswith(("InvalidParameter", "ParameterException")):
+                _error(prog, str(exc).splitlines()[0])
+                return EXIT_ERROR
+            raise
+        if "sched_priority" in node.node_values:
+            set_realtime_priority(node.node_values["sched_priority"], node.get_logger())
+        try:
+            return node.run()
+        except KeyboardInterrupt:
+            return EXIT_OK
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def node_param_names(node_cls: type[SuspensionNode]) -> list[str]:
+    return [p.name for p in node_cls.NODE_PARAMS]
+
+
+__all__ = [
+    "Diagnostics", "ERROR", "EXIT_ERROR", "EXIT_OK", "EXIT_USAGE", "NodeParam", "OK",
+    "ParameterType", "QOS_CLOCK", "QOS_SAMPLES", "QOS_STATUS", "STOP", "SuspensionNode",
+    "WARN", "index_of", "run_node", "stamp_of",
+]

@@ -1,0 +1,433 @@
+"""plant: the quarter car (model.plant.QuarterCarPlant) ticking at 1 kHz.
+
+Lockstep: the plant owns sim time. It publishes /clock and advances k -> k+1
+only when road sample k and (integrated) the controller's answer stamped t_k
+have arrived, in the order of ARCHITECTURE.md's reference loop, so a run
+equals model.simulate.run_closed_loop bit for bit.
+
+Realtime (hardware-in-the-loop): ticks against the steady clock; a late tick
+is caught up by stepping the missed ticks (sim time never stretches), and the
+latest valve voltage and road height are held.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from array import array
+from collections.abc import Sequence
+from pathlib import Path
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PointStamped
+from rclpy.duration import Duration
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import FluidPressure, Imu, JointState
+
+from ..model.params import Configuration, SuiteConfig
+from ..model.plant import PlantDivergedError, PlantSample
+from ..model.simulate import build_plant
+from .common import (
+    ERROR,
+    EXIT_ERROR,
+    OK,
+    QOS_CLOCK,
+    QOS_SAMPLES,
+    STOP,
+    WARN,
+    Diagnostics,
+    HotLoop,
+    NodeParam,
+    SuspensionNode,
+    index_of,
+    run_node,
+    sched_priority_param,
+    stamp_of,
+)
+
+_RING = 1 << 14  # publish times kept for the latency of late answers
+_FIELDS = PlantSample.field_names()  # suspension_state.name, set once
+
+
+def percentiles(values: Sequence[float], qs: Sequence[float]) -> list[float]:
+    """Nearest-rank-interpolated percentiles without numpy (a few 10k values)."""
+    if not values:
+        return [math.nan] * len(qs)
+    data = sorted(values)
+    out = []
+    for q in qs:
+        pos = (len(data) - 1) * q / 100.0
+        lo = int(pos)
+        hi = min(lo + 1, len(data) - 1)
+        out.append(data[lo] + (data[hi] - data[lo]) * (pos - lo))
+    return out
+
+
+class PlantNode(SuspensionNode):
+    """Quarter-car plant at 1 kHz (lockstep: owns /clock; realtime: steady clock)."""
+
+    NAME = "plant"
+    GROUPS = ("vehicle", "air_spring", "actuator")
+    USE_SIM_TIME_IN_LOCKSTEP = False  # the plant is the clock source
+    NODE_PARAMS = (
+        NodeParam("clock_every", 10, "publish /clock every this many ticks", 1, 1000, "ticks"),
+        NodeParam("wait_state_subscribers", 1,
+                  "start only when suspension_state has this many subscribers "
+                  "(metrics, + recorder)", 0, 100),
+        NodeParam("wait_accel_subscribers", -1,
+                  "start only when sprung_accel has this many subscribers "
+                  "(-1: 1 if integrated, else 0)", -1, 100),
+        NodeParam("wait_timeout", 30.0, "give up when the loop's peers do not appear",
+                  0.0, 3600.0, "s"),
+        NodeParam("stall_timeout", 10.0,
+                  "lockstep: error out when road or valve sample k does not come",
+                  0.0, 3600.0, "s"),
+        NodeParam("answer_window", 0.0008,
+                  "realtime: how long after its tick the plant waits for the answer to "
+                  "that sample before stepping with the last voltage held", 0.0, 0.1, "s"),
+        NodeParam("settle_time", 0.5, "realtime: wait this long after the peers appeared "
+                  "before the first tick", 0.0, 60.0, "s"),
+        NodeParam("stats_path", "", "write timing statistics as JSON here at exit"),
+        NodeParam("frame_id", "sprung_mass", "header.frame_id of the published samples"),
+        sched_priority_param(),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        cfg = SuiteConfig(run=self.run_params, **self.groups)
+        self.cfg = cfg
+        self.plant = build_plant(cfg)
+        self.active = cfg.configuration is Configuration.INTEGRATED
+        self.lockstep = self.run_params.mode == "lockstep"
+        self.N = cfg.n_steps
+        self.k = 0
+        self._road: dict[int, float] = {}
+        self._u: dict[int, float] = {}
+        self._u_last = 0.0
+        self._u_last_k = -1
+        self._h_last = 0.0
+        self._t_pub = array("q", bytes(8 * _RING))
+        self.latency: list[float] = []
+        self.counts = {"overruns": 0, "late_ticks": 0, "rejected_voltages": 0,
+                       "ignored_voltages": 0, "road_held": 0, "max_lag_sample": 0,
+                       "late_answers": 0, "max_lag_ms": 0.0, "mean_lag_ms": 0.0}
+        self.drift_ms = math.nan
+        self.wall = math.nan
+        self.state_text = "waiting for peers"
+        self.level = OK
+
+        self.pub_accel = self.create_publisher(Imu, "sprung_accel", QOS_SAMPLES)
+        self.pub_disp = self.create_publisher(PointStamped, "sprung_displacement", QOS_SAMPLES)
+        self.pub_pressure = self.create_publisher(FluidPressure, "air_spring_pressure",
+                                                  QOS_SAMPLES)
+        self.pub_state = self.create_publisher(JointState, "suspension_state", QOS_SAMPLES)
+        self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
+        self.sub_road = self.create_subscription(PointStamped, "road_height", self._on_road,
+                                                 QOS_SAMPLES)
+        self.sub_valve = self.create_subscription(JointState, "valve_voltage", self._on_valve,
+                                                  QOS_SAMPLES)
+        # prebuilt messages, mutated per tick (no per-sample allocation but the stamp)
+        frame = self.param("frame_id")
+        self.msg_accel = Imu()
+        self.msg_accel.header.frame_id = frame
+        self.msg_accel.orientation_covariance[0] = -1.0  # no orientation estimate
+        self.msg_accel.angular_velocity_covariance[0] = -1.0
+        self.msg_disp = PointStamped()
+        self.msg_disp.header.frame_id = frame
+        self.msg_pressure = FluidPressure()
+        self.msg_pressure.header.frame_id = frame
+        self.msg_state = JointState()
+        self.msg_state.header.frame_id = frame
+        self.msg_state.name = list(_FIELDS)
+        self.msg_clock = Clock()
+        self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.k)
+        self.get_logger().info(
+            f"{cfg.configuration.value} plant, {self.run_params.mode}, "
+            f"{self.N + 1} samples of dt={self.run_params.dt:g} s, "
+            f"{self.plant.substeps} RK4 sub-steps")
+
+    # -- inputs -------------------------------------------------------------
+    def _on_road(self, msg: PointStamped) -> None:
+        self._road[index_of(msg.header.stamp, self.dt_ns)] = msg.point.z
+
+    def _on_valve(self, msg: JointState) -> None:
+        now = time.monotonic_ns()
+        k = index_of(msg.header.stamp, self.dt_ns)
+        if not self.active:  # passive/pneumatic have no valve: answers are ignored
+            self.counts["ignored_voltages"] += 1
+            return
+        u = msg.effort[0] if len(msg.effort) else math.nan
+        if not math.isfinite(u) or k < self.k - (0 if self.lockstep else _RING):
+            self.counts["rejected_voltages"] += 1
+            return
+        if k <= self.N and self._t_pub[k % _RING] and k >= self.k - _RING:
+            self.latency.append((now - self._t_pub[k % _RING]) * 1e-9)
+        if self.lockstep:
+            self._u[k] = u
+        elif k > self._u_last_k:
+            self._u_last, self._u_last_k = u, k
+
+    # -- outputs ------------------------------------------------------------
+    def _publish(self, k: int, s: PlantSample) -> None:
+        stamp = stamp_of(k * self.dt_ns, Time())
+        m = self.msg_accel
+        m.header.stamp = stamp
+        m.linear_acceleration.z = s.sprung_accel
+        self.pub_accel.publish(m)  # first: the controller's critical path
+        self._t_pub[k % _RING] = time.monotonic_ns()
+        m = self.msg_state
+        m.header.stamp = stamp
+        m.position = array("d", [getattr(s, name) for name in _FIELDS])
+        self.pub_state.publish(m)
+        m = self.msg_disp
+        m.header.stamp = stamp
+        m.point.z = s.sprung_displacement
+        self.pub_disp.publish(m)
+        m = self.msg_pressure
+        m.header.stamp = stamp
+        m.fluid_pressure = s.air_spring_pressure
+        self.pub_pressure.publish(m)
+        if k % self.param("clock_every") == 0 or k == self.N:
+            self.msg_clock.clock = stamp
+            self.pub_clock.publish(self.msg_clock)
+
+    # -- loops --------------------------------------------------------------
+    def run(self) -> int:
+        hot = HotLoop(self, [self.sub_valve, self.sub_road])
+        try:
+            if not self._wait_peers(hot):
+                return self.exit_code
+            self.state_text = "running"
+            t0 = time.monotonic()
+            if self.lockstep:
+                self._run_lockstep(hot)
+            else:
+                self._run_realtime(hot)
+            self.wall = time.monotonic() - t0
+            if not self.done:  # finished the run (not stopped)
+                self.state_text = "finished"
+                for pub in (self.pub_accel, self.pub_state, self.pub_disp, self.pub_pressure):
+                    pub.wait_for_all_acked(Duration(seconds=5.0))
+        except PlantDivergedError as exc:
+            self.level, self.state_text = ERROR, f"diverged: {exc}"
+            self.get_logger().error(f"plant diverged at sample {self.k}: {exc}")
+            self.diagnostics.publish()
+            self.exit_code = EXIT_ERROR
+        finally:
+            hot.close()
+        self.on_shutdown()
+        return self.exit_code
+
+    def _fail(self, message: str) -> bool:
+        self.level, self.state_text = ERROR, message
+        self.get_logger().error(message)
+        self.diagnostics.publish()
+        self.finish(EXIT_ERROR)
+        return False
+
+    def _wait_peers(self, hot: HotLoop) -> bool:
+        """Start only when the loop can close: subscribers matched, road sample 0 here."""
+        need_accel = self.param("wait_accel_subscribers")
+        if need_accel < 0:
+            need_accel = 1 if self.active else 0
+        need_state = self.param("wait_state_subscribers")
+        deadline = time.monotonic() + self.param("wait_timeout")
+        while not STOP:
+            missing = []
+            if self.pub_accel.get_subscription_count() < need_accel:
+                missing.append(f"{need_accel} sprung_accel subscriber(s) (pi_controller)")
+            if self.pub_state.get_subscription_count() < need_state:
+                missing.append(f"{need_state} suspension_state subscriber(s) (rms_metrics)")
+            if 0 not in self._road:
+                missing.append("road_height sample 0 (road_profile)")
+            if self.active and self.sub_valve.get_publisher_count() < 1:
+                missing.append("a valve_voltage publisher (pi_controller)")
+            if not missing:
+                return self._settle(hot)
+            if time.monotonic() > deadline:
+                return self._fail("gave up waiting for " + ", ".join(missing))
+            hot.spin(0.05)
+        return False
+
+    def _settle(self, hot: HotLoop) -> bool:
+        """Realtime: let discovery finish on the peers' side too before the clock starts.
+
+        Why: get_subscription_count() says our writer matched the controller's
+        reader, not that its reader matched our writer; samples sent in between
+        arrive only after the reliability repair, ~150 ms late (measured), which
+        a realtime loop cannot afford. Lockstep just waits for them.
+        """
+        if self.lockstep:
+            return True
+        until = time.monotonic() + self.param("settle_time")
+        while not STOP and time.monotonic() < until:
+            hot.spin(0.01)
+        return not STOP
+
+    def _take(self, hot: HotLoop, store: dict[int, float], k: int, what: str) -> float | None:
+        """Block (lockstep) until sample k of `store` arrives; None when stopped."""
+        if k in store:
+            return store.pop(k)
+        deadline = time.monotonic() + self.param("stall_timeout")
+        while not STOP:
+            hot.spin(0.1)
+            if k in store:
+                return store.pop(k)
+            if time.monotonic() > deadline:
+                self._fail(f"lockstep stalled: no {what} for sample {k} "
+                           f"(t={k * self.run_params.dt:.3f} s) within "
+                           f"{self.param('stall_timeout'):g} s")
+                return None
+        return None
+
+    def _run_lockstep(self, hot: HotLoop) -> None:
+        plant, n, active = self.plant, self.N, self.active
+        road, volts = self._road, self._u
+        for k in range(n + 1):
+            self.k = k
+            h = self._take(hot, road, k, "road_height")
+            if h is None:
+                return
+            s = plant.sample(h)                       # the reference loop, in order
+            self._publish(k, s)
+            if active:
+                u = self._take(hot, volts, k, "valve_voltage")
+                if u is None:
+                    return
+            else:
+                u = 0.0
+                if k % 20 == 0:
+                    hot.spin(0.0)  # keep the road's queue drained
+            if k < n:
+                plant.step(u, h)
+        self.k = n + 1
+
+    def _run_realtime(self, hot: HotLoop) -> None:
+        plant, n, dt_ns = self.plant, self.N, self.dt_ns
+        road = self._road
+        counts = self.counts
+        t0 = time.monotonic_ns()
+        max_lag = prev_lag = sum_lag = 0
+        window_ns = int(self.param("answer_window") * 1e9)
+        for k in range(n + 1):
+            self.k = k
+            deadline = t0 + k * dt_ns
+            now = time.monotonic_ns()
+            while now < deadline:
+                hot.spin((deadline - now) * 1e-9)
+                now = time.monotonic_ns()
+                if STOP:
+                    return
+            lag = now - deadline
+            if lag > max_lag:
+                max_lag = lag
+                counts["max_lag_sample"] = k
+            if lag >= dt_ns:  # started after the next tick was due: caught up
+                counts["late_ticks"] += 1
+                if prev_lag < dt_ns:  # an overrun is one fall behind, however long
+                    counts["overruns"] += 1
+            prev_lag = lag
+            sum_lag += lag
+            h = road.pop(k, None)
+            if h is None:
+                counts["road_held"] += 1
+                h = self._h_last
+            else:
+                self._h_last = h
+                for old in [i for i in road if i < k]:
+                    del road[old]
+            s = plant.sample(h)
+            self._publish(k, s)
+            if k < n:
+                u = 0.0
+                if self.active:
+                    u = self._await_answer(hot, k, deadline + window_ns)
+                plant.step(u, h)
+            hot.spin(0.0)
+        self.k = n + 1
+        # wall minus sim time when the final sample was taken (its tick's lag)
+        self.drift_ms = prev_lag * 1e-6
+        counts["max_lag_ms"] = max_lag * 1e-6
+        counts["mean_lag_ms"] = sum_lag / (n + 1) * 1e-6
+
+    def _await_answer(self, hot: HotLoop, k: int, until_ns: int) -> float:
+        """Realtime: the answer to sample k if it comes by until_ns, else the last one held.
+
+        Why wait at all: stepping with the answer to k-1 adds a sample of delay
+        to a loop whose ultimate frequency is near Nyquist (MODEL_NOTES item 8).
+        """
+        now = time.monotonic_ns()
+        while self._u_last_k < k and now < until_ns:
+            hot.spin((until_ns - now) * 1e-9)
+            now = time.monotonic_ns()
+        if self._u_last_k < k:
+            self.counts["late_answers"] += 1
+        return self._u_last
+
+    # -- reporting ------------------------------------------------------------
+    def stats(self) -> dict[str, float | int | str]:
+        p50, p99, p999 = percentiles(self.latency, (50, 99, 99.9))
+        ticks = min(self.k, self.N + 1)
+        sim = max(ticks - 1, 0) * self.run_params.dt
+        return {
+            "configuration": self.cfg.configuration.value,
+            "mode": self.run_params.mode,
+            "samples": ticks,
+            "samples_expected": self.N + 1,
+            "sim_time_s": sim,
+            "wall_time_s": self.wall,
+            "real_time_factor": sim / self.wall if self.wall and self.wall > 0 else math.nan,
+            "tick_rate_hz": max(ticks - 1, 0) / self.wall if self.wall and self.wall > 0
+            else math.nan,
+            "overruns": self.counts["overruns"],
+            "late_ticks": self.counts["late_ticks"],
+            "max_lag_ms": self.counts["max_lag_ms"],
+            "max_lag_sample": self.counts["max_lag_sample"],
+            "mean_lag_ms": self.counts["mean_lag_ms"],
+            "drift_ms": self.drift_ms,
+            "road_held": self.counts["road_held"],
+            "rejected_voltages": self.counts["rejected_voltages"],
+            "ignored_voltages": self.counts["ignored_voltages"],
+            "late_answers": self.counts["late_answers"],
+            "latency_samples": len(self.latency),
+            "latency_p50_ms": p50 * 1e3,
+            "latency_p99_ms": p99 * 1e3,
+            "latency_p999_ms": p999 * 1e3,
+        }
+
+    def _status(self) -> tuple[int, str, dict[str, object]]:
+        level = self.level
+        if level == OK and self.counts["late_ticks"]:
+            level = WARN
+        values: dict[str, object] = {"sample": self.k, "sim_time": self.k * self.run_params.dt}
+        values.update({k: v for k, v in self.counts.items()})
+        values["valve_latency_samples"] = len(self.latency)
+        if self.latency:
+            values["valve_latency_last_ms"] = self.latency[-1] * 1e3
+        return level, self.state_text, values
+
+    def on_shutdown(self) -> None:
+        st = self.stats()
+        self.get_logger().info(
+            "summary: {samples}/{samples_expected} samples, sim {sim_time_s:.3f} s in "
+            "wall {wall_time_s:.3f} s (RTF {real_time_factor:.3f}, {tick_rate_hz:.1f} ticks/s), "
+            "overruns {overruns}, late ticks {late_ticks}, late answers {late_answers}, "
+            "lag mean/max {mean_lag_ms:.3f}/{max_lag_ms:.3f} ms, "
+            "drift {drift_ms:.3f} ms, road held {road_held}, rejected voltages "
+            "{rejected_voltages}, sample->valve latency p50/p99/p99.9 "
+            "{latency_p50_ms:.3f}/{latency_p99_ms:.3f}/{latency_p999_ms:.3f} ms".format(**st))
+        path = self.param("stats_path")
+        if path:
+            try:
+                Path(path).write_text(json.dumps(st, indent=2, allow_nan=True) + "\n")
+            except OSError as exc:
+                self.get_logger().error(f"stats_path {path!r}: cannot write: {exc.strerror}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    raise SystemExit(run_node(PlantNode, argv))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,236 @@
+"""rig_adapter: a test rig's sensor topics -> the suite's SI signals (model.rig).
+
+    rig/imu (sensor_msgs/Imu, any axis/unit/sign/offset)  -> sprung_accel (Imu, z, m/s^2)
+    rig/pressure (sensor_msgs/FluidPressure, any unit)     -> air_spring_pressure (Pa, abs)
+    rig/displacement (geometry_msgs/PointStamped, any axis) -> sprung_displacement (m)
+
+Remap the inputs to the rig's topics (`-r rig/imu:=/my_rig/accel`). Each
+signal is `si = sign * scale * raw[axis] + offset` (see model/rig.py for the
+table of common rigs). Header stamps pass through, so the controller's
+answer carries the rig's own stamp; `rebase_stamps` shifts them so the first
+accelerometer sample is t = 0, which the metrics node needs to index
+samples when the rig stamps with its wall clock. Non-finite readings are
+dropped and counted here (NaN would poison the metrics); whether a value is
+plausible is the controller's judgement (its SampleGate), not the adapter's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import FluidPressure, Imu
+
+from ..model.params import ParameterError
+from ..model.health import RateMeter
+from ..model.rig import AXES, RigMapping, RigSignalMap
+from ..model.safety import SampleGate
+from .common import (
+    OK,
+    QOS_SAMPLES,
+    STOP,
+    WARN,
+    Diagnostics,
+    HotLoop,
+    NodeParam,
+    SuspensionNode,
+    run_node,
+    stamp_of,
+)
+
+CHANNELS = ("accel", "pressure", "displacement")
+
+
+def _map_params(group: str, axis: bool, doc: str, unit: str) -> tuple[NodeParam, ...]:
+    params = [
+        NodeParam(f"{group}_scale", 1.0, f"{doc}: SI units per raw unit", -1e9, 1e9,
+                  f"{unit}/raw"),
+        NodeParam(f"{group}_offset", 0.0, f"{doc}: added after scaling", -1e9, 1e9, unit),
+        NodeParam(f"{group}_sign", 1.0, f"{doc}: +1 or -1 (axis points the other way)",
+                  -1.0, 1.0),
+    ]
+    if axis:
+        params.append(NodeParam(f"{group}_axis", "z", f"{doc}: component of the raw vector",
+                                choices=AXES))
+    return tuple(params)
+
+
+class RigAdapterNode(SuspensionNode):
+    """Rig adapter: a rig's Imu/FluidPressure/PointStamped -> the suite's SI topics."""
+
+    NAME = "rig_adapter"
+    NODE_PARAMS = (
+        *_map_params("accel", True, "accelerometer", "m/s^2"),
+        *_map_params("pressure", False, "pressure transducer", "Pa"),
+        *_map_params("displacement", True, "displacement sensor", "m"),
+        NodeParam("displacement_enabled", False,
+                  "also convert rig/displacement (rms_metrics source sprung_topics needs it)"),
+        NodeParam("rebase_stamps", False,
+                  "shift stamps so that the first rig/imu sample is t = 0"),
+        NodeParam("stale_timeout", 0.05, "report an input as stale (WARN) after this long",
+                  0.001, 3600.0, "s"),
+        NodeParam("frame_id", "sprung_mass", "header.frame_id of the converted samples"),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        flat = {p.name: self.param(p.name) for p in self.NODE_PARAMS
+                if p.name.split("_", 1)[0] in CHANNELS and p.name != "displacement_enabled"}
+        try:
+            self.mapping = RigMapping.from_flat(flat)
+        except ParameterError as exc:
+            raise ParameterError(f"{self.NAME}.{exc}") from None
+        self.rebase = bool(self.param("rebase_stamps"))
+        self.base_ns: int | None = None if self.rebase else 0
+        stale_ns = int(self.param("stale_timeout") * 1e9)
+        enabled = ["accel", "pressure"] + (["displacement"] if self.param(
+            "displacement_enabled") else [])
+        # value checks only: finiteness (limits are the consumer's call), no stamp order
+        self.gates = {c: SampleGate(stale_after_ns=stale_ns, ordered=False) for c in enabled}
+        self.forwarded = {c: 0 for c in enabled}
+        self.rates = {c: RateMeter() for c in enabled}
+        self._reported_rejects = {c: 0 for c in enabled}
+        frame = self.param("frame_id")
+
+        self.out_accel = Imu()
+        self.out_accel.header.frame_id = frame
+        self.out_accel.orientation_covariance[0] = -1.0
+        self.out_accel.angular_velocity_covariance[0] = -1.0
+        self.out_pressure = FluidPressure()
+        self.out_pressure.header.frame_id = frame
+        self.out_disp = PointStamped()
+        self.out_disp.header.frame_id = frame
+        self.pub_accel = self.create_publisher(Imu, "sprung_accel", QOS_SAMPLES)
+        self.pub_pressure = self.create_publisher(FluidPressure, "air_spring_pressure",
+                                                  QOS_SAMPLES)
+        self.subs = [
+            self.create_subscription(Imu, "rig/imu", self._on_imu, QOS_SAMPLES),
+            self.create_subscription(FluidPressure, "rig/pressure", self._on_pressure,
+                                     QOS_SAMPLES),
+        ]
+        if "displacement" in enabled:
+            self.pub_disp = self.create_publisher(PointStamped, "sprung_displacement",
+                                                  QOS_SAMPLES)
+            self.subs.append(self.create_subscription(
+                PointStamped, "rig/displacement", self._on_disp, QOS_SAMPLES))
+        self.diagnostics = Diagnostics(self, self._status)
+        m = self.mapping
+        self.get_logger().info(
+            f"sprung_accel = {m.accel.describe('m/s^2')}; air_spring_pressure = "
+            f"{m.pressure.describe('Pa', vector=False)}"
+            + (f"; sprung_displacement = {m.displacement.describe('m')}"
+               if "displacement" in enabled else "")
+            + ("; stamps rebased to the first rig/imu sample" if self.rebase else ""))
+
+    # -- conversion -------------------------------------------------------------
+    def _stamp(self, stamp: Time, channel: str) -> Time | None:
+        """The outgoing stamp; None while rebasing waits for the first accelerometer sample."""
+        if self.base_ns == 0:
+            return stamp
+        t = stamp.sec * 1_000_000_000 + stamp.nanosec
+        if self.base_ns is None:
+            if channel != "accel":
+                return None
+            self.base_ns = t
+        return stamp_of(max(t - self.base_ns, 0))
+
+    def _convert(self, channel: str, value: float, stamp: Time) -> Time | None:
+        """Gate one converted value; the outgoing stamp if it is to be forwarded."""
+        gate = self.gates[channel]
+        if not gate.offer(value, None, time.monotonic_ns()).accepted:
+            return None
+        out = self._stamp(stamp, channel)
+        if out is not None:
+            self.forwarded[channel] += 1
+        return out
+
+    def _on_imu(self, msg: Imu) -> None:
+        m: RigSignalMap = self.mapping.accel
+        a = msg.linear_acceleration
+        value = m.apply_vector((a.x, a.y, a.z))
+        stamp = self._convert("accel", value, msg.header.stamp)
+        if stamp is None:
+            return
+        out = self.out_accel
+        out.header.stamp = stamp
+        out.linear_acceleration.z = value
+        raw_cov = msg.linear_acceleration_covariance
+        if raw_cov[0] == -1.0:
+            out.linear_acceleration_covariance[0] = -1.0  # unknown stays unknown
+        else:
+            i = m.axis_index
+            out.linear_acceleration_covariance[8] = raw_cov[4 * i] * m.scale * m.scale
+        self.pub_accel.publish(out)
+
+    def _on_pressure(self, msg: FluidPressure) -> None:
+        m = self.mapping.pressure
+        value = m.apply(msg.fluid_pressure)
+        stamp = self._convert("pressure", value, msg.header.stamp)
+        if stamp is None:
+            return
+        out = self.out_pressure
+        out.header.stamp = stamp
+        out.fluid_pressure = value
+        out.variance = msg.variance * m.scale * m.scale
+        self.pub_pressure.publish(out)
+
+    def _on_disp(self, msg: PointStamped) -> None:
+        m = self.mapping.displacement
+        p = msg.point
+        value = m.apply_vector((p.x, p.y, p.z))
+        stamp = self._convert("displacement", value, msg.header.stamp)
+        if stamp is None:
+            return
+        out = self.out_disp
+        out.header.stamp = stamp
+        out.point.z = value
+        self.pub_disp.publish(out)
+
+    # -- health -------------------------------------------------------------------
+    def _status(self) -> tuple[int, str, dict[str, Any]]:
+        now = time.monotonic_ns()
+        values: dict[str, Any] = {}
+        problems = []
+        for channel, gate in self.gates.items():
+            gate.check(now)
+            age = gate.age_ns(now)
+            values[f"{channel}_rate_hz"] = self.rates[channel].rate(gate.accepted, now)
+            values[f"{channel}_forwarded"] = self.forwarded[channel]
+            values[f"{channel}_rejected_non_finite"] = gate.rejected
+            values[f"{channel}_age_ms"] = math.nan if age is None else age * 1e-6
+            if gate.rejected > self._reported_rejects[channel]:  # new since the last report
+                problems.append(f"{channel}: "
+                                f"{gate.rejected - self._reported_rejects[channel]} "
+                                "non-finite dropped")
+                self._reported_rejects[channel] = gate.rejected
+            if age is None:
+                problems.append(f"{channel}: no sample yet")
+            elif gate.stale:
+                problems.append(f"{channel}: stale {age * 1e-6:.0f} ms")
+        return (WARN if problems else OK), ("; ".join(problems) or "converting"), values
+
+    def run(self) -> int:
+        hot = HotLoop(self, self.subs)
+        try:
+            while not self.done and not STOP:
+                hot.spin(0.05)
+        finally:
+            hot.close()
+        self.on_shutdown()
+        return self.exit_code
+
+    def on_shutdown(self) -> None:
+        parts = [f"{c} {self.forwarded[c]} forwarded, {g.rejected} non-finite dropped"
+                 for c, g in self.gates.items()]
+        self.get_logger().info("summary: " + "; ".join(parts))
+
+
+def main(argv: list[str] | None = None) -> None:
+    raise SystemExit(run_node(RigAdapterNode, argv))
+
+
+if __name__ == "__main__":
+    main()

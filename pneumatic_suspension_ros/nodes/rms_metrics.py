@@ -1,0 +1,213 @@
+"""rms_metrics: paper eq. 22 (max, RMS) and extras over every sample (model.metrics).
+
+Feeds RunningMetrics exactly the plant's samples in order, so the summary of
+a lockstep run equals the offline one bit for bit. Writes the JSON summary
+when the final sample arrived or on shutdown.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from array import array
+from pathlib import Path
+
+from geometry_msgs.msg import PointStamped
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import Imu, JointState
+
+from ..model.metrics import TRACKED, RunningMetrics, format_table
+from .common import (
+    OK,
+    QOS_SAMPLES,
+    QOS_STATUS,
+    STOP,
+    WARN,
+    Diagnostics,
+    HotLoop,
+    NodeParam,
+    SuspensionNode,
+    index_of,
+    run_node,
+)
+
+SOURCES = ("suspension_state", "sprung_topics")
+#: what sprung_topics (a rig with only an accelerometer and a displacement sensor) measures
+SPRUNG_ONLY = {"t", "sprung_accel", "sprung_displacement"}
+
+
+class RmsMetricsNode(SuspensionNode):
+    """Run metrics: max and RMS of the plant's samples, JSON summary at the end."""
+
+    NAME = "rms_metrics"
+    NODE_PARAMS = (
+        NodeParam("source", "suspension_state",
+                  "suspension_state (every PlantSample field) or sprung_topics "
+                  "(sprung_accel + sprung_displacement only)", choices=SOURCES),
+        NodeParam("summary_path", "", "write the JSON summary here ('' : do not write)"),
+        NodeParam("label", "", "run label in the summary table ('' : configuration name)"),
+        NodeParam("publish_period", 1.0, "suspension_metrics period", 0.01, 3600.0, "s"),
+        NodeParam("exit_on_complete", True, "exit 0 after the final sample (k = N)"),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.metrics = RunningMetrics(self.run_params.dt)
+        self.N = self.n_steps
+        self.next_k = 0
+        self.missing = 0
+        self.rejected = 0
+        self.complete = False
+        self.written = False
+        self.source = self.param("source")
+        self.label = self.param("label") or self.run_params.configuration
+        self._names: list[str] | None = None
+        self._pending_accel: dict[int, float] = {}
+        self._pending_disp: dict[int, float] = {}
+        if self.source == "suspension_state":
+            self.subs = [self.create_subscription(JointState, "suspension_state",
+                                                  self._on_state, QOS_SAMPLES)]
+        else:
+            self.subs = [
+                self.create_subscription(Imu, "sprung_accel", self._on_accel, QOS_SAMPLES),
+                self.create_subscription(PointStamped, "sprung_displacement", self._on_disp,
+                                         QOS_SAMPLES)]
+        self.pub = self.create_publisher(JointState, "suspension_metrics", QOS_STATUS)
+        self.diagnostics = Diagnostics(self, self._status,
+                                       counter=lambda: self.metrics.count)
+        self.create_timer(self.param("publish_period"), self._publish_summary,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"expecting {self.N + 1} samples from {self.source}")
+
+    # -- samples ------------------------------------------------------------
+    def _accept(self, k: int) -> bool:
+        """In-order check: a repeat is rejected, a gap is counted (and logged once)."""
+        if k < self.next_k or k > self.N:
+            self.rejected += 1
+            return False
+        if k > self.next_k:
+            if not self.missing:
+                self.get_logger().warning(f"samples {self.next_k}..{k - 1} never arrived")
+            self.missing += k - self.next_k
+        self.next_k = k + 1
+        return True
+
+    def _on_state(self, msg: JointState) -> None:
+        k = index_of(msg.header.stamp, self.dt_ns)
+        if self._names is None or len(msg.name) != len(self._names):
+            self._names = list(msg.name)  # set once per publisher; values are positional
+        if not self._accept(k):
+            return
+        self.metrics.update(dict(zip(self._names, msg.position)))
+        self._check_complete(k)
+
+    def _on_accel(self, msg: Imu) -> None:
+        self._pending_accel[index_of(msg.header.stamp, self.dt_ns)] = msg.linear_acceleration.z
+        self._pair()
+
+    def _on_disp(self, msg: PointStamped) -> None:
+        self._pending_disp[index_of(msg.header.stamp, self.dt_ns)] = msg.point.z
+        self._pair()
+
+    def _pair(self) -> None:
+        """Feed samples whose accel and displacement have both arrived, in index order."""
+        acc, disp = self._pending_accel, self._pending_disp
+        while acc and disp:
+            k = min(acc)
+            if k not in disp:
+                kd = min(disp)
+                if kd < k:
+                    disp.pop(kd)  # its accel never came
+                    self.missing += 1
+                    continue
+                return
+            a, z = acc.pop(k), disp.pop(k)
+            if self._accept(k):
+                sample = dict.fromkeys(TRACKED.values(), 0.0)
+                sample.update(t=k * self.run_params.dt, sprung_accel=a, sprung_displacement=z)
+                self.metrics.update(sample)
+                self._check_complete(k)
+
+    def _check_complete(self, k: int) -> None:
+        if k == self.N and not self.complete:
+            self.complete = True
+            self.write_summary()
+            if self.param("exit_on_complete"):
+                self.finish()
+
+    # -- outputs ------------------------------------------------------------
+    def summary(self) -> dict[str, float]:
+        s = self.metrics.summary()
+        if self.source == "sprung_topics":  # only what the rig measures
+            s = {k: v for k, v in s.items() if k.startswith(("sprung_", "samples", "duration"))}
+        return s
+
+    def _publish_summary(self) -> None:
+        s = self.summary()
+        msg = JointState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.name = list(s)
+        msg.position = array("d", s.values())
+        self.pub.publish(msg)
+
+    def write_summary(self) -> None:
+        s = self.summary()
+        doc = {
+            "label": self.label,
+            "configuration": self.run_params.configuration,
+            "mode": self.run_params.mode,
+            "duration": self.run_params.duration,
+            "dt": self.run_params.dt,
+            "source": self.source,
+            "complete": self.complete,
+            "samples_expected": self.N + 1,
+            "samples": self.metrics.count,
+            "missing": self.missing,
+            "rejected": self.rejected,
+            "metrics": s,
+        }
+        self.get_logger().info(
+            f"{'final' if self.complete else 'partial'} metrics "
+            f"({self.metrics.count}/{self.N + 1} samples, missing {self.missing}):\n"
+            + format_table({self.label: s}))
+        path = self.param("summary_path")
+        if path:
+            try:
+                Path(path).parent.mkdir(parents=True, exist_ok=True)
+                Path(path).write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+                self.get_logger().info(f"summary written to {path}")
+            except OSError as exc:
+                self.get_logger().error(f"summary_path {path!r}: cannot write: {exc.strerror}")
+        self.written = True
+
+    def _status(self) -> tuple[int, str, dict[str, object]]:
+        s = self.metrics.summary()
+        level = WARN if (self.missing or self.rejected) else OK
+        values: dict[str, object] = {
+            "samples": self.metrics.count, "samples_expected": self.N + 1,
+            "missing_samples": self.missing, "rejected_samples": self.rejected}
+        for key in ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms_mm"):
+            values[key] = s.get(key, math.nan)
+        return level, "complete" if self.complete else "collecting", values
+
+    def run(self) -> int:
+        hot = HotLoop(self, self.subs, service_period=0.05)
+        try:
+            while not self.done and not STOP:
+                hot.spin(0.05)
+        finally:
+            hot.close()
+        self.on_shutdown()
+        return self.exit_code
+
+    def on_shutdown(self) -> None:
+        if not self.written:
+            self.write_summary()
+
+
+def main(argv: list[str] | None = None) -> None:
+    raise SystemExit(run_node(RmsMetricsNode, argv))
+
+
+if __name__ == "__main__":
+    main()

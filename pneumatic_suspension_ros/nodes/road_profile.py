@@ -1,0 +1,146 @@
+"""road_profile: the road height under the tyre (model.road), one sample per tick.
+
+Lockstep: follows /clock and keeps `lookahead` seconds of samples published
+ahead of sim time, so the plant never waits for the road. Realtime: publishes
+sample k at t0 + k*dt of the steady clock, catching up (never skipping an
+index) when late.
+"""
+
+from __future__ import annotations
+
+import time
+
+from geometry_msgs.msg import PointStamped
+from rclpy.duration import Duration
+from rosgraph_msgs.msg import Clock
+
+from ..model.road import make_road
+from .common import (
+    OK,
+    QOS_CLOCK,
+    QOS_SAMPLES,
+    STOP,
+    WARN,
+    Diagnostics,
+    HotLoop,
+    NodeParam,
+    SuspensionNode,
+    index_of,
+    run_node,
+    sched_priority_param,
+    stamp_of,
+)
+
+
+class RoadProfileNode(SuspensionNode):
+    """Road profile publisher: road_height (PointStamped point.z, m) at 1 kHz."""
+
+    NAME = "road_profile"
+    GROUPS = ("road",)
+    NODE_PARAMS = (
+        NodeParam("lookahead", 0.05, "lockstep: publish this far ahead of /clock", 0.0, 10.0,
+                  "s"),
+        NodeParam("wait_subscribers", 1, "start when road_height has this many subscribers",
+                  0, 100),
+        NodeParam("exit_on_complete", True,
+                  "exit 0 once the last sample is published and acknowledged"),
+        NodeParam("frame_id", "road", "header.frame_id of road_height"),
+        sched_priority_param(),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.road = make_road(self.groups["road"], self.run_params.dt, self.run_params.duration)
+        self.N = self.n_steps
+        self.next_k = 0            # the next sample index to publish
+        self.clock_k = -1          # the newest sim-time sample index seen on /clock
+        self.late = 0
+        self.pub = self.create_publisher(PointStamped, "road_height", QOS_SAMPLES)
+        self.msg = PointStamped()
+        self.msg.header.frame_id = self.param("frame_id")
+        self.lockstep = self.run_params.mode == "lockstep"
+        self.ahead = int(round(self.param("lookahead") / self.run_params.dt))
+        self.sub_clock = self.create_subscription(Clock, "/clock", self._on_clock, QOS_CLOCK)
+        self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.next_k)
+        p = self.groups["road"]
+        self.get_logger().info(f"{p.profile} road, {self.N + 1} samples, {self.run_params.mode}")
+
+    def _on_clock(self, msg: Clock) -> None:
+        self.clock_k = max(self.clock_k, index_of(msg.clock, self.dt_ns))
+
+    def _publish_until(self, last: int) -> None:
+        last = min(last, self.N)
+        dt_ns, m, pub, road = self.dt_ns, self.msg, self.pub, self.road
+        for k in range(self.next_k, last + 1):
+            m.header.stamp = stamp_of(k * dt_ns)
+            m.point.z = road.height_at(k)
+            pub.publish(m)
+        self.next_k = max(self.next_k, last + 1)
+
+    def _wait_subscribers(self, hot: HotLoop) -> bool:
+        need = self.param("wait_subscribers")
+        while not STOP and not self.done:
+            if self.pub.get_subscription_count() >= need:
+                return True
+            hot.spin(0.02)
+        return False
+
+    def run(self) -> int:
+        hot = HotLoop(self, [self.sub_clock])
+        try:
+            if self._wait_subscribers(hot):
+                if self.lockstep:
+                    self._run_lockstep(hot)
+                else:
+                    self._run_realtime(hot)
+                if self.next_k > self.N and not STOP:
+                    self.pub.wait_for_all_acked(Duration(seconds=5.0))
+                    self.get_logger().info(f"published all {self.N + 1} road samples")
+                    if not self.param("exit_on_complete"):
+                        while not STOP:
+                            hot.spin(0.1)
+        finally:
+            hot.close()
+        self.on_shutdown()
+        return self.exit_code
+
+    def _run_lockstep(self, hot: HotLoop) -> None:
+        self._publish_until(self.ahead)
+        while not STOP and self.next_k <= self.N:
+            hot.spin(0.1)
+            if self.clock_k >= 0:
+                self._publish_until(self.clock_k + self.ahead)
+
+    def _run_realtime(self, hot: HotLoop) -> None:
+        dt_ns = self.dt_ns
+        t0 = time.monotonic_ns()
+        while not STOP and self.next_k <= self.N:
+            due = (time.monotonic_ns() - t0) // dt_ns  # every index up to now, none skipped
+            if due > self.next_k:
+                self.late += 1
+            self._publish_until(due)
+            wait = t0 + self.next_k * dt_ns - time.monotonic_ns()
+            if wait > 0:
+                hot.spin(0.0)
+                wait = t0 + self.next_k * dt_ns - time.monotonic_ns()
+                if wait > 0:
+                    time.sleep(wait * 1e-9)
+
+    def _status(self) -> tuple[int, str, dict[str, object]]:
+        level = WARN if self.late else OK
+        text = "finished" if self.next_k > self.N else "publishing"
+        return level, text, {"published": self.next_k, "sim_time_seen": self.clock_k * 1e-9
+                             * self.dt_ns, "late_publishes": self.late,
+                             "profile": self.groups["road"].profile}
+
+    def on_shutdown(self) -> None:
+        self.get_logger().info(f"summary: published {self.next_k}/{self.N + 1} samples, "
+                               f"late publishes {self.late}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    raise SystemExit(run_node(RoadProfileNode, argv))
+
+
+if __name__ == "__main__":
+    main()

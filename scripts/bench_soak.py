@@ -1,0 +1,366 @@
+#!/usr/bin/env python3
+"""Soak benchmark (not in CI): the realtime suite for minutes; memory, overruns, drops.
+
+    python scripts/bench_soak.py                 # 10 minutes, the target run
+    python scripts/bench_soak.py --minutes 1     # a short look
+    python scripts/bench_soak.py --minutes 10 --bag --json soak.json
+
+Runs road_profile, plant, pi_controller and rms_metrics (and bag_recorder with
+--bag) from the colcon install in realtime mode with config/rig_default.yaml,
+on a ROS_DOMAIN_ID of its own (the lock scheme of test/conftest.py) and
+localhost-only discovery. It listens to /diagnostics itself, samples each
+node's resident memory (VmRSS) from /proc, and at the end prints RSS at start
+(after the warm-up) and at the end of the run per node, the plant's overruns
+and late ticks, and every kind of dropped message it can count:
+
+    valve answers missing   plant samples - valve answers the plant received
+    metrics missing         samples rms_metrics never saw
+    rejected voltages       answers the plant refused
+    recorder lost           gaps in the writers' sequence numbers (bag_recorder)
+
+Late is not lost: a realtime tick whose road sample had not arrived yet
+holds the last one (reported as "road samples held").
+
+Exit code 0 when every node's RSS grew by at most --max-growth-mb and nothing
+was dropped, 1 otherwise, 2 when the suite could not run. Why not in CI: it
+takes ten minutes of two busy cores, and its figures depend on the machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import fcntl
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = "pneumatic_suspension_ros"
+LIB = ROOT / "install" / PACKAGE / "lib" / PACKAGE
+CONFIG = ROOT / "config" / "rig_default.yaml"
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "pneumatic_suspension_ros-domain-ids"
+BAG_TOPICS = ["sprung_accel", "valve_voltage", "road_height", "suspension_state",
+              "/diagnostics"]
+
+
+# -- environment ----------------------------------------------------------------
+def install_environ() -> dict[str, str]:
+    """os.environ after `. scripts/env.sh` (what the tests use)."""
+    if not (LIB / "plant").exists():
+        sys.exit(f"bench_soak: {LIB / 'plant'} missing: run `make setup` first")
+    out = subprocess.run(["bash", "-c", ". scripts/env.sh >/dev/null && env -0"], cwd=ROOT,
+                         check=True, stdout=subprocess.PIPE, timeout=60).stdout.decode()
+    pairs = (item.split("=", 1) for item in out.split("\0") if "=" in item)
+    return {k: v for k, v in pairs if k not in ("_", "SHLVL", "PWD", "OLDPWD")}
+
+
+def acquire_domain_id() -> tuple[int, int]:
+    """A ROS_DOMAIN_ID no test holds (flock per ID, as test/conftest.py does)."""
+    DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+    for offset in range(101):
+        domain_id = 1 + (os.getpid() * 37 + offset) % 101
+        try:
+            fd = os.open(DOMAIN_LOCK_DIR / f"{domain_id}.lock", os.O_RDONLY | os.O_CREAT, 0o666)
+        except PermissionError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+                continue
+            raise
+        return domain_id, fd
+    sys.exit("bench_soak: every ROS_DOMAIN_ID 1..101 is taken")
+
+
+def rss_kib(pid: int) -> int | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        return None
+    return None
+
+
+# -- the nodes ---------------------------------------------------------------------
+@dataclass
+class NodeProc:
+    name: str
+    proc: subprocess.Popen
+    log: Path
+    rss: list[tuple[float, int]] = field(default_factory=list)  # (t since start, KiB)
+
+    def sample(self, t: float) -> None:
+        kib = rss_kib(self.proc.pid)
+        if kib is not None and self.proc.poll() is None:
+            self.rss.append((t, kib))
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGKILL, 5.0)):
+            if self.proc.poll() is not None:
+                break
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(wait)
+            except subprocess.TimeoutExpired:
+                continue
+        return self.proc.poll()
+
+
+def start(name: str, args: list[str], env: dict[str, str], work: Path) -> NodeProc:
+    log = work / f"{name}.log"
+    with open(log, "wb") as fh:
+        proc = subprocess.Popen([str(LIB / name), *args], env=env, stdin=subprocess.DEVNULL,
+                                stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+    return NodeProc(name, proc, log)
+
+
+class DiagnosticsListener:
+    """The newest /diagnostics status of every node, from a thread of this process."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("bench_soak", context=self.context)
+        self.latest: dict[str, dict[str, Any]] = {}
+        self.lock = threading.Lock()
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, qos)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _on(self, msg: Any) -> None:
+        with self.lock:
+            for st in msg.status:
+                node = st.name.split(":", 1)[0]
+                values = {kv.key: kv.value for kv in st.values}
+                self.latest[node] = {"level": st.level[0] if isinstance(st.level, bytes)
+                                     else int(st.level), "message": st.message,
+                                     "values": values, "t": time.monotonic()}
+
+    def _spin(self) -> None:
+        while not self._stop:
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception:  # context shut down under us
+                return
+
+    def get(self, node: str) -> dict[str, Any]:
+        with self.lock:
+            return dict(self.latest.get(node, {}))
+
+    def close(self) -> None:
+        self._stop = True
+        self.thread.join(2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def value(status: dict[str, Any], key: str, default: float = math.nan) -> float:
+    try:
+        return float(status.get("values", {}).get(key, default))
+    except (TypeError, ValueError):
+        return default
+
+
+# -- the run -----------------------------------------------------------------------
+def slope_mb_per_min(points: list[tuple[float, int]]) -> float:
+    """Least-squares RSS trend; robust to the one-off jumps of a Python heap."""
+    if len(points) < 3:
+        return math.nan
+    n = len(points)
+    mt = sum(t for t, _ in points) / n
+    mr = sum(r for _, r in points) / n
+    var = sum((t - mt) ** 2 for t, _ in points)
+    if var == 0:
+        return math.nan
+    cov = sum((t - mt) * (r - mr) for t, r in points)
+    return cov / var * 60.0 / 1024.0
+
+
+def run(args: argparse.Namespace) -> int:
+    env = install_environ()
+    domain_id, lock_fd = acquire_domain_id()
+    for key in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"):
+        env.pop(key, None)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                           "RMW_IMPLEMENTATION")})
+    work = Path(args.work or tempfile.mkdtemp(prefix="psr-soak-"))
+    work.mkdir(parents=True, exist_ok=True)
+    duration = args.minutes * 60.0
+    n_expected = int(round(duration / 1e-3)) + 1
+    common = ["--ros-args", "--params-file", str(CONFIG), "-p", "mode:=realtime",
+              "-p", f"duration:={duration}"]
+    print(f"bench_soak: {args.minutes:g} min realtime, domain {domain_id}, logs in {work}",
+          flush=True)
+    diag = DiagnosticsListener()
+    nodes: dict[str, NodeProc] = {}
+    try:
+        wait_state = 2 if args.bag else 1
+        nodes["pi_controller"] = start("pi_controller", common, env, work)
+        nodes["rms_metrics"] = start("rms_metrics", common + [
+            "-p", f"summary_path:={work / 'metrics.json'}"], env, work)
+        if args.bag:
+            topics = "[" + ",".join(f"'{t}'" for t in BAG_TOPICS) + "]"
+            nodes["bag_recorder"] = start("bag_recorder", [
+                "--ros-args", "-p", f"output:={work / 'bag'}", "-p", f"topics:={topics}"],
+                env, work)
+        nodes["road_profile"] = start("road_profile", common, env, work)
+        nodes["plant"] = start("plant", common + [
+            "-p", f"stats_path:={work / 'plant_stats.json'}",
+            "-p", f"wait_state_subscribers:={wait_state}"], env, work)
+        plant = nodes["plant"]
+        t0 = time.monotonic()
+        warmup = min(args.warmup, duration * 0.2)
+        started_at: float | None = None
+        next_report = 0.0
+        while plant.proc.poll() is None:
+            time.sleep(min(args.sample_every, 1.0))
+            now = time.monotonic() - t0
+            st = diag.get("plant")
+            sim = value(st, "sim_time", 0.0)
+            if started_at is None and sim >= warmup:
+                started_at = now
+            if started_at is not None and (not plant.rss or now - plant.rss[-1][0]
+                                           >= args.sample_every - 0.5):
+                for p in nodes.values():
+                    p.sample(now)
+            if now >= next_report:
+                next_report = now + args.report_every
+                rss = ", ".join(f"{n} {p.rss[-1][1] / 1024:.1f}" for n, p in nodes.items()
+                                if p.rss)
+                print(f"  t={now:7.1f} s sim={sim:8.1f} s overruns="
+                      f"{value(st, 'overruns', 0):.0f} RSS MB: {rss or '(warming up)'}",
+                      flush=True)
+            if now > duration + args.warmup + 120:
+                print("bench_soak: the plant did not finish; stopping", flush=True)
+                break
+        time.sleep(1.0)
+        ctrl_status = diag.get("pi_controller")
+        rec_status = diag.get("bag_recorder")
+        for name in ("road_profile", "rms_metrics", "pi_controller", "bag_recorder", "plant"):
+            if name in nodes:
+                nodes[name].stop()
+    finally:
+        for p in nodes.values():
+            p.stop(timeout=2.0)
+        diag.close()
+        os.close(lock_fd)
+    return report(args, work, nodes, ctrl_status, rec_status, n_expected)
+
+
+def report(args: argparse.Namespace, work: Path, nodes: dict[str, NodeProc],
+           ctrl_status: dict[str, Any], rec_status: dict[str, Any], n_expected: int) -> int:
+    try:
+        stats = json.loads((work / "plant_stats.json").read_text())
+    except (OSError, ValueError):
+        print(f"bench_soak: no plant stats (see {work / 'plant.log'})")
+        return 2
+    try:
+        metrics = json.loads((work / "metrics.json").read_text())
+    except (OSError, ValueError):
+        metrics = {}
+    answered = None
+    m = re.search(r"answered (\d+)", nodes["pi_controller"].log.read_text(errors="replace"))
+    if m:
+        answered = int(m.group(1))
+    elif ctrl_status:
+        answered = int(value(ctrl_status, "answered", -1))
+    samples = int(stats.get("samples", 0))
+    drops = {
+        "valve answers missing": samples - int(stats.get("latency_samples", 0)),
+        "metrics missing": int(metrics.get("missing", -1)) if metrics else -1,
+        "rejected voltages": int(stats.get("rejected_voltages", 0)),
+    }
+    if "bag_recorder" in nodes:
+        drops["recorder lost"] = int(value(rec_status, "lost_estimate", -1))
+    print()
+    print(f"{'node':<14} {'RSS start MB':>12} {'RSS end MB':>11} {'growth MB':>10} "
+          f"{'trend MB/min':>13}")
+    worst = 0.0
+    for name, p in nodes.items():
+        if not p.rss:
+            print(f"{name:<14} {'-':>12} {'-':>11} {'-':>10} {'-':>13}")
+            worst = math.inf
+            continue
+        start_mb, end_mb = p.rss[0][1] / 1024, p.rss[-1][1] / 1024
+        growth = end_mb - start_mb
+        worst = max(worst, growth)
+        print(f"{name:<14} {start_mb:12.1f} {end_mb:11.1f} {growth:10.2f} "
+              f"{slope_mb_per_min(p.rss):13.3f}")
+    print()
+    print(f"plant: {samples}/{n_expected} samples, overruns {stats.get('overruns')}, "
+          f"late ticks {stats.get('late_ticks')}, max lag {stats.get('max_lag_ms', 0):.2f} ms, "
+          f"drift {stats.get('drift_ms', math.nan):.2f} ms, RTF "
+          f"{stats.get('real_time_factor', math.nan):.4f}")
+    print(f"valve latency p50/p99/p99.9: {stats.get('latency_p50_ms', math.nan):.3f}/"
+          f"{stats.get('latency_p99_ms', math.nan):.3f}/"
+          f"{stats.get('latency_p999_ms', math.nan):.3f} ms; controller answered {answered}")
+    print("dropped: " + ", ".join(f"{k} {v}" for k, v in drops.items()))
+    print(f"late (held, not lost): road samples {stats.get('road_held')}, "
+          f"valve answers after their tick: see latency p99")
+    ok = worst <= args.max_growth_mb and all(v == 0 for v in drops.values()) \
+        and samples == n_expected
+    print(f"verdict: {'PASS' if ok else 'FAIL'} (RSS growth <= {args.max_growth_mb:g} MB "
+          f"per node, zero drops, every sample run)")
+    if args.json:
+        doc = {"minutes": args.minutes, "plant": stats, "metrics_missing": drops.get(
+            "metrics missing"), "drops": drops, "controller_answered": answered,
+            "rss_kib": {n: p.rss for n, p in nodes.items()}, "pass": ok}
+        Path(args.json).write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    return 0 if ok else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="\n".join(__doc__.splitlines()[2:6]))
+    parser.add_argument("--minutes", type=float, default=10.0, help="run length (default 10)")
+    parser.add_argument("--bag", action="store_true", help="also run bag_recorder")
+    parser.add_argument("--warmup", type=float, default=10.0,
+                        help="sim seconds before the start RSS is taken (default 10, at "
+                             "most 20%% of the run)")
+    parser.add_argument("--sample-every", type=float, default=10.0,
+                        help="seconds between RSS samples (default 10)")
+    parser.add_argument("--report-every", type=float, default=60.0,
+                        help="seconds between progress lines (default 60)")
+    parser.add_argument("--max-growth-mb", type=float, default=5.0,
+                        help="RSS growth allowed per node (default 5)")
+    parser.add_argument("--work", help="directory for logs and outputs (default: a new tmp dir)")
+    parser.add_argument("--json", help="also write the figures as JSON here")
+    args = parser.parse_args(argv)
+    if not args.minutes > 0:
+        parser.error("--minutes must be positive")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

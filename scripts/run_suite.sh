@@ -1,0 +1,258 @@
+#!/usr/bin/env bash
+# Run the node suite (road_profile, plant, pi_controller, rms_metrics, + bag_recorder)
+# for one paper case and configuration, then print the metrics table.
+#
+#   scripts/run_suite.sh [--case sine|random|step|1|2|3] [--config passive|pneumatic|integrated]
+#                        [--mode lockstep|realtime] [--duration S] [--params FILE]
+#                        [--out DIR] [--no-record] [--sched-priority N]
+#
+# Defaults: case 2 (random), integrated, lockstep, the case's paper duration,
+# config/case<N>_<case>_<config>.yaml, out dir runs/. Each run gets a folder
+# <out>/<date>-<time>_<case>_<config>_<mode>/ with the node logs, metrics.json
+# (rms_metrics), plant_stats.json (timing) and bag/ (MCAP, when recording).
+#
+# Nodes start with `ros2 run pneumatic_suspension_ros <exe>` when ros2 is on PATH,
+# else as the installed executables (install/pneumatic_suspension_ros/lib/...,
+# found through AMENT_PREFIX_PATH or this repo's install/). ROS_DOMAIN_ID is
+# picked unique when unset. Every node is stopped (SIGINT, then TERM, KILL) at
+# the end or on Ctrl-C. --sched-priority N runs plant, pi_controller and road_profile
+# at SCHED_FIFO N (root/CAP_SYS_NICE; for realtime runs on a busy machine).
+# Exit status: 0 when every node exited cleanly, else 1.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+PKG=pneumatic_suspension_ros
+
+usage() { sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+die() { echo "run_suite: error: $*" >&2; exit 2; }
+
+case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
+config_set=0 mode_set=0 prio=0
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --case) case_arg="${2:?--case needs a value}"; shift 2 ;;
+        --config) config="${2:?--config needs a value}"; config_set=1; shift 2 ;;
+        --mode) mode="${2:?--mode needs a value}"; mode_set=1; shift 2 ;;
+        --duration) duration="${2:?--duration needs a value}"; shift 2 ;;
+        --params) params="${2:?--params needs a value}"; shift 2 ;;
+        --out) out="${2:?--out needs a value}"; shift 2 ;;
+        --no-record) record=0; shift ;;
+        --sched-priority) prio="${2:?--sched-priority needs a value}"; shift 2 ;;
+        -h|--help) usage; exit 0 ;;
+        *) usage >&2; die "unknown argument: $1" ;;
+    esac
+done
+
+case "$case_arg" in
+    1|sine) case_no=1 case_name=sine ;;
+    2|random) case_no=2 case_name=random ;;
+    3|step) case_no=3 case_name=step ;;
+    *) die "--case must be sine, random, step (or 1, 2, 3), not '$case_arg'" ;;
+esac
+case "$config" in passive|pneumatic|integrated) ;; *)
+    die "--config must be passive, pneumatic or integrated, not '$config'" ;; esac
+case "$mode" in lockstep|realtime) ;; *) die "--mode must be lockstep or realtime, not '$mode'" ;; esac
+if ! [[ "$prio" =~ ^[0-9]+$ ]] || [ "$prio" -gt 99 ]; then
+    die "--sched-priority must be 0..99, not '$prio'"
+fi
+if [ -n "$duration" ] && ! [[ "$duration" =~ ^[0-9]+([.][0-9]*)?$ ]]; then
+    die "--duration must be a number of seconds, not '$duration'"
+fi
+
+# ------------------------------------------------------------------ environment
+if [ -z "${AMENT_PREFIX_PATH:-}" ] && [ -f "$ROOT/scripts/env.sh" ]; then
+    # shellcheck source=/dev/null
+    . "$ROOT/scripts/env.sh"
+elif [ -z "${AMENT_PREFIX_PATH:-}" ] && [ -f "$ROOT/install/setup.bash" ]; then
+    set +u
+    # shellcheck source=/dev/null
+    . "$ROOT/install/setup.bash"
+    set -u
+fi
+export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+    export ROS_DOMAIN_ID=$(( 102 + $$ % 130 ))   # clear of the tests' 1..101
+fi
+export PYTHONUNBUFFERED=1
+py="python3"
+if [ -n "${VIRTUAL_ENV:-}" ] && [ -x "$VIRTUAL_ENV/bin/python" ]; then py="$VIRTUAL_ENV/bin/python"; fi
+
+lib_dir=""
+if ! command -v ros2 >/dev/null 2>&1; then
+    IFS=: read -r -a prefixes <<< "${AMENT_PREFIX_PATH:-}"
+    for prefix in "${prefixes[@]}" "$ROOT/install/$PKG"; do
+        if [ -n "$prefix" ] && [ -x "$prefix/lib/$PKG/plant" ]; then lib_dir="$prefix/lib/$PKG"; break; fi
+    done
+    [ -n "$lib_dir" ] || die "no ros2 on PATH and no installed $PKG executables (run: make setup)"
+fi
+node_cmd() {  # node_cmd EXE -> the command words that start it
+    if [ -z "$lib_dir" ]; then echo "ros2 run $PKG $1"; else echo "$lib_dir/$1"; fi
+}
+
+params_given=1
+if [ -z "$params" ]; then
+    params_given=0
+    name="case${case_no}_${case_name}_${config}.yaml"
+    for dir in "$ROOT/config" "${lib_dir%/lib/$PKG}/share/$PKG/config"; do
+        if [ -f "$dir/$name" ]; then params="$dir/$name"; break; fi
+    done
+    [ -n "$params" ] || die "no config file $name (config/ or the install's share/$PKG/config)"
+fi
+[ -r "$params" ] || die "cannot read params file '$params'"
+params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
+
+file_setting() {  # file_setting KEY -> the '/**' run setting of the params file
+    PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -c '
+import sys
+from pneumatic_suspension_ros.model.config_io import load_suite_config
+print(getattr(load_suite_config(sys.argv[1]).run, sys.argv[2]))' "$params" "$1" \
+        || die "params file '$params' is invalid (see above)"
+}
+# With --params FILE the file decides what --config/--mode do not say.
+if [ "$params_given" = 1 ]; then
+    if [ "$config_set" = 0 ]; then config="$(file_setting configuration)"; fi
+    if [ "$mode_set" = 0 ]; then mode="$(file_setting mode)"; fi
+fi
+
+run_dir="$out/$(date +%Y%m%d-%H%M%S)_${case_name}_${config}_${mode}"
+mkdir -p "$run_dir"
+run_dir="$(cd "$run_dir" && pwd)"
+
+# Every node gets the params file; mode/duration overrides are node-scoped
+# (-p node:name:=value): rcl lets a file's node section beat a plain -p.
+overrides() {  # overrides NODE -> -p words
+    local node=$1
+    echo "-p $node:mode:=$mode -p $node:configuration:=$config"
+    if [ -n "$duration" ]; then echo "-p $node:duration:=$duration"; fi
+    case "$node" in plant|pi_controller|road_profile)
+        if [ "$prio" != 0 ]; then echo "-p $node:sched_priority:=$prio"; fi ;;
+    esac
+}
+
+declare -a pids=() names=()
+start() {  # start NAME EXE ARGS... : own session (process group), log in the run dir
+    local name=$1 exe=$2; shift 2
+    # shellcheck disable=SC2046
+    setsid $(node_cmd "$exe") "$@" > "$run_dir/$name.log" 2>&1 < /dev/null &
+    pids+=("$!"); names+=("$name")
+}
+alive() { kill -0 "$1" 2>/dev/null; }
+
+stop_all() {  # SIGINT every group, then TERM, then KILL; wait for all
+    local sig pid i deadline
+    for sig in INT TERM KILL; do
+        local any=0
+        for pid in "${pids[@]}"; do
+            if kill -0 -- "-$pid" 2>/dev/null; then kill "-$sig" -- "-$pid" 2>/dev/null || true; any=1; fi
+        done
+        [ "$any" = 1 ] || break
+        deadline=$((SECONDS + 10))
+        while [ $SECONDS -lt $deadline ]; do
+            any=0
+            for pid in "${pids[@]}"; do kill -0 -- "-$pid" 2>/dev/null && any=1; done
+            [ "$any" = 1 ] || break
+            sleep 0.1
+        done
+    done
+    for i in "${!pids[@]}"; do wait "${pids[$i]}" 2>/dev/null || true; done
+}
+cleanup_done=0
+cleanup() {
+    [ "$cleanup_done" = 1 ] && return
+    cleanup_done=1
+    stop_all
+}
+interrupted=0
+trap 'interrupted=1; echo "run_suite: interrupted, stopping the nodes" >&2; cleanup; exit 130' INT TERM
+trap cleanup EXIT
+
+subscribers=1
+if [ "$record" = 1 ]; then subscribers=2; fi   # + the recorder
+accel_subscribers=0
+if [ "$config" = integrated ]; then accel_subscribers=1; fi
+if [ "$record" = 1 ]; then accel_subscribers=$((accel_subscribers + 1)); fi
+
+echo "run_suite: case $case_no ($case_name), $config, $mode, params $params"
+echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir"
+
+# shellcheck disable=SC2046
+start rms_metrics rms_metrics --ros-args --params-file "$params" $(overrides rms_metrics) \
+    -p "rms_metrics:summary_path:=$run_dir/metrics.json" \
+    -p "rms_metrics:label:=case${case_no}_${case_name}_${config}"
+# shellcheck disable=SC2046
+start pi_controller pi_controller --ros-args --params-file "$params" $(overrides pi_controller)
+if [ "$record" = 1 ]; then
+    start bag_recorder bag_recorder --ros-args -p "output:=$run_dir/bag" \
+        -p "topics:=['road_height','sprung_accel','sprung_displacement','air_spring_pressure','suspension_state','valve_voltage','suspension_metrics','/diagnostics']" \
+        -p "custom_data:=['label=case${case_no}_${case_name}_${config}','case=${case_name}','configuration=${config}','mode=${mode}']"
+fi
+# shellcheck disable=SC2046
+start road_profile road_profile --ros-args --params-file "$params" $(overrides road_profile) \
+    -p "road_profile:wait_subscribers:=$subscribers"
+# shellcheck disable=SC2046
+start plant plant --ros-args --params-file "$params" $(overrides plant) \
+    -p "plant:stats_path:=$run_dir/plant_stats.json" \
+    -p "plant:wait_state_subscribers:=$subscribers" \
+    -p "plant:wait_accel_subscribers:=$accel_subscribers"
+
+status=0
+plant_pid=${pids[${#pids[@]}-1]}
+metrics_pid=${pids[0]}
+wait "$plant_pid" || status=$?
+if [ "$status" != 0 ]; then echo "run_suite: plant exited with $status" >&2; fi
+# rms_metrics exits by itself after the final sample; give it a moment
+for _ in $(seq 100); do alive "$metrics_pid" || break; sleep 0.1; done
+metrics_rc=0
+if alive "$metrics_pid"; then
+    kill -INT -- "-$metrics_pid" 2>/dev/null || true
+fi
+wait "$metrics_pid" || metrics_rc=$?
+if [ "$metrics_rc" != 0 ]; then echo "run_suite: rms_metrics exited with $metrics_rc" >&2; status=1; fi
+
+# the rest run until stopped: SIGINT, and they must exit 0
+for i in "${!pids[@]}"; do
+    pid=${pids[$i]}
+    [ "$pid" = "$plant_pid" ] || [ "$pid" = "$metrics_pid" ] && continue
+    kill -INT -- "-$pid" 2>/dev/null || true
+done
+for i in "${!pids[@]}"; do
+    pid=${pids[$i]}
+    [ "$pid" = "$plant_pid" ] || [ "$pid" = "$metrics_pid" ] && continue
+    rc=0
+    for _ in $(seq 150); do alive "$pid" || break; sleep 0.1; done
+    wait "$pid" || rc=$?
+    if [ "$rc" != 0 ]; then echo "run_suite: ${names[$i]} exited with $rc" >&2; status=1; fi
+done
+cleanup
+
+if [ -f "$run_dir/metrics.json" ]; then
+    PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" - "$run_dir" <<'EOF' || status=1
+import json, sys
+from pathlib import Path
+from pneumatic_suspension_ros.model.metrics import format_table
+run = Path(sys.argv[1])
+doc = json.loads((run / "metrics.json").read_text())
+print(format_table({doc["label"]: doc["metrics"]}))
+print(f"samples {doc['samples']}/{doc['samples_expected']}, missing {doc['missing']}, "
+      f"complete {doc['complete']}")
+stats = run / "plant_stats.json"
+if stats.exists():
+    s = json.loads(stats.read_text())
+    print(f"plant: {s['mode']}, wall {s['wall_time_s']:.3f} s, real-time factor "
+          f"{s['real_time_factor']:.3f}, {s['tick_rate_hz']:.1f} ticks/s, overruns {s['overruns']}, "
+          f"drift {s['drift_ms']:.3f} ms, sample->valve latency p50/p99/p99.9 "
+          f"{s['latency_p50_ms']:.3f}/{s['latency_p99_ms']:.3f}/{s['latency_p999_ms']:.3f} ms")
+if not doc["complete"]:
+    sys.exit(1)
+EOF
+    echo "metrics JSON: $run_dir/metrics.json"
+else
+    echo "run_suite: no metrics JSON (see $run_dir/rms_metrics.log)" >&2
+    status=1
+fi
+if [ "$record" = 1 ]; then
+    if [ -d "$run_dir/bag" ]; then echo "bag: $run_dir/bag"; else echo "run_suite: no bag written" >&2; status=1; fi
+fi
+echo "logs: $run_dir/*.log"
+[ "$status" = 0 ] || exit 1
+exit 0

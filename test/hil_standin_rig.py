@@ -1,0 +1,102 @@
+"""A stand-in test rig: the plant's truth re-expressed the way a real rig reports it.
+
+Not a test module: test_hil_rig.py runs it as a process next to a plant whose
+outputs are remapped to standin/*. It converts with plain physics, written
+out here independently of model/rig.py, so the adapter is checked against a
+sensor model and not against its own inverse:
+
+  accelerometer  mounted with its x axis pointing down, reports specific force
+                 (what an accelerometer measures: a - g_vector) in g, with a
+                 constant bias of BIAS_G:  x = -(a_z + g) / g + BIAS_G
+  pressure       gauge pressure in kPa:    p = (p_abs - P_ATM) / 1000
+  displacement   string potentiometer in mm, pulled out as the body goes
+                 down, on its y axis:      y = -1000 * z1
+
+Stamps pass through unchanged (the rig samples when the plant does).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from geometry_msgs.msg import PointStamped
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure, Imu
+
+from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES, HotLoop
+
+G = 9.80665
+BIAS_G = 1.0 / 64.0
+P_ATM = 1e5  # the model's p_at
+
+
+class StandinRig(Node):
+    def __init__(self) -> None:
+        super().__init__("standin_rig")
+        self.pub_imu = self.create_publisher(Imu, "rig/imu", QOS_SAMPLES)
+        self.pub_p = self.create_publisher(FluidPressure, "rig/pressure", QOS_SAMPLES)
+        self.pub_d = self.create_publisher(PointStamped, "rig/displacement", QOS_SAMPLES)
+        self.subs = [
+            self.create_subscription(Imu, "standin/accel", self.on_accel, QOS_SAMPLES),
+            self.create_subscription(FluidPressure, "standin/pressure", self.on_pressure,
+                                     QOS_SAMPLES),
+            self.create_subscription(PointStamped, "standin/displacement", self.on_disp,
+                                     QOS_SAMPLES),
+        ]
+        self.imu = Imu()
+        self.imu.header.frame_id = "rig_accelerometer"
+        self.imu.orientation_covariance[0] = -1.0
+        self.imu.angular_velocity_covariance[0] = -1.0
+        self.imu.linear_acceleration_covariance[0] = 1e-6  # (g)^2 on x
+        self.pressure = FluidPressure()
+        self.pressure.header.frame_id = "rig_transducer"
+        self.disp = PointStamped()
+        self.disp.header.frame_id = "rig_string_pot"
+        self.count = 0
+
+    def on_accel(self, msg: Imu) -> None:
+        a = msg.linear_acceleration.z
+        out = self.imu
+        out.header.stamp = msg.header.stamp
+        out.linear_acceleration.x = -(a + G) / G + BIAS_G
+        out.linear_acceleration.y = 0.002       # cross-axis readings the adapter must ignore
+        out.linear_acceleration.z = -0.001
+        self.pub_imu.publish(out)
+        self.count += 1
+
+    def on_pressure(self, msg: FluidPressure) -> None:
+        out = self.pressure
+        out.header.stamp = msg.header.stamp
+        out.fluid_pressure = (msg.fluid_pressure - P_ATM) / 1000.0
+        self.pub_p.publish(out)
+
+    def on_disp(self, msg: PointStamped) -> None:
+        out = self.disp
+        out.header.stamp = msg.header.stamp
+        out.point.x = 0.0
+        out.point.y = -1000.0 * msg.point.z
+        out.point.z = 0.0
+        self.pub_d.publish(out)
+
+
+def main() -> int:
+    rclpy.init(args=sys.argv)
+    node = StandinRig()
+    hot = HotLoop(node, node.subs)
+    node.get_logger().info("stand-in rig ready")
+    try:
+        while rclpy.ok():
+            hot.spin(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.get_logger().info(f"stand-in rig: {node.count} accelerometer samples")
+        hot.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

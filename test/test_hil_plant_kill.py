@@ -1,0 +1,113 @@
+"""The plant dies mid-run (SIGKILL, realtime): the controller fails safe, the bag survives.
+
+A realtime loop of road_profile, plant and pi_controller with bag_recorder on
+the loop's topics. The plant's process group is SIGKILLed (no handler runs,
+no last message is sent); the controller must command 0 V within its stale
+timeout and say ERROR on /diagnostics, and the bag of the run must be
+readable: closed normally by SIGINT, or SIGKILLed as well and recovered.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from conftest import REPO_ROOT
+from hil_support import ERROR, stamp_ns
+from hil_support import probe_fixture  # noqa: F401
+from pneumatic_suspension_ros.bag import BagReader, Decoder
+from pneumatic_suspension_ros.bag.recover import recover_bag
+
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+
+pytestmark = pytest.mark.timeout(90)
+
+CONFIG = REPO_ROOT / "config" / "rig_default.yaml"
+STALE_TICKS = 5
+TOPICS = ["sprung_accel", "valve_voltage", "/diagnostics"]
+
+
+def _run(spawn, install_exe, probe, tmp_path):
+    common = ["--ros-args", "--params-file", str(CONFIG), "-p", "mode:=realtime",
+              "-p", "duration:=60.0"]
+    bag = tmp_path / "bag"
+    topics = "[" + ",".join(f"'{t}'" for t in TOPICS) + "]"
+    recorder = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
+                      "-p", f"topics:={topics}", "-p", "flush_period:=0.2"], name="recorder")
+    ctrl = spawn([install_exe("pi_controller"), *common, "-p", f"stale_ticks:={STALE_TICKS}"],
+                 name="pi_controller")
+    spawn([install_exe("road_profile"), *common], name="road_profile")
+    accel = probe.subscribe(Imu, "sprung_accel")
+    volts = probe.subscribe(JointState, "valve_voltage")
+    plant = spawn([install_exe("plant"), *common, "-p", "wait_state_subscribers:=0"],
+                  name="plant")
+    probe.spin_until(lambda: len(accel) >= 2000 and len(volts) >= 1000, 40.0,
+                     "2 s of the running loop")
+    os.killpg(plant.pid, signal.SIGKILL)
+    t_kill = time.monotonic()
+    plant.wait(5.0)
+    probe.spin(0.5)
+    last_accel = accel[-1]
+    last_k_ns = stamp_ns(last_accel.msg.header.stamp)
+
+    def failsafe():
+        for r in volts:
+            if r.msg.effort[0] == 0.0 and stamp_ns(r.msg.header.stamp) > last_k_ns:
+                return r
+        return None
+    zero = probe.spin_until(failsafe, 5.0, "0 V after the plant died")
+    latency = zero.t - last_accel.t
+    print(f"plant SIGKILL: last sample -> 0 V at the probe {latency * 1e3:.1f} ms "
+          f"(stale timeout {STALE_TICKS} ms), kill -> 0 V {(zero.t - t_kill) * 1e3:.1f} ms")
+    assert latency < STALE_TICKS * 1e-3 + 0.25
+    # nothing but 0 V after the failsafe: no answer to a sample that never came
+    after = [r.msg.effort[0] for r in volts if r.t >= zero.t]
+    assert after and all(u == 0.0 for u in after)
+    err = probe.wait_status("pi_controller", lambda s: s.level == ERROR, 3.0,
+                            since=last_accel.t, what="ERROR from pi_controller")
+    assert "stale" in err.message
+    assert ctrl.poll() is None, "the controller must outlive its plant"
+    probe.spin(0.6)  # > flush_period: the failsafe is on disk before any SIGKILL below
+    return recorder, bag, last_k_ns
+
+
+def _check_bag(bag, last_k_ns: int) -> None:
+    reader = BagReader(bag)
+    counts = reader.topic_counts()
+    assert counts.get("/sprung_accel", 0) >= 2000, counts
+    assert counts.get("/valve_voltage", 0) >= 1000, counts
+    decoder = Decoder(reader)
+    last_accel_log = None
+    zero_log = None
+    for m in reader.messages(["/sprung_accel", "/valve_voltage"]):
+        msg = decoder.decode(m.data, m.msgtype)
+        if m.topic == "/sprung_accel":
+            last_accel_log = m.log_time
+        elif zero_log is None and msg.effort[0] == 0.0 \
+                and stamp_ns(msg.header.stamp) > last_k_ns:
+            zero_log = m.log_time
+    assert last_accel_log is not None and zero_log is not None, "failsafe not in the bag"
+    gap_ms = (zero_log - last_accel_log) * 1e-6
+    print(f"in the bag: last sprung_accel -> 0 V {gap_ms:.1f} ms")
+    assert 0 < gap_ms < STALE_TICKS + 250
+
+
+def test_plant_sigkill_controller_zero_volts_and_bag_closes(spawn, install_exe, probe,
+                                                            tmp_path) -> None:
+    recorder, bag, last_k_ns = _run(spawn, install_exe, probe, tmp_path)
+    assert spawn.stop(recorder) == 0
+    assert (bag / "metadata.yaml").exists()
+    _check_bag(bag, last_k_ns)
+
+
+def test_plant_sigkill_then_recorder_sigkill_bag_recovers(spawn, install_exe, probe,
+                                                          tmp_path) -> None:
+    recorder, bag, last_k_ns = _run(spawn, install_exe, probe, tmp_path)
+    os.killpg(recorder.pid, signal.SIGKILL)  # the rig host loses power too
+    recorder.wait(5.0)
+    result = recover_bag(bag)
+    assert result.messages > 3000, result.describe()
+    _check_bag(bag, last_k_ns)

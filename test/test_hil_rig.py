@@ -1,0 +1,174 @@
+"""Swapping the plant for a rig: rig_adapter, and the suite closed through a stand-in rig.
+
+The stand-in rig (hil_standin_rig.py) is the plant with its outputs remapped
+to standin/* and re-expressed the way a real rig reports them: specific force
+in g along an accelerometer x axis pointing down, with a bias; gauge pressure
+in kPa; a string potentiometer in mm on y. rig_adapter, configured with the
+numbers a user would derive from that description, must hand the controller
+and the metrics the plant's own SI signals, so a lockstep run through the rig
+path reproduces model.simulate.run_closed_loop.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from conftest import REPO_ROOT, VENV_BIN
+from hil_support import MS, set_stamp, stamp_ns
+from hil_support import probe_fixture  # noqa: F401
+from pneumatic_suspension_ros.model import run_closed_loop
+from pneumatic_suspension_ros.model.config_io import load_suite_config
+from pneumatic_suspension_ros.model.rig import STANDARD_GRAVITY as G
+
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from sensor_msgs.msg import FluidPressure, Imu  # noqa: E402
+
+pytestmark = pytest.mark.timeout(90)
+
+STANDIN = REPO_ROOT / "test" / "hil_standin_rig.py"
+BIAS_G = 1.0 / 64.0  # as in hil_standin_rig.py
+#: the adapter's parameters for the stand-in rig, derived from its description
+ADAPTER_PARAMS = [
+    "accel_axis:=x", "accel_sign:=-1.0", f"accel_scale:={G!r}",
+    f"accel_offset:={G * BIAS_G - G!r}",                  # a = -g*x + g*bias - g
+    "pressure_scale:=1000.0", "pressure_offset:=100000.0",  # kPa gauge -> Pa absolute
+    "displacement_enabled:=true", "displacement_axis:=y", "displacement_sign:=-1.0",
+    "displacement_scale:=0.001",
+]
+#: the plant as a rig: its SI truth goes to the stand-in, its valve input is the rig's
+PLANT_AS_RIG = ["-r", "sprung_accel:=standin/accel", "-r", "air_spring_pressure:=standin/pressure",
+                "-r", "sprung_displacement:=standin/displacement",
+                "-r", "valve_voltage:=rig/valve_cmd"]
+
+
+def _p(*params: str) -> list[str]:
+    out: list[str] = []
+    for p in params:
+        out += ["-p", p]
+    return out
+
+
+def test_rig_adapter_converts_units_axes_and_rebases_stamps(spawn, install_exe,
+                                                            probe) -> None:
+    spawn([install_exe("rig_adapter"), "--ros-args", *_p(*ADAPTER_PARAMS, "rebase_stamps:=true"),
+           "-r", "rig/imu:=/lab/imu", "-r", "rig/pressure:=/lab/pressure",
+           "-r", "rig/displacement:=/lab/pot"], name="rig_adapter")
+    imu_pub = probe.publisher(Imu, "/lab/imu")
+    p_pub = probe.publisher(FluidPressure, "/lab/pressure")
+    d_pub = probe.publisher(PointStamped, "/lab/pot")
+    accel = probe.subscribe(Imu, "sprung_accel")
+    pressure = probe.subscribe(FluidPressure, "air_spring_pressure")
+    disp = probe.subscribe(PointStamped, "sprung_displacement")
+    for pub in (imu_pub, p_pub, d_pub):
+        probe.wait_for_subscribers(pub)
+    for topic in ("sprung_accel", "air_spring_pressure", "sprung_displacement"):
+        probe.wait_for_publishers(topic)
+    probe.spin(0.3)
+    wall0 = 1_765_000_000 * 1_000_000_000  # a rig stamping with its wall clock
+    p = FluidPressure()
+    set_stamp(p, wall0 - MS)
+    p.fluid_pressure = 300.0
+    p_pub.publish(p)                       # before the first accelerometer sample: dropped
+    probe.spin(0.2)
+    truth = [0.0, 1.5, -12.25, 24.0, math.nan, 3.0]
+    imu = Imu()
+    d = PointStamped()
+    for k, a in enumerate(truth):
+        set_stamp(imu, wall0 + k * MS)
+        imu.linear_acceleration.x = -(a + G) / G + BIAS_G
+        imu.linear_acceleration.y = 0.5
+        imu_pub.publish(imu)
+        set_stamp(p, wall0 + k * MS)
+        p.fluid_pressure = 300.0 + k
+        p_pub.publish(p)
+        set_stamp(d, wall0 + k * MS)
+        d.point.y = -10.0 * k
+        d_pub.publish(d)
+    probe.spin_until(lambda: len(accel) >= 5 and len(pressure) >= 6 and len(disp) >= 6, 10.0,
+                     "the converted samples")
+    good = [(k, a) for k, a in enumerate(truth) if math.isfinite(a)]
+    assert [stamp_ns(r.msg.header.stamp) for r in accel] == [k * MS for k, _ in good]
+    for r, (_, a) in zip(accel, good):
+        assert r.msg.linear_acceleration.z == pytest.approx(a, abs=1e-12)
+    assert [r.msg.fluid_pressure for r in pressure] == [1e5 + 1000.0 * (300 + k)
+                                                        for k in range(6)]
+    assert [r.msg.point.z for r in disp] == pytest.approx([0.01 * k for k in range(6)])
+    st = probe.wait_status("rig_adapter",
+                           lambda s: s.values.get("accel_rejected_non_finite") == "1", 5.0)
+    assert st.num("accel_forwarded") == 5
+
+
+def _wait_graph(probe, want: dict[str, tuple[int, int]], timeout: float = 20.0) -> None:
+    """Wait until each topic has (publishers, subscribers) in the graph, then for matching.
+
+    Why: the lockstep plant starts as soon as its own peers are there; a
+    sample sent before the adapter and controller matched is lost (VOLATILE)
+    and the loop would stall on it.
+    """
+    node = probe.node
+
+    def ready() -> bool:
+        return all(node.count_publishers(t) >= p and node.count_subscribers(t) >= s
+                   for t, (p, s) in want.items())
+    probe.spin_until(ready, timeout, f"the rig chain {want}")
+    probe.spin(0.5)
+
+
+def _loop(spawn, install_exe, probe, tmp_path, mode: str, duration: float):
+    cfg = REPO_ROOT / "config" / "case3_step_integrated.yaml"
+    common = ["--ros-args", "--params-file", str(cfg), "-p", f"mode:={mode}",
+              "-p", f"duration:={duration}"]
+    summary = tmp_path / "metrics.json"
+    stats = tmp_path / "plant.json"
+    spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
+    spawn([install_exe("rig_adapter"), *common, *_p(*ADAPTER_PARAMS)], name="rig_adapter")
+    ctrl = spawn([install_exe("pi_controller"), *common, "-r", "valve_voltage:=rig/valve_cmd"],
+                 name="pi_controller")
+    metrics = spawn([install_exe("rms_metrics"), *common, *_p("source:=sprung_topics",
+                                                              f"summary_path:={summary}")],
+                    name="rms_metrics")
+    spawn([install_exe("road_profile"), *common], name="road_profile")
+    _wait_graph(probe, {"rig/imu": (1, 1), "sprung_accel": (1, 2), "sprung_displacement": (1, 1),
+                        "rig/valve_cmd": (1, 0), "standin/accel": (0, 1)})
+    plant = spawn([install_exe("plant"), *common, *_p("wait_state_subscribers:=0",
+                                                      f"stats_path:={stats}"), *PLANT_AS_RIG],
+                  name="plant_as_rig")
+    return ctrl, metrics, plant, summary, stats, load_suite_config(cfg)
+
+
+def test_lockstep_through_the_rig_path_reproduces_the_reference(spawn, install_exe, probe,
+                                                                tmp_path) -> None:
+    ctrl, metrics, plant, summary, _, cfg = _loop(spawn, install_exe, probe, tmp_path,
+                                                  "lockstep", 0.5)
+    assert plant.wait(60) == 0, spawn.output(plant)[-3000:]
+    assert metrics.wait(20) == 0, spawn.output(metrics)[-3000:]
+    got = json.loads(summary.read_text())
+    assert got["complete"] and got["missing"] == 0
+    ref = run_closed_loop(cfg.replace(run=cfg.run.replace(duration=0.5))).metrics
+    compared = 0
+    for key, value in got["metrics"].items():
+        if key in ref and key.startswith("sprung_"):
+            assert value == pytest.approx(ref[key], rel=1e-9, abs=1e-12), key
+            compared += 1
+    assert compared >= 5
+    assert spawn.stop(ctrl) == 0
+    assert "answered 501" in spawn.output(ctrl)
+
+
+def test_realtime_loop_closes_through_the_rig_path(spawn, install_exe, probe,
+                                                   tmp_path) -> None:
+    ctrl, metrics, plant, summary, stats, _ = _loop(spawn, install_exe, probe, tmp_path,
+                                                    "realtime", 3.0)
+    assert plant.wait(60) == 0, spawn.output(plant)[-3000:]
+    st = json.loads(stats.read_text())
+    print(f"rig path realtime: {st['latency_samples']}/{st['samples']} answers, p50/p99 "
+          f"{st['latency_p50_ms']:.2f}/{st['latency_p99_ms']:.2f} ms, overruns "
+          f"{st['overruns']}")
+    assert st["samples"] == 3001
+    assert st["latency_samples"] >= 0.9 * st["samples"]
+    assert st["rejected_voltages"] == 0
+    assert metrics.wait(20) == 0
+    assert json.loads(summary.read_text())["samples"] >= 0.9 * 3001

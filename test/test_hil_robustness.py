@@ -1,0 +1,183 @@
+"""Plant and road robustness, and every node's 1 Hz health report.
+
+- the lockstep plant refuses non-finite and impossible valve voltages and road
+  heights, counts them, and holds the last good value: its samples equal an
+  offline QuarterCarPlant run with that hold, bit for bit;
+- a diverging model stops the plant with an ERROR diagnostic and a clear log
+  line, and the recorder still closes its bag;
+- road_profile refuses an implausible /clock jump and holds the last good time;
+- every node publishes a DiagnosticArray on /diagnostics at ~1 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from conftest import REPO_ROOT
+from hil_support import ERROR, MS, WARN, set_stamp, stamp_ns
+from hil_support import probe_fixture  # noqa: F401
+from pneumatic_suspension_ros.bag import BagReader, Decoder
+from pneumatic_suspension_ros.model.params import RunParams, SuiteConfig
+from pneumatic_suspension_ros.model.simulate import build_plant
+
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+
+pytestmark = pytest.mark.timeout(90)
+
+N = 400  # samples 0..N of a 0.4 s lockstep run
+BAD_ROAD = {3: math.nan, 6: 1e3, 10: math.inf, 11: -math.inf}
+BAD_VALVE = {5: math.nan, 7: math.inf, 9: 1e6, 12: -math.inf, 13: -2000.0}
+
+
+def road_height(k: int) -> float:
+    return BAD_ROAD.get(k, 0.02 * math.sin(k / 7.0))
+
+
+def valve(k: int) -> float:
+    return BAD_VALVE.get(k, 2.0 * math.sin(k / 13.0))
+
+
+def reference_accels() -> list[float]:
+    """The plant with the hold-last-good rule, offline."""
+    cfg = SuiteConfig(run=RunParams(configuration="integrated", duration=N * 1e-3))
+    plant = build_plant(cfg)
+    h_last = u_last = 0.0
+    out = []
+    for k in range(N + 1):
+        h = road_height(k)
+        h = h if math.isfinite(h) and abs(h) <= 2.0 else h_last
+        h_last = h
+        out.append(plant.sample(h).sprung_accel)
+        u = valve(k)
+        u = u if math.isfinite(u) and abs(u) <= 1000.0 else u_last
+        u_last = u
+        if k < N:
+            plant.step(u, h)
+    return out
+
+
+def test_plant_refuses_bad_inputs_holds_last_good_and_counts(spawn, install_exe,
+                                                             probe) -> None:
+    road_pub = probe.publisher(PointStamped, "road_height")
+    valve_pub = probe.publisher(JointState, "valve_voltage")
+    answer = JointState()
+    answer.name = ["servo_valve"]
+    answer.effort = [0.0]
+
+    def on_accel(msg: Imu) -> None:  # play the controller: answer every sample at once
+        k = (stamp_ns(msg.header.stamp) + MS // 2) // MS
+        answer.header.stamp = msg.header.stamp
+        answer.effort[0] = valve(k)
+        valve_pub.publish(answer)
+
+    accels = probe.subscribe(Imu, "sprung_accel", callback=on_accel)
+    plant = spawn([install_exe("plant"), "--ros-args", "-p", "configuration:=integrated",
+                   "-p", f"duration:={N * 1e-3}", "-p", "mode:=lockstep",
+                   "-p", "wait_state_subscribers:=0"], name="plant")
+    probe.wait_for_subscribers(road_pub)
+    probe.wait_for_subscribers(valve_pub)
+    msg = PointStamped()
+    for k in range(N + 1):
+        set_stamp(msg, k * MS)
+        msg.point.z = road_height(k)
+        road_pub.publish(msg)
+    probe.spin_until(lambda: len(accels) >= N + 1, 30.0, "every plant sample")
+    probe.spin_until(lambda: plant.poll() is not None, 15.0, "the plant to finish")
+    assert plant.returncode == 0, spawn.output(plant)[-2000:]
+    got = [r.msg.linear_acceleration.z for r in accels]
+    assert got == reference_accels()
+    st = probe.wait_status("plant", lambda s: "valve_rejected" in s.values, 5.0)
+    st = probe.statuses("plant")[-1]
+    assert st.num("valve_rejected_non_finite") == 3
+    assert st.num("valve_rejected_out_of_range") == 2
+    assert st.num("road_rejected_non_finite") == 3
+    assert st.num("road_rejected_out_of_range") == 1
+    log = spawn.output(plant)
+    assert "refused" in log and "holding" in log
+
+
+def test_diverging_plant_stops_with_error_and_the_bag_closes(spawn, install_exe, probe,
+                                                              tmp_path) -> None:
+    # a bellows of 0.1 l under a 0.3 m road step: the volume collapses at ~5 cm travel
+    common = ["--ros-args", "-p", "configuration:=pneumatic", "-p", "duration:=1.0",
+              "-p", "mode:=lockstep"]
+    bag = tmp_path / "bag"
+    recorder = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
+                      "-p", "topics:=['sprung_accel', '/diagnostics']"], name="recorder")
+    spawn([install_exe("road_profile"), *common, "-p", "road.profile:=step",
+           "-p", "road.amplitude:=0.3", "-p", "road.start_time:=0.05"], name="road")
+    probe.spin(1.0)  # the recorder subscribes once the topics exist
+    plant = spawn([install_exe("plant"), *common, "-p", "air_spring.Vb0:=0.0001",
+                   "-p", "wait_state_subscribers:=0", "-p", "wait_accel_subscribers:=1"],
+                  name="plant")
+    probe.subscribe(Imu, "sprung_accel")
+    probe.spin_until(lambda: plant.poll() is not None, 30.0, "the plant to stop")
+    assert plant.returncode == 1
+    log = spawn.output(plant)
+    assert "plant diverged at sample" in log and "bellows volume collapsed" in log
+    err = probe.wait_status("plant", lambda s: s.level == ERROR, 5.0, what="plant ERROR")
+    assert "diverged" in err.message
+    assert spawn.stop(recorder) == 0
+    reader = BagReader(bag)
+    counts = reader.topic_counts()
+    assert counts.get("/sprung_accel", 0) > 50, counts
+    decoder = Decoder(reader)
+    levels = [st.level for m in reader.messages(["/diagnostics"])
+              for st in decoder.decode(m.data, m.msgtype).status
+              if st.name.startswith("plant")]
+    assert ERROR in levels, "the plant's ERROR is not in the bag"
+
+
+def test_road_profile_refuses_an_implausible_clock_jump(spawn, install_exe, probe) -> None:
+    clock_pub = probe.publisher(Clock, "/clock")
+    heights = probe.subscribe(PointStamped, "road_height")
+    road = spawn([install_exe("road_profile"), "--ros-args", "-p", "duration:=10.0",
+                  "-p", "mode:=lockstep", "-p", "lookahead:=0.01",
+                  "-p", "max_clock_jump:=1.0"], name="road")
+    probe.wait_for_subscribers(clock_pub)
+    probe.spin_until(lambda: len(heights) >= 11, 10.0, "the lookahead samples")
+    c = Clock()
+    for t_ms in (10, 20, 500_000, 30):  # 500 s: a foreign /clock, refused
+        c.clock.sec, c.clock.nanosec = divmod(t_ms * MS, 1_000_000_000)
+        clock_pub.publish(c)
+        probe.spin(0.2)
+    last = max(stamp_ns(r.msg.header.stamp) for r in heights)
+    assert last == 40 * MS, last  # the clock held at 30 ms (+10 ms lookahead)
+    st = probe.wait_status("road_profile", lambda s: s.values.get("clock_rejected") == "1",
+                           5.0, what="the refused /clock counted")
+    assert st.level == WARN
+    assert road.poll() is None
+
+
+def test_every_node_reports_health_at_about_1_hz(spawn, install_exe, probe, tmp_path) -> None:
+    cfg = REPO_ROOT / "config" / "rig_default.yaml"
+    common = ["--ros-args", "--params-file", str(cfg), "-p", "mode:=realtime",
+              "-p", "duration:=30.0"]
+    spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={tmp_path / 'bag'}",
+           "-p", "topics:=['suspension_metrics']"], name="recorder")
+    spawn([install_exe("rig_adapter"), "--ros-args", "-r", "rig/imu:=unused_imu"],
+          name="rig_adapter")
+    for name in ("pi_controller", "rms_metrics", "road_profile"):
+        spawn([install_exe(name), *common], name=name)
+    spawn([install_exe("plant"), *common], name="plant")
+    probe.spin_until(lambda: probe.statuses("plant") and probe.statuses("plant")[-1]
+                     .message == "running", 30.0, "the loop running")
+    t0 = probe.statuses("plant")[-1].t
+    probe.spin(4.5)
+    expected = {"plant": ["rate_hz", "overruns"], "pi_controller": ["rate_hz", "rejected",
+                                                                    "input_age_ms",
+                                                                    "saturated_samples"],
+                "road_profile": ["rate_hz"], "rms_metrics": ["rate_hz", "missing_samples"],
+                "rig_adapter": ["accel_age_ms"], "bag_recorder": []}
+    for node, keys in expected.items():
+        got = probe.statuses(node, since=t0)
+        assert 3 <= len(got) <= 7, f"{node}: {len(got)} reports in 4.5 s"
+        for key in keys:
+            assert key in got[-1].values, (node, key, sorted(got[-1].values))
+    rate = probe.statuses("pi_controller", since=t0)[-1].num("rate_hz")
+    assert 500 < rate < 1500, rate
+    assert probe.statuses("rig_adapter")[-1].level == WARN  # nothing on its inputs

@@ -1,0 +1,81 @@
+"""pi_controller: one answer per sample with its stamp; gains change while running.
+
+Runtime changes go through the node's set_parameters service (what
+`ros2 param set` calls) and are validated by the core: an out-of-range gain
+is refused with the core's reason and the running gains stay.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from hil_support import MS, set_stamp, stamp_ns
+from hil_support import probe_fixture  # noqa: F401
+from pneumatic_suspension_ros.model import ControllerParams, PIDController
+
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def _set(probe, client, name: str, value: float):
+    req = SetParameters.Request()
+    req.parameters = [ParameterMsg(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=value))]
+    future = client.call_async(req)
+    probe.spin_until(future.done, 10.0, f"set {name}")
+    return future.result().results[0]
+
+
+def test_answers_each_sample_and_changes_gains_in_flight(spawn, install_exe, probe):
+    ctrl = spawn([install_exe("pi_controller"), "--ros-args", "-p", "mode:=realtime",
+                  "-p", "controller.kp:=0.5", "-p", "controller.Ti:=0.2"], name="pi_controller")
+    pub = probe.publisher(Imu, "sprung_accel")
+    answers = probe.subscribe(JointState, "valve_voltage")
+    client = probe.node.create_client(SetParameters, "/pi_controller/set_parameters")
+    probe.spin_until(lambda: client.service_is_ready(), 20.0, "the parameter service")
+    probe.wait_for_subscribers(pub)
+    probe.wait_for_publishers("valve_voltage")
+    probe.spin(0.3)
+
+    ref = PIDController(ControllerParams(kp=0.5, Ti=0.2), 1e-3)
+    msg = Imu()
+    expected = []
+
+    def send(k: int, a: float) -> None:
+        set_stamp(msg, k * MS)
+        msg.linear_acceleration.z = a
+        pub.publish(msg)
+        expected.append((k * MS, ref.update(a)))
+
+    for k in range(20):
+        send(k, math.sin(k / 3.0))
+    probe.spin_until(lambda: len(answers) >= 20, 10.0, "20 answers")
+
+    bad = _set(probe, client, "controller.kp", -1.0)  # refused by the descriptor's range
+    assert not bad.successful
+    assert "controller.kp" in bad.reason and "out of range" in bad.reason, bad.reason
+    bad = _set(probe, client, "controller.Ti", 0.0)  # the core's open bound (0, inf]
+    assert not bad.successful
+    assert "controller.Ti: 0.0 is outside (0, inf] s" in bad.reason, bad.reason
+    good = _set(probe, client, "controller.kp", 2.0)
+    assert good.successful, good.reason
+    ref.params = ref.params.replace(kp=2.0)  # the integral carries over (bumpless)
+
+    for k in range(20, 40):
+        send(k, math.sin(k / 3.0))
+    send(39, 5.0)  # a repeat of stamp 39: never answered twice
+    expected.pop()
+    probe.spin_until(lambda: len(answers) >= 40, 10.0, "40 answers")
+    probe.spin(0.2)
+    got = [(stamp_ns(r.msg.header.stamp), r.msg.effort[0]) for r in answers]
+    assert [r.msg.name for r in answers[:1]] == [["servo_valve"]]
+    assert got == expected
+    st = probe.wait_status("pi_controller", lambda s: s.num("answered") >= 40, timeout=5.0)
+    assert st.num("kp") == 2.0 and st.num("rejected_samples") == 1 and "rate_hz" in st.values
+    assert spawn.stop(ctrl) == 0

@@ -1,0 +1,79 @@
+"""Lockstep: the four nodes as separate processes equal the offline reference loop.
+
+ARCHITECTURE.md's reference loop is model.simulate.run_closed_loop; a
+lockstep run of road_profile, plant, pi_controller and rms_metrics must give
+the same metrics (in fact bit for bit: same samples, same order, same sums).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from nodes_support import describe, paper_config, run_suite
+from pneumatic_suspension_ros.model.simulate import run_closed_loop
+
+pytestmark = pytest.mark.timeout(150)
+
+#: short runs that still cover every configuration: the whole step case (1 s),
+#: and the first second of the random road (four road changes) for integrated
+RUNS = [
+    ("case3_step_passive", 1.0),
+    ("case3_step_pneumatic", 1.0),
+    ("case3_step_integrated", 1.0),
+    ("case2_random_integrated", 1.0),
+]
+
+
+@pytest.mark.parametrize(("name", "duration"), RUNS, ids=[r[0] for r in RUNS])
+def test_lockstep_suite_equals_offline_reference(spawn, install_exe, tmp_path, name, duration):
+    cfg = paper_config(name, duration=duration, mode="lockstep")
+    run = run_suite(spawn, install_exe, tmp_path, cfg, name)
+    assert run.codes == {"plant": 0, "rms_metrics": 0, "pi_controller": 0,
+                         "road_profile": 0}, describe(run)
+    doc = run.metrics
+    assert doc["complete"] and doc["missing"] == 0 and doc["rejected"] == 0, describe(run)
+    assert doc["samples"] == cfg.n_steps + 1
+    ref = run_closed_loop(cfg, record=False).metrics
+    got = doc["metrics"]
+    for key in ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms",
+                "sprung_displacement_max", "suspension_travel_max", "dynamic_tyre_load_rms",
+                "actuator_force_rms", "valve_voltage_rms", "sprung_accel_wk_rms"):
+        assert got[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-300), key
+    if cfg.configuration.value == "integrated":
+        assert got["valve_voltage_rms"] > 0.0
+    else:
+        assert got["valve_voltage_rms"] == 0.0
+    # the plant's answer wait: every sample had its valve command (integrated)
+    assert run.stats["samples"] == cfg.n_steps + 1
+    assert run.stats["rejected_voltages"] == 0
+
+
+def test_lockstep_metrics_from_sprung_topics_only(spawn, install_exe, tmp_path):
+    """A rig with only an accelerometer and a displacement sensor: source sprung_topics."""
+    cfg = paper_config("case3_step_integrated", duration=1.0, mode="lockstep")
+    run = run_suite(spawn, install_exe, tmp_path, cfg, "sprung_topics", extra={
+        "rms_metrics": ["-p", "source:=sprung_topics"],
+        # the metrics node now listens to sprung_accel beside the controller
+        "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=0"],
+    })
+    assert run.codes["plant"] == 0 and run.codes["rms_metrics"] == 0, describe(run)
+    doc = run.metrics
+    assert doc["complete"] and doc["missing"] == 0 and doc["samples"] == cfg.n_steps + 1
+    ref = run_closed_loop(cfg, record=False).metrics
+    got = doc["metrics"]
+    assert "suspension_travel_max" not in got  # not measured by such a rig
+    for key in ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms",
+                "sprung_displacement_max", "sprung_accel_wk_rms"):
+        assert got[key] == pytest.approx(ref[key], rel=1e-9), key
+
+
+def test_plant_divergence_is_an_error_with_exit_1(spawn, install_exe, tmp_path):
+    """A collapsed bellows (tiny Vb0, big step): ERROR log line, non-zero exit."""
+    cfg = paper_config("case3_step_pneumatic", duration=1.0, mode="lockstep")
+    cfg = cfg.replace(air_spring=cfg.air_spring.replace(Vb0=1e-4),
+                      road=cfg.road.replace(amplitude=0.3))
+    run = run_suite(spawn, install_exe, tmp_path, cfg, "diverge")
+    assert run.codes["plant"] == 1, describe(run)
+    assert "plant diverged at sample" in run.logs["plant"]
+    assert "bellows volume collapsed" in run.logs["plant"]
+    assert "Traceback" not in run.logs["plant"]
