@@ -266,11 +266,15 @@ def markdown_report(runs: Sequence[RunData]) -> str:
         parts.append(f"- **{r.label}**: `{r.bag}`, {len(r.t)} samples ({span}) "
                      f"from {r.source}")
         if r.live_metrics:
-            diffs = [abs(r.live_metrics[k] - r.metrics[k]) for k in r.live_metrics
-                     if k in r.metrics and math.isfinite(r.metrics[k])]
-            worst = max(diffs, default=0.0)
-            parts.append(f"  - live suspension_metrics in the bag: largest difference "
-                         f"to the recomputed values {worst:.3g}")
+            live_n = int(r.live_metrics.get("samples", -1))
+            if live_n != int(r.metrics.get("samples", -2)):
+                parts.append(f"  - the last live suspension_metrics in the bag covers {live_n} "
+                             f"of these {len(r.t)} samples (it is published periodically)")
+            else:
+                diffs = [abs(r.live_metrics[k] / r.metrics[k] - 1.0) for k in r.live_metrics
+                         if k in r.metrics and math.isfinite(r.metrics[k]) and r.metrics[k]]
+                parts.append(f"  - live suspension_metrics in the bag agree with the recomputed "
+                             f"values to {max(diffs, default=0.0):.2g} relative")
     return "\n".join(parts) + "\n"
 
 

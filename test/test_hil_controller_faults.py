@@ -55,18 +55,19 @@ class Rig:
         self.msg.linear_acceleration.z = accel
         self.pub.publish(self.msg)
 
-    def answer_to(self, k: int, timeout: float = 5.0) -> float:
-        """Wait for the answer stamped k*dt; its voltage."""
+    def answer_to(self, k: int, after: int = 0, timeout: float = 5.0) -> float:
+        """Wait for the answer stamped k*dt among answers[after:]; its voltage."""
         def found():
-            for r in reversed(self.answers):
+            for r in self.answers[after:]:
                 if stamp_ns(r.msg.header.stamp) == k * MS:
                     return r
             return None
         return self.probe.spin_until(found, timeout, f"the answer to sample {k}").msg.effort[0]
 
     def ask(self, k: int, accel: float) -> float:
+        before = len(self.answers)
         self.send(k, accel)
-        return self.answer_to(k)
+        return self.answer_to(k, before)
 
     def stamps(self) -> list[int]:
         return [stamp_ns(r.msg.header.stamp) for r in self.answers]
@@ -94,9 +95,9 @@ def test_non_finite_and_impossible_samples_never_reach_integrator_or_output(
     assert ctrl.poll() is None, "pi_controller died"
     st = probe.wait_status(
         "pi_controller",
-        lambda s: s.values.get("rejected_non_finite") == "5"
+        lambda s: s.values.get("rejected_non_finite") == "4"
         and s.values.get("rejected_out_of_range") == "3",
-        timeout=5.0, what="rejection counters 5 non-finite, 3 out of range")
+        timeout=5.0, what="rejection counters 4 non-finite, 3 out of range")
     assert st.level == WARN and "reject" in st.message
     assert st.num("held_answers") == bad
     # a report later, with no new rejection, is back to OK (counts are totals)
@@ -159,11 +160,12 @@ def test_stale_input_goes_to_zero_volts_with_error_and_resumes_reset(
     # fresh data: the first answer is a fresh controller's first answer (integrator reset)
     fresh = PIDController(ControllerParams(kp=KP, Ti=TI, u_min=-10.0, u_max=10.0), DT)
     k = last_k + 1000
-    assert rig.ask(k, -2.0) == fresh.update(-2.0)
     t_back = time.monotonic()
+    assert rig.ask(k, -2.0) == fresh.update(-2.0)
+    # published at once on resuming (a sample later the input is stale again: none follows)
     st = probe.wait_status("pi_controller", lambda s: s.level != ERROR, timeout=3.0,
                            since=t_back, what="the diagnostic leaving ERROR")
-    assert st.num("stale_events") >= 1
+    assert st.num("stale_events") >= 1 and st.values["failsafe"] == "False"
 
     # a restarted source (stamps from 0 again) is taken after the next gap
     probe.spin(0.1)

@@ -35,7 +35,7 @@ ADAPTER_PARAMS = [
     "accel_axis:=x", "accel_sign:=-1.0", f"accel_scale:={G!r}",
     f"accel_offset:={G * BIAS_G - G!r}",                  # a = -g*x + g*bias - g
     "pressure_scale:=1000.0", "pressure_offset:=100000.0",  # kPa gauge -> Pa absolute
-    "displacement_enabled:=true", "displacement_axis:=y", "displacement_sign:=-1.0",
+    "displacement_enabled:=true", "displacement_axis:=-y",  # pulled out going down
     "displacement_scale:=0.001",
 ]
 #: the plant as a rig: its SI truth goes to the stand-in, its valve input is the rig's

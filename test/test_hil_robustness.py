@@ -110,11 +110,12 @@ def test_diverging_plant_stops_with_error_and_the_bag_closes(spawn, install_exe,
                       "-p", "topics:=['sprung_accel', '/diagnostics']"], name="recorder")
     spawn([install_exe("road_profile"), *common, "-p", "road.profile:=step",
            "-p", "road.amplitude:=0.3", "-p", "road.start_time:=0.05"], name="road")
-    probe.spin(1.0)  # the recorder subscribes once the topics exist
-    plant = spawn([install_exe("plant"), *common, "-p", "air_spring.Vb0:=0.0001",
-                   "-p", "wait_state_subscribers:=0", "-p", "wait_accel_subscribers:=1"],
-                  name="plant")
     probe.subscribe(Imu, "sprung_accel")
+    # the plant starts when the recorder (it subscribes once the topic exists) and the
+    # probe both listen to sprung_accel
+    plant = spawn([install_exe("plant"), *common, "-p", "air_spring.Vb0:=0.0001",
+                   "-p", "wait_state_subscribers:=0", "-p", "wait_accel_subscribers:=2"],
+                  name="plant")
     probe.spin_until(lambda: plant.poll() is not None, 30.0, "the plant to stop")
     assert plant.returncode == 1
     log = spawn.output(plant)

@@ -131,6 +131,22 @@ def test_restarted_source_with_lower_stamps_is_accepted_after_a_gap() -> None:
     assert g.offer(1.0, 109 * MS, at_ns=201 * MS).accepted               # its stamps rule now
 
 
+def test_max_jump_refuses_an_implausible_step_and_holds() -> None:
+    g = SampleGate(ordered=False, max_jump=1.0)
+    assert g.offer(500.0, None, 0).accepted          # the first value has no reference
+    g = SampleGate(ordered=False, max_jump=1.0)
+    assert g.offer(0.01, None, 0).accepted
+    assert g.offer(0.02, None, 1).accepted
+    got = g.offer(500.0, None, 2)
+    assert got is Verdict.JUMP and got.bad_value
+    assert g.last_value == 0.02
+    assert g.offer(1.02, None, 3).accepted           # exactly max_jump is fine
+    assert g.offer(0.5, None, 4).accepted            # backwards within the bound too
+    assert g.summary()["rejected_jump"] == 1
+    with pytest.raises(ValueError):
+        SampleGate(max_jump=0.0)
+
+
 def test_no_staleness_without_timeout() -> None:
     g = SampleGate()
     g.offer(1.0, 0, 0)
@@ -235,6 +251,16 @@ def test_specific_force_in_g_along_minus_x_back_to_sprung_accel() -> None:
     for a in (0.0, 1.5, -12.25, 24.0):
         raw = (-(a + STANDARD_GRAVITY) / STANDARD_GRAVITY, 0.3, -0.1)
         assert m.apply_vector(raw) == pytest.approx(a, abs=1e-12)
+
+
+def test_signed_axis_is_the_same_as_sign() -> None:
+    raw = (1.0, 2.0, 3.0)
+    assert RigSignalMap(axis="-y", scale=2.0).apply_vector(raw) == -4.0
+    assert RigSignalMap(axis="+y", scale=2.0).apply_vector(raw) == 4.0
+    assert RigSignalMap(axis="-y", sign=-1.0).apply_vector(raw) == 2.0
+    assert RigSignalMap(axis="-z", offset=1.0).describe("m") == "-1 * raw.z + 1 [m]"
+    with pytest.raises(ParameterError, match="write \\+y"):
+        RigSignalMap(axis=True)  # what YAML makes of a bare y
 
 
 def test_gauge_kpa_to_absolute_pa() -> None:

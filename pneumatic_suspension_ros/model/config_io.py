@@ -54,15 +54,19 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     ALL_NODES: {"use_sim_time"},
     # names owned by nodes/road_profile.py, plant.py, pi_controller.py, rms_metrics.py
     "road_profile": {"lookahead", "wait_subscribers", "exit_on_complete", "frame_id",
-                     "sched_priority"},
+                     "sched_priority", "max_clock_jump"},
     "plant": {"clock_every", "wait_state_subscribers", "wait_accel_subscribers",
               "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
-              "answer_window", "settle_time"},
-    "pi_controller": {"sched_priority"},
+              "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height"},
+    # the input guards (docs/HIL.md)
+    "pi_controller": {"sched_priority", "stale_ticks", "max_abs_accel", "failsafe_period"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete"},
     "bag_recorder": set(),
     "bag_player": set(),
-    "rig_adapter": set(),
+    # nodes/rig_adapter.py: si = sign * scale * raw[axis] + offset per signal
+    "rig_adapter": {f"{signal}_{key}" for signal in ("accel", "pressure", "displacement")
+                    for key in ("scale", "offset", "sign", "axis")} - {"pressure_axis"}
+    | {"displacement_enabled", "rebase_stamps", "stale_timeout", "frame_id"},
 }
 
 

@@ -16,7 +16,11 @@ read off the sensor's datasheet or off a rest measurement *after* scaling:
 | specific force in g, x axis pointing down | x | -1 | 9.80665 | -9.80665 |
 | m/s^2 along z, gravity included | z | +1 | 1 | -9.80665 |
 | gauge pressure in kPa | - | +1 | 1000 | 100000 (the model's p_at) |
-| displacement in mm along y | y | +1 | 0.001 | 0 |
+| displacement in mm along y | +y | +1 | 0.001 | 0 |
+
+`axis` may carry a sign: "-x" is the x component negated (the same as sign
+-1). Write "+y", not "y", in parameters: YAML (and so `-p name:=y` and
+params files) reads a bare y as the boolean true.
 
 No ROS import: the node extracts the raw vector, this module does the math.
 """
@@ -33,6 +37,8 @@ from .params import ParameterError
 #: standard gravity [m/s^2] (ISO 80000-3), for rigs that report in g
 STANDARD_GRAVITY = 9.80665
 AXES = ("x", "y", "z")
+#: what an axis parameter may say: x, y, z, optionally signed
+AXIS_CHOICES = AXES + tuple(f"{s}{a}" for s in "+-" for a in AXES)
 
 
 @dataclass(frozen=True)
@@ -56,8 +62,10 @@ class RigSignalMap:
             raise ParameterError("scale: 0.0 would map every reading to the offset")
         if self.sign not in (-1.0, 1.0):
             raise ParameterError(f"sign: {self.sign!r} is not one of -1, 1")
-        if self.axis not in AXES:
-            raise ParameterError(f"axis: {self.axis!r} is not one of {', '.join(AXES)}")
+        if self.axis not in AXIS_CHOICES:
+            hint = " (a bare y reads as true in YAML: write +y)" if self.axis is True else ""
+            raise ParameterError(
+                f"axis: {self.axis!r} is not one of {', '.join(AXIS_CHOICES)}{hint}")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any], where: str = "") -> RigSignalMap:
@@ -72,7 +80,11 @@ class RigSignalMap:
 
     @property
     def axis_index(self) -> int:
-        return AXES.index(self.axis)
+        return AXES.index(self.axis[-1])
+
+    @property
+    def axis_sign(self) -> float:
+        return -1.0 if self.axis.startswith("-") else 1.0
 
     def apply(self, raw: float) -> float:
         """The SI value of one raw reading."""
@@ -80,12 +92,12 @@ class RigSignalMap:
 
     def apply_vector(self, raw: Sequence[float]) -> float:
         """The SI value of the selected component of a raw (x, y, z) reading."""
-        return self.apply(raw[self.axis_index])
+        return self.apply(self.axis_sign * raw[self.axis_index])
 
     def describe(self, unit: str, vector: bool = True) -> str:
-        sign = "-" if self.sign < 0 else ""
-        raw = f"raw.{self.axis}" if vector else "raw"
-        return f"{sign}{self.scale:g} * {raw} + {self.offset:g} [{unit}]"
+        negative = self.sign * (self.axis_sign if vector else 1.0) < 0
+        raw = f"raw.{self.axis[-1]}" if vector else "raw"
+        return f"{'-' if negative else ''}{self.scale:g} * {raw} + {self.offset:g} [{unit}]"
 
 
 @dataclass(frozen=True)
@@ -108,4 +120,4 @@ class RigMapping:
         return cls(**{g: RigSignalMap.from_mapping(v, f"{g}_") for g, v in groups.items()})
 
 
-__all__ = ["AXES", "RigMapping", "RigSignalMap", "STANDARD_GRAVITY"]
+__all__ = ["AXES", "AXIS_CHOICES", "RigMapping", "RigSignalMap", "STANDARD_GRAVITY"]

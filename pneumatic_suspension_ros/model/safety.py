@@ -29,6 +29,7 @@ class Verdict(Enum):
     RESUMED = "resumed"          # accepted, and the first after a gap (or ever)
     NON_FINITE = "non_finite"
     OUT_OF_RANGE = "out_of_range"
+    JUMP = "jump"                # further from the last good value than max_jump
     DUPLICATE = "duplicate"
     OUT_OF_ORDER = "out_of_order"
 
@@ -39,7 +40,7 @@ class Verdict(Enum):
     @property
     def bad_value(self) -> bool:
         """Refused for its value (its stamp was fine): the consumer holds the last good."""
-        return self in (Verdict.NON_FINITE, Verdict.OUT_OF_RANGE)
+        return self in (Verdict.NON_FINITE, Verdict.OUT_OF_RANGE, Verdict.JUMP)
 
 
 class StreamState(Enum):
@@ -48,7 +49,7 @@ class StreamState(Enum):
     STALE = "stale"
 
 
-REJECTIONS = (Verdict.NON_FINITE, Verdict.OUT_OF_RANGE, Verdict.DUPLICATE,
+REJECTIONS = (Verdict.NON_FINITE, Verdict.OUT_OF_RANGE, Verdict.JUMP, Verdict.DUPLICATE,
               Verdict.OUT_OF_ORDER)
 
 
@@ -78,14 +79,19 @@ class SampleGate:
 
     `ordered=False` skips the stamp checks (for inputs keyed by their own
     index, like the lockstep plant's road samples); `stale_after_ns=None`
-    never goes stale. Counters only grow, so a 1 Hz diagnostic can report
-    totals and differences.
+    never goes stale; `max_jump` refuses a value further than that from the
+    last good one (a foreign /clock, say). Counters only grow, so a 1 Hz
+    diagnostic can report totals and differences.
     """
 
     def __init__(self, limits: GateLimits | None = None, *,
-                 stale_after_ns: int | None = None, ordered: bool = True) -> None:
+                 stale_after_ns: int | None = None, ordered: bool = True,
+                 max_jump: float | None = None) -> None:
         if stale_after_ns is not None and stale_after_ns <= 0:
             raise ValueError(f"stale_after_ns: {stale_after_ns!r} must be positive")
+        if max_jump is not None and not max_jump > 0:
+            raise ValueError(f"max_jump: {max_jump!r} must be positive")
+        self.max_jump = max_jump
         self.limits = limits or GateLimits()
         self.stale_after_ns = stale_after_ns
         self.ordered = ordered
@@ -128,6 +134,9 @@ class SampleGate:
             return Verdict.NON_FINITE
         if not self.limits.contains(value):
             return Verdict.OUT_OF_RANGE
+        if self.max_jump is not None and self.last_value is not None \
+                and abs(value - self.last_value) > self.max_jump:
+            return Verdict.JUMP
         return Verdict.ACCEPTED if fresh else Verdict.RESUMED
 
     def _timeout(self) -> float:

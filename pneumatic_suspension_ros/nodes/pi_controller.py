@@ -3,29 +3,40 @@
 One valve_voltage answer per sprung_accel sample, stamped with that sample's
 stamp, so the lockstep plant can match answer to sample. Gains and limits
 are parameters that may change while running; the core validates them.
+
+Fail-safe (docs/HIL.md), judged by model.safety.SampleGate: a non-finite or
+impossible sample is answered with the held output and never reaches the
+integrator; a repeated or older stamp is not answered; no good sample for
+`stale_ticks` ticks means 0 V, a reset integrator and an ERROR until fresh
+data returns; SIGINT/SIGTERM send a last 0 V command.
 """
 
 from __future__ import annotations
 
-import math
+import time
 from array import array
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
 from ..model.controller import PIDController
 from ..model.params import ControllerParams, ParameterError
+from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
 from .common import (
+    ERROR,
     OK,
     QOS_SAMPLES,
     STOP,
     WARN,
     Diagnostics,
     HotLoop,
+    NodeParam,
     SuspensionNode,
     run_node,
     sched_priority_param,
+    stamp_of,
 )
 
 
@@ -35,7 +46,17 @@ class PiControllerNode(SuspensionNode):
     NAME = "pi_controller"
     GROUPS = ("controller",)
     MUTABLE_GROUPS = ("controller",)
-    NODE_PARAMS = (sched_priority_param(),)
+    NODE_PARAMS = (
+        sched_priority_param(),
+        NodeParam("stale_ticks", 10,
+                  "0 V and ERROR when no good sprung_accel came for longer than this many "
+                  "ticks (realtime: steady clock; lockstep: sim time)", 1, 1_000_000, "ticks"),
+        NodeParam("max_abs_accel", 500.0,
+                  "|sprung_accel| beyond this is physically impossible: refused", 1e-3, 1e6,
+                  "m/s^2"),
+        NodeParam("failsafe_period", 0.1, "while stale, repeat the 0 V command this often",
+                  1e-3, 60.0, "s"),
+    )
 
     def __init__(self) -> None:
         super().__init__()
@@ -43,9 +64,19 @@ class PiControllerNode(SuspensionNode):
         assert isinstance(params, ControllerParams)
         self.ctrl = PIDController(params, self.run_params.dt)
         self.answered = 0
-        self.rejected = 0
+        self.held = 0
         self.saturated = 0
-        self.last_stamp = (-1, 0)
+        self.realtime = self.run_params.mode == "realtime"
+        # lockstep judges staleness in sim time, which only the plant advances, and only
+        # an integrated plant waits for this controller (otherwise it may run ahead of it)
+        judged = self.realtime or self.run_params.configuration == "integrated"
+        self.stale_ns = self.param("stale_ticks") * self.dt_ns
+        self.gate = SampleGate(GateLimits.symmetric(self.param("max_abs_accel")),
+                               stale_after_ns=self.stale_ns if judged else None)
+        self.failsafe = False  # output forced to 0 V: the input is stale
+        self._failsafe_period_ns = int(self.param("failsafe_period") * 1e9)
+        self._next_failsafe_ns = 0
+        self._reported = {"rejected": 0, "saturated": 0}
         self.pub = self.create_publisher(JointState, "valve_voltage", QOS_SAMPLES)
         self.sub = self.create_subscription(Imu, "sprung_accel", self._on_accel, QOS_SAMPLES)
         self.msg = JointState()
@@ -53,6 +84,11 @@ class PiControllerNode(SuspensionNode):
         self.msg.effort = array("d", [0.0])
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.answered)
+        self.get_logger().info(
+            f"input guard: |a| <= {self.param('max_abs_accel'):g} m/s^2, stale after "
+            f"{self.param('stale_ticks')} ticks"
+            + ("" if judged else " (not judged: a lockstep plant that is not integrated "
+               "does not wait for this controller)"))
         if self.run_params.configuration != "integrated":
             self.get_logger().info(
                 f"configuration {self.run_params.configuration}: the plant ignores valve_voltage")
@@ -63,21 +99,74 @@ class PiControllerNode(SuspensionNode):
         self.get_logger().info(f"{what}: kp={p.kp:g} V/(m/s^2), Ti={p.Ti:g} s, Td={p.Td:g} s, "
                                f"a_ref={p.a_ref:g}, u in [{p.u_min:g}, {p.u_max:g}] V")
 
+    # -- the staleness clock ----------------------------------------------------
+    def _now_ns(self) -> int:
+        """Steady wall time in realtime (what a valve holds a command for), else sim time."""
+        return time.monotonic_ns() if self.realtime else self.get_clock().now().nanoseconds
+
     def _on_accel(self, msg: Imu) -> None:
         stamp = msg.header.stamp
-        key = (stamp.sec, stamp.nanosec)
+        t = stamp.sec * 1_000_000_000 + stamp.nanosec
         a = msg.linear_acceleration.z
-        if key <= self.last_stamp or not math.isfinite(a):
-            self.rejected += 1  # a repeat, out of order, or garbage: never answered twice
-            return
-        self.last_stamp = key
+        # lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock
+        verdict = self.gate.offer(a, t, time.monotonic_ns() if self.realtime else t)
+        if verdict is Verdict.DUPLICATE or verdict is Verdict.OUT_OF_ORDER:
+            return  # never answered twice, never out of order
+        if verdict.accepted:
+            if verdict is Verdict.RESUMED:
+                self._resume()
+            u = self.ctrl.update(a)
+            if self.ctrl.saturated:
+                self.saturated += 1
+        else:  # a bad value: answered with the held output, never used
+            if self.gate.stale and not self.failsafe:
+                self._enter_failsafe(self._now_ns())
+            self.held += 1
+            u = self.ctrl.output
         out = self.msg
-        out.effort[0] = self.ctrl.update(a)
+        out.effort[0] = u
         out.header.stamp = stamp
         self.pub.publish(out)
         self.answered += 1
-        if self.ctrl.saturated:
-            self.saturated += 1
+
+    # -- fail-safe -------------------------------------------------------------
+    def _watch(self) -> None:
+        """Between samples: go to 0 V when the input went stale, and keep saying so."""
+        now = self._now_ns()
+        self.gate.check(now)
+        if self.gate.stale and not self.failsafe:
+            self._enter_failsafe(now)
+        elif self.failsafe and now >= self._next_failsafe_ns:
+            self._send_zero(now)
+
+    def _enter_failsafe(self, now: int) -> None:
+        self.failsafe = True
+        self.ctrl.reset()
+        age = self.gate.age_ns(now) or 0
+        self.get_logger().error(
+            f"sprung_accel stale: no good sample for {age * 1e-6:.1f} ms (limit "
+            f"{self.stale_ns * 1e-6:g} ms): valve 0 V, integrator reset")
+        self._send_zero(now)
+        self.diagnostics.publish()  # the ERROR now, not at the next 1 Hz report
+
+    def _send_zero(self, now: int) -> None:
+        last = self.gate.last_accept_ns
+        elapsed = 0 if last is None else now - last
+        t = failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns)
+        out = self.msg
+        out.effort[0] = 0.0
+        out.header.stamp = stamp_of(t)
+        self.pub.publish(out)
+        self._next_failsafe_ns = now + self._failsafe_period_ns
+
+    def _resume(self) -> None:
+        """First good sample after a gap (or ever): start again from a reset integrator."""
+        self.ctrl.reset()
+        if self.failsafe:  # (a gap shorter than our poll is only counted: stale_events)
+            self.failsafe = False
+            self.get_logger().info("sprung_accel back: control resumes from a reset integrator",
+                                   throttle_duration_sec=1.0)
+            self.diagnostics.publish()
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {}
@@ -98,27 +187,61 @@ class PiControllerNode(SuspensionNode):
         return SetParametersResult(successful=True)
 
     def _status(self) -> tuple[int, str, dict[str, object]]:
-        p = self.ctrl.params
-        level = WARN if self.rejected else OK
-        return level, "running", {
-            "answered": self.answered, "rejected_samples": self.rejected,
-            "saturated_samples": self.saturated, "kp": p.kp, "Ti": p.Ti, "Td": p.Td,
+        p, g = self.ctrl.params, self.gate
+        age = g.age_ns(self._now_ns())
+        new_rejected = g.rejected - self._reported["rejected"]
+        new_saturated = self.saturated - self._reported["saturated"]
+        self._reported = {"rejected": g.rejected, "saturated": self.saturated}
+        if self.failsafe:
+            level, text = ERROR, (f"sprung_accel stale for {(age or 0) * 1e-6:.0f} ms: "
+                                  "valve 0 V until fresh data")
+        elif g.state is StreamState.WAITING:
+            level, text = WARN, "waiting for sprung_accel"
+        else:
+            problems = []
+            if new_rejected:
+                problems.append(f"{new_rejected} sample(s) rejected")
+            if new_saturated:
+                problems.append(f"output saturated on {new_saturated} sample(s)")
+            level, text = (WARN if problems else OK), ("; ".join(problems) or "running")
+        values: dict[str, object] = {
+            "answered": self.answered, "held_answers": self.held,
+            "rejected_samples": g.rejected, **g.summary(),
+            "input_age_ms": -1.0 if age is None else age * 1e-6,
+            "stale_timeout_ms": self.stale_ns * 1e-6, "failsafe": self.failsafe,
+            "saturated_samples": self.saturated, "saturated_last_period": new_saturated,
+            "saturated_now": self.ctrl.saturated,
+            "kp": p.kp, "Ti": p.Ti, "Td": p.Td,
             "u_min": p.u_min, "u_max": p.u_max, "last_voltage": self.ctrl.output,
         }
+        return level, text, values
 
     def run(self) -> int:
         hot = HotLoop(self, [self.sub])
+        # wake often enough to notice a stale input within a quarter of its timeout
+        poll = min(0.05, max(self.stale_ns * 1e-9 / 4, 2e-4)) if self.realtime else 0.05
         try:
             while not self.done and not STOP:
-                hot.spin(0.05)
+                hot.spin(poll)
+                self._watch()
         finally:
             hot.close()
         self.on_shutdown()
         return self.exit_code
 
     def on_shutdown(self) -> None:
-        self.get_logger().info(f"summary: answered {self.answered} samples, rejected "
-                               f"{self.rejected}, saturated {self.saturated}")
+        """Leave the valve at 0 V: a last command, acknowledged before the process goes."""
+        self.failsafe = True
+        self._send_zero(self._now_ns())
+        acked = self.pub.wait_for_all_acked(Duration(seconds=1.0))
+        g = self.gate
+        self.get_logger().info(
+            f"final command 0 V sent{'' if acked else ' (not acknowledged within 1 s)'}; "
+            f"summary: answered {self.answered} samples, rejected {g.rejected} "
+            f"(non-finite {g.counts[Verdict.NON_FINITE]}, out of range "
+            f"{g.counts[Verdict.OUT_OF_RANGE]}, duplicate {g.counts[Verdict.DUPLICATE]}, "
+            f"out of order {g.counts[Verdict.OUT_OF_ORDER]}), held {self.held}, stale "
+            f"{g.stale_events} time(s), saturated {self.saturated}")
 
 
 def main(argv: list[str] | None = None) -> None:

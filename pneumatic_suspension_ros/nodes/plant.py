@@ -8,6 +8,11 @@ equals model.simulate.run_closed_loop bit for bit.
 Realtime (hardware-in-the-loop): ticks against the steady clock; a late tick
 is caught up by stepping the missed ticks (sim time never stretches), and the
 latest valve voltage and road height are held.
+
+Inputs are judged by model.safety.SampleGate (docs/HIL.md): a valve voltage
+or road height that is not finite or beyond its bound is refused, counted,
+and the last good value is held (in lockstep the sample is stepped with it
+rather than stalling the run).
 """
 
 from __future__ import annotations
@@ -16,7 +21,6 @@ import json
 import math
 import time
 from array import array
-from collections.abc import Sequence
 from pathlib import Path
 
 from builtin_interfaces.msg import Time
@@ -25,8 +29,10 @@ from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
+from ..model.health import LatencyHistogram
 from ..model.params import Configuration, SuiteConfig
 from ..model.plant import PlantDivergedError, PlantSample
+from ..model.safety import GateLimits, SampleGate, Verdict
 from ..model.simulate import build_plant
 from .common import (
     ERROR,
@@ -48,20 +54,7 @@ from .common import (
 
 _RING = 1 << 14  # publish times kept for the latency of late answers
 _FIELDS = PlantSample.field_names()  # suspension_state.name, set once
-
-
-def percentiles(values: Sequence[float], qs: Sequence[float]) -> list[float]:
-    """Nearest-rank-interpolated percentiles without numpy (a few 10k values)."""
-    if not values:
-        return [math.nan] * len(qs)
-    data = sorted(values)
-    out = []
-    for q in qs:
-        pos = (len(data) - 1) * q / 100.0
-        lo = int(pos)
-        hi = min(lo + 1, len(data) - 1)
-        out.append(data[lo] + (data[hi] - data[lo]) * (pos - lo))
-    return out
+_WARN_EVERY_NS = 1_000_000_000  # refused inputs: at most one warning line a second
 
 
 class PlantNode(SuspensionNode):
@@ -90,6 +83,10 @@ class PlantNode(SuspensionNode):
                   "before the first tick", 0.0, 60.0, "s"),
         NodeParam("stats_path", "", "write timing statistics as JSON here at exit"),
         NodeParam("frame_id", "sprung_mass", "header.frame_id of the published samples"),
+        NodeParam("max_abs_valve_voltage", 1000.0,
+                  "valve_voltage beyond this is refused (last good held)", 1e-3, 1e9, "V"),
+        NodeParam("max_abs_road_height", 2.0,
+                  "road_height beyond this is refused (last good held)", 1e-3, 1e3, "m"),
         sched_priority_param(),
     )
 
@@ -108,7 +105,17 @@ class PlantNode(SuspensionNode):
         self._u_last_k = -1
         self._h_last = 0.0
         self._t_pub = array("q", bytes(8 * _RING))
-        self.latency: list[float] = []
+        # bounded: a list of every latency grew the soak's RSS by ~2 MB a minute
+        self.latency = LatencyHistogram(resolution=1e-5, limit=1.0)
+        self.valve_gate = SampleGate(
+            GateLimits.symmetric(self.param("max_abs_valve_voltage")), ordered=False)
+        self.road_gate = SampleGate(
+            GateLimits.symmetric(self.param("max_abs_road_height")), ordered=False)
+        self._u_good = 0.0   # lockstep: the last good voltage, for a refused answer
+        self._h_good = 0.0   # the last good road height, for a refused sample
+        self._warned_ns = {"valve": 0, "road": 0}
+        self._reported_rejections = 0
+        self._valve_seen_ns: int | None = None
         self.counts = {"overruns": 0, "late_ticks": 0, "rejected_voltages": 0,
                        "ignored_voltages": 0, "road_held": 0, "max_lag_sample": 0,
                        "late_answers": 0, "max_lag_ms": 0.0, "mean_lag_ms": 0.0}
@@ -148,8 +155,26 @@ class PlantNode(SuspensionNode):
             f"{self.plant.substeps} RK4 sub-steps")
 
     # -- inputs -------------------------------------------------------------
+    def _refused(self, what: str, k: int, value: float, verdict: Verdict, held: float) -> None:
+        """Count is the gate's; say so in the log, at most once a second per input."""
+        now = time.monotonic_ns()
+        if now - self._warned_ns[what] >= _WARN_EVERY_NS:
+            self._warned_ns[what] = now
+            gate = self.valve_gate if what == "valve" else self.road_gate
+            self.get_logger().warning(
+                f"refused {what} sample {k}: {value!r} ({verdict.value.replace('_', ' ')}); "
+                f"holding {held:g} ({gate.rejected} refused so far)")
+
     def _on_road(self, msg: PointStamped) -> None:
-        self._road[index_of(msg.header.stamp, self.dt_ns)] = msg.point.z
+        k = index_of(msg.header.stamp, self.dt_ns)
+        h = msg.point.z
+        verdict = self.road_gate.offer(h, None, time.monotonic_ns())
+        if verdict.accepted:
+            self._h_good = h
+        else:
+            self._refused("road", k, h, verdict, self._h_good)
+            h = self._h_good
+        self._road[k] = h
 
     def _on_valve(self, msg: JointState) -> None:
         now = time.monotonic_ns()
@@ -157,14 +182,28 @@ class PlantNode(SuspensionNode):
         if not self.active:  # passive/pneumatic have no valve: answers are ignored
             self.counts["ignored_voltages"] += 1
             return
-        u = msg.effort[0] if len(msg.effort) else math.nan
-        if not math.isfinite(u) or k < self.k - (0 if self.lockstep else _RING):
-            self.counts["rejected_voltages"] += 1
+        if k < self.k - (0 if self.lockstep else _RING):
+            self.counts["rejected_voltages"] += 1  # an answer to a sample long gone
             return
-        if k <= self.N and self._t_pub[k % _RING] and k >= self.k - _RING:
-            self.latency.append((now - self._t_pub[k % _RING]) * 1e-9)
+        u = msg.effort[0] if len(msg.effort) else math.nan
+        verdict = self.valve_gate.offer(u, None, now)
+        if not verdict.accepted:
+            self.counts["rejected_voltages"] += 1
+            held = self._u_good if self.lockstep else self._u_last
+            self._refused("valve", k, u, verdict, held)
+            if self.lockstep:
+                self._u[k] = held   # sample k is answered, with the last good voltage
+            elif k > self._u_last_k:
+                self._u_last_k = k  # answered (held): no need to wait for it
+            return
+        self._valve_seen_ns = now
+        # the first answer to a published sample; not a fail-safe command stamped ahead
+        if k <= min(self.k, self.N) and self._t_pub[k % _RING] and k >= self.k - _RING:
+            self.latency.add((now - self._t_pub[k % _RING]) * 1e-9)
+            self._t_pub[k % _RING] = 0
         if self.lockstep:
             self._u[k] = u
+            self._u_good = u
         elif k > self._u_last_k:
             self._u_last, self._u_last_k = u, k
 
@@ -209,15 +248,21 @@ class PlantNode(SuspensionNode):
                 self.state_text = "finished"
                 for pub in (self.pub_accel, self.pub_state, self.pub_disp, self.pub_pressure):
                     pub.wait_for_all_acked(Duration(seconds=5.0))
+                self._final_status()
         except PlantDivergedError as exc:
             self.level, self.state_text = ERROR, f"diverged: {exc}"
-            self.get_logger().error(f"plant diverged at sample {self.k}: {exc}")
-            self.diagnostics.publish()
+            self.get_logger().error(f"plant diverged at sample {self.k}: {exc}; stopping")
+            self._final_status()
             self.exit_code = EXIT_ERROR
         finally:
             hot.close()
         self.on_shutdown()
         return self.exit_code
+
+    def _final_status(self) -> None:
+        """The last word on /diagnostics (finished, diverged), delivered before exit."""
+        self.diagnostics.publish()
+        self.diagnostics.pub.wait_for_all_acked(Duration(seconds=1.0))
 
     def _fail(self, message: str) -> bool:
         self.level, self.state_text = ERROR, message
@@ -367,7 +412,7 @@ class PlantNode(SuspensionNode):
 
     # -- reporting ------------------------------------------------------------
     def stats(self) -> dict[str, float | int | str]:
-        p50, p99, p999 = percentiles(self.latency, (50, 99, 99.9))
+        p50, p99, p999 = self.latency.percentiles((50, 99, 99.9))
         ticks = min(self.k, self.N + 1)
         sim = max(ticks - 1, 0) * self.run_params.dt
         return {
@@ -391,21 +436,35 @@ class PlantNode(SuspensionNode):
             "ignored_voltages": self.counts["ignored_voltages"],
             "late_answers": self.counts["late_answers"],
             "latency_samples": len(self.latency),
+            "latency_max_ms": self.latency.max * 1e3 if len(self.latency) else math.nan,
+            "valve_refused": self.valve_gate.rejected,
+            "road_refused": self.road_gate.rejected,
             "latency_p50_ms": p50 * 1e3,
             "latency_p99_ms": p99 * 1e3,
             "latency_p999_ms": p999 * 1e3,
         }
 
     def _status(self) -> tuple[int, str, dict[str, object]]:
-        level = self.level
-        if level == OK and self.counts["late_ticks"]:
+        level, text = self.level, self.state_text
+        refused = self.valve_gate.rejected + self.road_gate.rejected
+        new_refused = refused - self._reported_rejections
+        self._reported_rejections = refused
+        if level == OK and (self.counts["late_ticks"] or new_refused):
             level = WARN
+            if new_refused:
+                text = f"{text}; {new_refused} input sample(s) refused, last good held"
         values: dict[str, object] = {"sample": self.k, "sim_time": self.k * self.run_params.dt}
         values.update({k: v for k, v in self.counts.items()})
+        values.update(self.valve_gate.summary("valve_"))
+        values.update(self.road_gate.summary("road_"))
         values["valve_latency_samples"] = len(self.latency)
-        if self.latency:
-            values["valve_latency_last_ms"] = self.latency[-1] * 1e3
-        return level, self.state_text, values
+        if len(self.latency):
+            values["valve_latency_last_ms"] = self.latency.last * 1e3
+        if self.active and not self.lockstep:
+            seen = self._valve_seen_ns
+            values["valve_age_ms"] = (-1.0 if seen is None
+                                      else (time.monotonic_ns() - seen) * 1e-6)
+        return level, text, values
 
     def on_shutdown(self) -> None:
         st = self.stats()

@@ -26,7 +26,7 @@ from sensor_msgs.msg import FluidPressure, Imu
 
 from ..model.params import ParameterError
 from ..model.health import RateMeter
-from ..model.rig import AXES, RigMapping, RigSignalMap
+from ..model.rig import AXIS_CHOICES, RigMapping, RigSignalMap
 from ..model.safety import SampleGate
 from .common import (
     OK,
@@ -53,8 +53,10 @@ def _map_params(group: str, axis: bool, doc: str, unit: str) -> tuple[NodeParam,
                   -1.0, 1.0),
     ]
     if axis:
-        params.append(NodeParam(f"{group}_axis", "z", f"{doc}: component of the raw vector",
-                                choices=AXES))
+        params.append(NodeParam(f"{group}_axis", "z",
+                                f"{doc}: component of the raw vector, optionally signed "
+                                "(-x: negated); write +y, a bare y is YAML for true",
+                                choices=AXIS_CHOICES))
     return tuple(params)
 
 
@@ -116,7 +118,8 @@ class RigAdapterNode(SuspensionNode):
                                                   QOS_SAMPLES)
             self.subs.append(self.create_subscription(
                 PointStamped, "rig/displacement", self._on_disp, QOS_SAMPLES))
-        self.diagnostics = Diagnostics(self, self._status)
+        self.diagnostics = Diagnostics(self, self._status,
+                                       counter=lambda: self.forwarded["accel"])
         m = self.mapping
         self.get_logger().info(
             f"sprung_accel = {m.accel.describe('m/s^2')}; air_spring_pressure = "

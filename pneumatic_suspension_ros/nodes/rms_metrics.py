@@ -151,6 +151,8 @@ class RmsMetricsNode(SuspensionNode):
         self.pub.publish(msg)
 
     def write_summary(self) -> None:
+        """Final (or partial, on shutdown) summary: published once more, logged, JSON."""
+        self._publish_summary()  # so a recorded bag ends with the final values
         s = self.summary()
         doc = {
             "label": self.label,

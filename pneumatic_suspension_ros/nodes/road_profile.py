@@ -3,7 +3,8 @@
 Lockstep: follows /clock and keeps `lookahead` seconds of samples published
 ahead of sim time, so the plant never waits for the road. Realtime: publishes
 sample k at t0 + k*dt of the steady clock, catching up (never skipping an
-index) when late.
+index) when late. A /clock more than `max_clock_jump` ahead of the last good
+one (a foreign clock on the domain) is refused and counted (model.safety).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 
 from ..model.road import make_road
+from ..model.safety import SampleGate
 from .common import (
     OK,
     QOS_CLOCK,
@@ -45,6 +47,9 @@ class RoadProfileNode(SuspensionNode):
         NodeParam("exit_on_complete", True,
                   "exit 0 once the last sample is published and acknowledged"),
         NodeParam("frame_id", "road", "header.frame_id of road_height"),
+        NodeParam("max_clock_jump", 1.0,
+                  "lockstep: refuse a /clock this far ahead of the last good one", 1e-3, 1e6,
+                  "s"),
         sched_priority_param(),
     )
 
@@ -61,11 +66,21 @@ class RoadProfileNode(SuspensionNode):
         self.lockstep = self.run_params.mode == "lockstep"
         self.ahead = int(round(self.param("lookahead") / self.run_params.dt))
         self.sub_clock = self.create_subscription(Clock, "/clock", self._on_clock, QOS_CLOCK)
+        self.clock_gate = SampleGate(ordered=False, max_jump=self.param("max_clock_jump"))
+        self._reported_clock_rejects = 0
         self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.next_k)
         p = self.groups["road"]
         self.get_logger().info(f"{p.profile} road, {self.N + 1} samples, {self.run_params.mode}")
 
     def _on_clock(self, msg: Clock) -> None:
+        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        verdict = self.clock_gate.offer(t, None, time.monotonic_ns())
+        if not verdict.accepted:
+            self.get_logger().warning(
+                f"refused /clock {t:.6g} s: more than {self.param('max_clock_jump'):g} s "
+                f"ahead of {self.clock_gate.last_value:.6g} s; following the last good time",
+                throttle_duration_sec=1.0)
+            return
         self.clock_k = max(self.clock_k, index_of(msg.clock, self.dt_ns))
 
     def _publish_until(self, last: int) -> None:
@@ -127,10 +142,16 @@ class RoadProfileNode(SuspensionNode):
                     time.sleep(wait * 1e-9)
 
     def _status(self) -> tuple[int, str, dict[str, object]]:
-        level = WARN if self.late else OK
+        rejected = self.clock_gate.rejected
+        new_rejected = rejected - self._reported_clock_rejects
+        self._reported_clock_rejects = rejected
+        level = WARN if self.late or new_rejected else OK
         text = "finished" if self.next_k > self.N else "publishing"
+        if new_rejected:
+            text += f"; {new_rejected} /clock message(s) refused"
         return level, text, {"published": self.next_k, "sim_time_seen": self.clock_k * 1e-9
                              * self.dt_ns, "late_publishes": self.late,
+                             "clock_rejected": rejected,
                              "profile": self.groups["road"].profile}
 
     def on_shutdown(self) -> None:
