@@ -289,11 +289,14 @@ def report(args: argparse.Namespace, work: Path, nodes: dict[str, NodeProc],
     except (OSError, ValueError):
         metrics = {}
     answered = None
-    m = re.search(r"answered (\d+)", nodes["pi_controller"].log.read_text(errors="replace"))
+    ctrl_log = nodes["pi_controller"].log.read_text(errors="replace")
+    m = re.search(r"answered (\d+)", ctrl_log)
     if m:
         answered = int(m.group(1))
     elif ctrl_status:
         answered = int(value(ctrl_status, "answered", -1))
+    m = re.search(r"stale (\d+) time", ctrl_log)
+    stale_events = int(m.group(1)) if m else int(value(ctrl_status, "stale_events", -1))
     samples = int(stats.get("samples", 0))
     drops = {
         "valve answers missing": samples - int(stats.get("latency_samples", 0)),
@@ -324,6 +327,8 @@ def report(args: argparse.Namespace, work: Path, nodes: dict[str, NodeProc],
     print(f"valve latency p50/p99/p99.9: {stats.get('latency_p50_ms', math.nan):.3f}/"
           f"{stats.get('latency_p99_ms', math.nan):.3f}/"
           f"{stats.get('latency_p999_ms', math.nan):.3f} ms; controller answered {answered}")
+    print(f"controller: input stale {stale_events} time(s) (each: 0 V and a reset "
+          f"integrator until fresh data), rejected {int(value(ctrl_status, 'rejected', -1))}")
     print("dropped: " + ", ".join(f"{k} {v}" for k, v in drops.items()))
     print(f"late (held, not lost): road samples {stats.get('road_held')}, "
           f"valve answers after their tick: see latency p99")
@@ -334,6 +339,7 @@ def report(args: argparse.Namespace, work: Path, nodes: dict[str, NodeProc],
     if args.json:
         doc = {"minutes": args.minutes, "plant": stats, "metrics_missing": drops.get(
             "metrics missing"), "drops": drops, "controller_answered": answered,
+            "controller_stale_events": stale_events,
             "rss_kib": {n: p.rss for n, p in nodes.items()}, "pass": ok}
         Path(args.json).write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
     return 0 if ok else 1

@@ -18,18 +18,36 @@
 # the end or on Ctrl-C. --sched-priority N runs plant, pi_controller and road_profile
 # at SCHED_FIFO N (root/CAP_SYS_NICE; for realtime runs on a busy machine).
 # Exit status: 0 when every node exited cleanly, else 1.
+#
+# --- rig mode (docs/HIL.md) -------------------------------------------------------
+#   scripts/run_suite.sh --rig [--rig-ns NS] [--rig-adapter FILE | --no-adapter]
+#                        [--rig-rebase] [--duration S] [--params FILE] [--out DIR] [--no-record]
+# No plant and no road: the rig is the plant. rig_adapter converts the rig's
+# NS/imu, NS/pressure, NS/displacement (default NS /rig; maps from the adapter
+# params FILE) to the suite's topics, pi_controller drives NS/valve_cmd,
+# rms_metrics (source sprung_topics) and bag_recorder run as usual. With
+# --no-adapter the rig publishes NS/sprung_accel and NS/sprung_displacement
+# itself and controller and metrics are remapped to them. Realtime,
+# config/rig_default.yaml unless --params; ends after --duration (the final
+# sample) or on Ctrl-C.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PKG=pneumatic_suspension_ros
 
-usage() { sed -n '2,20p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,32p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_suite: error: $*" >&2; exit 2; }
 
 case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
 config_set=0 mode_set=0 prio=0
+rig=0 rig_ns=/rig rig_adapter_params="" rig_adapter=1 rig_rebase=0   # --rig mode (docs/HIL.md)
 while [ $# -gt 0 ]; do
     case "$1" in
+        --rig) rig=1; shift ;;
+        --rig-ns) rig_ns="${2:?--rig-ns needs a value}"; shift 2 ;;
+        --rig-adapter) rig_adapter_params="${2:?--rig-adapter needs a file}"; shift 2 ;;
+        --no-adapter) rig_adapter=0; shift ;;
+        --rig-rebase) rig_rebase=1; shift ;;
         --case) case_arg="${2:?--case needs a value}"; shift 2 ;;
         --config) config="${2:?--config needs a value}"; config_set=1; shift 2 ;;
         --mode) mode="${2:?--mode needs a value}"; mode_set=1; shift 2 ;;
@@ -57,6 +75,17 @@ if ! [[ "$prio" =~ ^[0-9]+$ ]] || [ "$prio" -gt 99 ]; then
 fi
 if [ -n "$duration" ] && ! [[ "$duration" =~ ^[0-9]+([.][0-9]*)?$ ]]; then
     die "--duration must be a number of seconds, not '$duration'"
+fi
+if [ "$rig" = 1 ]; then   # --rig mode (docs/HIL.md): a rig runs in real time, with its actuator
+    if [ "$mode" = lockstep ] && [ "$mode_set" = 1 ]; then die "--rig runs in realtime mode only"; fi
+    mode=realtime config=integrated case_name=rig mode_set=1 config_set=1
+    [ -n "$params" ] || params="$ROOT/config/rig_default.yaml"
+    [[ "$rig_ns" =~ ^/?[A-Za-z_][A-Za-z0-9_/]*$ ]] || die "--rig-ns: '$rig_ns' is not a namespace"
+    rig_ns="/${rig_ns#/}"; rig_ns="${rig_ns%/}"
+    if [ -n "$rig_adapter_params" ]; then
+        [ -r "$rig_adapter_params" ] || die "cannot read --rig-adapter file '$rig_adapter_params'"
+        rig_adapter_params="$(cd "$(dirname "$rig_adapter_params")" && pwd)/$(basename "$rig_adapter_params")"
+    fi
 fi
 
 # ------------------------------------------------------------------ environment
@@ -165,6 +194,83 @@ cleanup() {
 interrupted=0
 trap 'interrupted=1; echo "run_suite: interrupted, stopping the nodes" >&2; cleanup; exit 130' INT TERM
 trap cleanup EXIT
+
+# ---- BEGIN --rig mode (HIL; docs/HIL.md): the suite without plant and road --------------
+if [ "$rig" = 1 ]; then
+    echo "run_suite: rig mode, no plant: sensors from $rig_ns, valve command to $rig_ns/valve_cmd"
+    echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir, params $params"
+    ctrl_remaps=(-r "valve_voltage:=$rig_ns/valve_cmd")
+    metrics_remaps=()
+    sensed=(sprung_accel sprung_displacement air_spring_pressure)
+    if [ "$rig_adapter" = 1 ]; then
+        adapter_args=(--ros-args --params-file "$params")
+        if [ -n "$rig_adapter_params" ]; then adapter_args+=(--params-file "$rig_adapter_params"); fi
+        # rms_metrics pairs accel with displacement (source sprung_topics)
+        adapter_args+=(-p rig_adapter:displacement_enabled:=true)
+        if [ "$rig_rebase" = 1 ]; then adapter_args+=(-p rig_adapter:rebase_stamps:=true); fi
+        adapter_args+=(-r "rig/imu:=$rig_ns/imu" -r "rig/pressure:=$rig_ns/pressure"
+                       -r "rig/displacement:=$rig_ns/displacement")
+        start rig_adapter rig_adapter "${adapter_args[@]}"
+        rig_topics=("$rig_ns/imu" "$rig_ns/pressure" "$rig_ns/displacement")
+    else
+        ctrl_remaps+=(-r "sprung_accel:=$rig_ns/sprung_accel")
+        metrics_remaps=(-r "sprung_accel:=$rig_ns/sprung_accel"
+                        -r "sprung_displacement:=$rig_ns/sprung_displacement")
+        sensed=("$rig_ns/sprung_accel" "$rig_ns/sprung_displacement" "$rig_ns/air_spring_pressure")
+        rig_topics=()
+    fi
+    # shellcheck disable=SC2046
+    start rms_metrics rms_metrics --ros-args --params-file "$params" $(overrides rms_metrics) \
+        -p rms_metrics:source:=sprung_topics -p "rms_metrics:summary_path:=$run_dir/metrics.json" \
+        -p rms_metrics:label:=rig "${metrics_remaps[@]}"
+    metrics_pid=${pids[${#pids[@]}-1]}
+    # shellcheck disable=SC2046
+    start pi_controller pi_controller --ros-args --params-file "$params" \
+        $(overrides pi_controller) "${ctrl_remaps[@]}"
+    if [ "$record" = 1 ]; then
+        topics=""
+        for t in "${rig_topics[@]}" "${sensed[@]}" "$rig_ns/valve_cmd" suspension_metrics /diagnostics; do
+            topics="$topics${topics:+,}'$t'"
+        done
+        start bag_recorder bag_recorder --ros-args -p "output:=$run_dir/bag" -p "topics:=[$topics]" \
+            -p "custom_data:=['label=rig','configuration=integrated','mode=realtime']"
+    fi
+    status=0
+    wait "$metrics_pid" || status=$?   # rms_metrics exits after the final sample
+    if [ "$status" != 0 ]; then echo "run_suite: rms_metrics exited with $status" >&2; fi
+    for i in "${!pids[@]}"; do
+        [ "${pids[$i]}" = "$metrics_pid" ] || kill -INT -- "-${pids[$i]}" 2>/dev/null || true
+    done
+    for i in "${!pids[@]}"; do
+        pid=${pids[$i]}
+        [ "$pid" = "$metrics_pid" ] && continue
+        rc=0
+        for _ in $(seq 150); do alive "$pid" || break; sleep 0.1; done
+        wait "$pid" || rc=$?
+        if [ "$rc" != 0 ]; then echo "run_suite: ${names[$i]} exited with $rc" >&2; status=1; fi
+    done
+    cleanup
+    if [ -f "$run_dir/metrics.json" ]; then
+        PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" - "$run_dir/metrics.json" <<'EOF' || status=1
+import json, sys
+from pneumatic_suspension_ros.model.metrics import format_table
+doc = json.loads(open(sys.argv[1]).read())
+print(format_table({doc["label"]: doc["metrics"]}))
+print(f"samples {doc['samples']}/{doc['samples_expected']}, missing {doc['missing']}, "
+      f"complete {doc['complete']}")
+sys.exit(0 if doc["complete"] else 1)
+EOF
+        echo "metrics JSON: $run_dir/metrics.json"
+    else
+        echo "run_suite: no metrics JSON (see $run_dir/rms_metrics.log)" >&2
+        status=1
+    fi
+    if [ "$record" = 1 ]; then echo "bag: $run_dir/bag"; fi
+    echo "logs: $run_dir/*.log"
+    [ "$status" = 0 ] || exit 1
+    exit 0
+fi
+# ---- END --rig mode ------------------------------------------------------------------------
 
 subscribers=1
 if [ "$record" = 1 ]; then subscribers=2; fi   # + the recorder

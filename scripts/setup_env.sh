@@ -145,5 +145,21 @@ fi
 cli="$ROOT/install/$PKG/lib/$PKG/pneumatic-suspension"
 if [ -e "$cli" ]; then ln -sfn "$cli" "$VENV/bin/pneumatic-suspension"; fi
 
+# ---- BEGIN HIL: iproute2 for the network-namespace tests (docs/HIL.md) ----------------
+# test/test_hil_netns.py needs `ip netns` (and root); without it those tests skip with
+# the reason. Installed only as root (no sudo prompt inside `make test`).
+if ! command -v ip >/dev/null 2>&1; then
+    if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
+        log "installing iproute2 (ip netns, for test/test_hil_netns.py)"
+        export DEBIAN_FRONTEND=noninteractive
+        { apt-get install -y --no-install-recommends iproute2 \
+            || { apt-get update && apt-get install -y --no-install-recommends iproute2; }; } \
+            >/dev/null 2>&1 || log "could not install iproute2: the netns tests will skip"
+    else
+        log "no 'ip' (iproute2): the netns tests will skip (as root: apt-get install iproute2)"
+    fi
+fi
+# ---- END HIL ---------------------------------------------------------------------------
+
 n_exe="$(find "install/$PKG/lib/$PKG" -maxdepth 1 -type f -perm -u+x 2>/dev/null | wc -l)"
 log "ready in $((SECONDS - T0)) s: $n_exe executables in install/$PKG/lib/$PKG; use: source scripts/env.sh"

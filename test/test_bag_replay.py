@@ -101,8 +101,11 @@ def test_replayed_sprung_accel_gives_the_recorded_valve_voltages(spawn, install_
     def effort(m):
         return m.effort[0]
 
-    recorded = by_stamp(live, "/valve_voltage", effort)
-    replayed = by_stamp(out, "/valve_voltage", effort)
+    # the samples' answers; not the controllers' final 0 V on shutdown, which answers no
+    # sample and is stamped a tick past the last one (docs/HIL.md)
+    last = (N_SAMPLES - 1) * 1_000_000
+    recorded = {t: u for t, u in by_stamp(live, "/valve_voltage", effort).items() if t <= last}
+    replayed = {t: u for t, u in by_stamp(out, "/valve_voltage", effort).items() if t <= last}
     assert len(recorded) == N_SAMPLES
     assert replayed == recorded  # exactly, sample by sample
     assert any(v != 0.0 for v in replayed.values())

@@ -56,6 +56,10 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     spawn([install_exe("road_profile"), *common], name="road_profile", env=env)
     accel = probe.subscribe(Imu, "sprung_accel")
     volts = probe.subscribe(JointState, "valve_voltage")
+    # the recorder subscribes to a topic once it has seen its publisher: the controller's
+    # valve_voltage now, the plant's sprung_accel before the plant starts (it waits for 3)
+    probe.spin_until(lambda: probe.node.count_subscribers("/valve_voltage") >= 2, 20.0,
+                     "the recorder on valve_voltage")
     # start when the controller, the probe and the recorder all listen
     plant = spawn([install_exe("plant"), *common, "-p", "wait_state_subscribers:=0",
                    "-p", "wait_accel_subscribers:=3"], name="plant", env=env)
