@@ -20,7 +20,7 @@ help:
 	@echo 'make run        setup, then scripts/run_suite.sh (default scenario)'
 	@echo 'make test       setup, then ruff check and pytest test/'
 	@echo 'make lint       ruff check only'
-	@echo 'make bench      setup, then every scripts/bench_*.py'
+	@echo 'make bench      setup, then every scripts/bench_*.py (soak: SOAK_MINUTES=10 for the full 10 min)'
 	@echo 'make clean      remove build/ install/ log/ and caches (keeps .venv)'
 	@echo 'make distclean  clean, and remove .venv too'
 
@@ -48,7 +48,8 @@ lint:
 bench: setup
 	@$(ENV); shopt -s nullglob; benches=(scripts/bench_*.py); \
 	if [ $${#benches[@]} -eq 0 ]; then echo 'make bench: no scripts/bench_*.py'; exit 0; fi; \
-	for b in "$${benches[@]}"; do echo "== $$b"; python "$$b"; done
+	for b in "$${benches[@]}"; do echo "== $$b"; \
+	  if [ "$$b" = scripts/bench_soak.py ]; then python "$$b" --minutes $${SOAK_MINUTES:-1}; else python "$$b"; fi; done
 
 clean:
 	rm -rf build install log .pytest_cache .ruff_cache .setup_env.lock

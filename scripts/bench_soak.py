@@ -13,7 +13,8 @@ node's resident memory (VmRSS) from /proc, and at the end prints RSS at start
 (after the warm-up) and at the end of the run per node, the plant's overruns
 and late ticks, and every kind of dropped message it can count:
 
-    valve answers missing   plant samples - valve answers the plant received
+    valve answers missing   plant samples - valve answers the plant received (but the
+                            final one, which the plant does not wait for)
     metrics missing         samples rms_metrics never saw
     rejected voltages       answers the plant refused
     recorder lost           gaps in the writers' sequence numbers (bag_recorder)
@@ -299,7 +300,8 @@ def report(args: argparse.Namespace, work: Path, nodes: dict[str, NodeProc],
     stale_events = int(m.group(1)) if m else int(value(ctrl_status, "stale_events", -1))
     samples = int(stats.get("samples", 0))
     drops = {
-        "valve answers missing": samples - int(stats.get("latency_samples", 0)),
+        # the plant does not wait for the answer to its final sample (nothing to step)
+        "valve answers missing": max(0, samples - 1 - int(stats.get("latency_samples", 0))),
         "metrics missing": int(metrics.get("missing", -1)) if metrics else -1,
         "rejected voltages": int(stats.get("rejected_voltages", 0)),
     }
