@@ -129,7 +129,8 @@ def test_topic_selection_and_remaps(spawn, install_exe, bag, tmp_path):
     sub = subscribe(spawn, out, f"/replayed/road:{POINT}:{N_ROAD}",
                     f"/x/accel:{IMU}:{N_ACCEL}", f"/road_height:{POINT}:1", idle=1.5)
     # `remap` parameter for one topic, a plain --ros-args -r rule for the other
-    player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p", "rate:=5.0",
+    # rate 1: at 5x the Python test subscriber overflowed its reader queue under CI load
+    player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p", "rate:=1.0",
                     "-p", "remap:=['/sprung_accel:=/x/accel']",
                     "-r", "road_height:=/replayed/road",
                     "-p", "topics:=['/sprung_accel', 'road_height']",

@@ -33,7 +33,6 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,20 +43,8 @@ from ..bag.cdr import header_stamp_ns
 from ..bag.errors import BagError
 from ..bag.msgdef import starts_with_header
 from ..bag.writer import BagWriter
+from .common import DrainedGroup
 from .bag_ros import StopFlag, adapted_qos, describe, message_class, qos_from_rclpy
-
-
-class DrainedGroup(CallbackGroup):
-    """Entities the executor must leave alone: the recorder takes their messages itself."""
-
-    def can_execute(self, entity: Any) -> bool:
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        pass
 
 
 @dataclass

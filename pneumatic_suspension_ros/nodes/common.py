@@ -331,8 +331,8 @@ def _fmt(value: Any) -> str:
     return f"{value:.6g}" if isinstance(value, float) else str(value)
 
 
-class _NeverGroup(CallbackGroup):
-    """Entities that the executor leaves alone: HotLoop takes their messages itself."""
+class DrainedGroup(CallbackGroup):
+    """Entities the executor leaves alone: HotLoop or the recorder take their messages."""
 
     def can_execute(self, entity: Any) -> bool:
         return False
@@ -344,7 +344,7 @@ class _NeverGroup(CallbackGroup):
         pass
 
 
-_HOT_GROUP = _NeverGroup()
+_HOT_GROUP = DrainedGroup()
 
 
 class HotLoop:
