@@ -270,6 +270,7 @@ def bench_suite(duration: float, keep: Path | None, params: Path) -> dict:
         procs["plant"] = _start(
             [*exe_cmd("plant", "pneumatic_suspension_ros.nodes.plant"), "--ros-args", *common,
              "-p", "wait_state_subscribers:=2", "-p", "wait_accel_subscribers:=2",
+             "-p", "wait_sensor_subscribers:=1",
              "-p", f"stats_path:={work / 'plant_stats.json'}"], env, work / "plant.log")
         deadline = time.monotonic() + duration + 90
         while procs["plant"].poll() is None:

@@ -277,6 +277,10 @@ if [ "$record" = 1 ]; then subscribers=2; fi   # + the recorder
 accel_subscribers=0
 if [ "$config" = integrated ]; then accel_subscribers=1; fi
 if [ "$record" = 1 ]; then accel_subscribers=$((accel_subscribers + 1)); fi
+# lockstep writers hold their first sample until every reader is matched (docs/NODES.md)
+sensor_subscribers=$record
+valve_subscribers=$record
+if [ "$config" = integrated ]; then valve_subscribers=$((record + 1)); fi
 
 echo "run_suite: case $case_no ($case_name), $config, $mode, params $params"
 echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir"
@@ -286,7 +290,8 @@ start rms_metrics rms_metrics --ros-args --params-file "$params" $(overrides rms
     -p "rms_metrics:summary_path:=$run_dir/metrics.json" \
     -p "rms_metrics:label:=case${case_no}_${case_name}_${config}"
 # shellcheck disable=SC2046
-start pi_controller pi_controller --ros-args --params-file "$params" $(overrides pi_controller)
+start pi_controller pi_controller --ros-args --params-file "$params" $(overrides pi_controller) \
+    -p "pi_controller:wait_valve_subscribers:=$valve_subscribers"
 if [ "$record" = 1 ]; then
     start bag_recorder bag_recorder --ros-args -p "output:=$run_dir/bag" \
         -p "topics:=['road_height','sprung_accel','sprung_displacement','air_spring_pressure','suspension_state','valve_voltage','suspension_metrics','/diagnostics']" \
@@ -299,7 +304,8 @@ start road_profile road_profile --ros-args --params-file "$params" $(overrides r
 start plant plant --ros-args --params-file "$params" $(overrides plant) \
     -p "plant:stats_path:=$run_dir/plant_stats.json" \
     -p "plant:wait_state_subscribers:=$subscribers" \
-    -p "plant:wait_accel_subscribers:=$accel_subscribers"
+    -p "plant:wait_accel_subscribers:=$accel_subscribers" \
+    -p "plant:wait_sensor_subscribers:=$sensor_subscribers"
 
 status=0
 plant_pid=${pids[${#pids[@]}-1]}

@@ -179,6 +179,8 @@ def test_every_node_reports_health_at_about_1_hz(spawn, install_exe, probe, tmp_
         assert 3 <= len(got) <= 7, f"{node}: {len(got)} reports in 4.5 s"
         for key in keys:
             assert key in got[-1].values, (node, key, sorted(got[-1].values))
-    rate = probe.statuses("pi_controller", since=t0)[-1].num("rate_hz")
-    assert 500 < rate < 1500, rate
+    # the median report: one second of a loaded 2-core machine can stall (seen: 0 Hz once)
+    rates = sorted(s.num("rate_hz") for s in probe.statuses("pi_controller", since=t0)
+                   if math.isfinite(s.num("rate_hz")))
+    assert rates and 500 < rates[len(rates) // 2] < 1500, rates
     assert probe.statuses("rig_adapter")[-1].level == WARN  # nothing on its inputs

@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import pytest
 
-from nodes_support import describe, paper_config, run_suite
+from hil_support import probe_fixture  # noqa: F401
+from nodes_support import CONFIG_DIR, describe, paper_config, run_suite
 from pneumatic_suspension_ros.model.simulate import run_closed_loop
+
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
 pytestmark = pytest.mark.timeout(150)
 
@@ -77,3 +81,28 @@ def test_plant_divergence_is_an_error_with_exit_1(spawn, install_exe, tmp_path):
     assert "plant diverged at sample" in run.logs["plant"]
     assert "bellows volume collapsed" in run.logs["plant"]
     assert "Traceback" not in run.logs["plant"]
+
+
+
+@pytest.mark.parametrize(("exe", "config", "topic", "msg_type"), [
+    ("rms_metrics", "case3_step_integrated", "suspension_state", JointState),
+    ("pi_controller", "case3_step_integrated", "sprung_accel", Imu),
+    ("plant", "case3_step_passive", "road_height", PointStamped),
+])
+def test_lockstep_inputs_are_subscribed_only_once_their_publisher_exists(
+        spawn, install_exe, probe, exe, config, topic, msg_type):
+    """A reader created after its writer was discovered cannot miss the first samples.
+
+    Why: a writer that matched our reader before our reader matched it sent
+    samples that were dropped; a passive plant lost sample 0 that way on CI
+    (docs/NODES.md, lockstep).
+    """
+    node = spawn([install_exe(exe), "--ros-args", "--params-file",
+                  str(CONFIG_DIR / f"{config}.yaml")], name=exe)
+    spawn.wait_for_output(node, f"lockstep: waiting for a publisher on /{topic}", 30.0)
+    probe.spin(1.0)
+    assert probe.node.count_subscribers(topic) == 0, "subscribed before the publisher existed"
+    probe.publisher(msg_type, topic)
+    probe.spin_until(lambda: probe.node.count_subscribers(topic) >= 1, 20.0,
+                     f"{exe} subscribing {topic} once a publisher exists")
+    assert spawn.stop(node) == 0, spawn.output(node)

@@ -56,10 +56,12 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     "road_profile": {"lookahead", "wait_subscribers", "exit_on_complete", "frame_id",
                      "sched_priority", "max_clock_jump"},
     "plant": {"clock_every", "wait_state_subscribers", "wait_accel_subscribers",
+              "wait_sensor_subscribers",
               "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
               "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height"},
     # the input guards (docs/HIL.md)
-    "pi_controller": {"sched_priority", "stale_ticks", "max_abs_accel", "failsafe_period"},
+    "pi_controller": {"sched_priority", "stale_ticks", "max_abs_accel", "failsafe_period",
+                      "wait_valve_subscribers"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete"},
     "bag_recorder": set(),
     "bag_player": set(),

@@ -35,7 +35,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
-from .bag_ros import StopFlag, describe, message_class, offer_qos
+from .bag_ros import ParamSpec, StopFlag, declare_all, describe, message_class, offer_qos
 
 
 def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
@@ -96,7 +96,7 @@ class BagPlayer(Node):
                                     if self.clock_pub else ""))
 
     def _declare_parameters(self) -> dict[str, Any]:
-        specs: list[tuple[str, Any, Any]] = [
+        specs: list[ParamSpec] = [
             ("bag", "", describe("bag directory (or .mcap file) to play", read_only=True)),
             ("rate", 1.0, describe("playback speed factor (2.0: twice as fast)",
                                    lo=1e-3, hi=1e4, read_only=True)),
@@ -125,13 +125,7 @@ class BagPlayer(Node):
             ("queue_depth", 1000, describe("publisher KEEP_LAST depth", lo=1, hi=1_000_000,
                                            integer=True, read_only=True)),
         ]
-        values: dict[str, Any] = {}
-        for name, default, descriptor in specs:
-            value = self.declare_parameter(name, default, descriptor).value
-            if default is Parameter.Type.STRING_ARRAY:
-                value = list(value or [])
-            values[name] = value
-        return values
+        return declare_all(self, specs)
 
     # -- playback ------------------------------------------------------------------
     def _wait(self, executor: SingleThreadedExecutor, stop: StopFlag, seconds: float) -> None:

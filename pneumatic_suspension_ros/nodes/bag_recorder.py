@@ -44,7 +44,15 @@ from ..bag.errors import BagError
 from ..bag.msgdef import starts_with_header
 from ..bag.writer import BagWriter
 from .common import DrainedGroup
-from .bag_ros import StopFlag, adapted_qos, describe, message_class, qos_from_rclpy
+from .bag_ros import (
+    ParamSpec,
+    StopFlag,
+    adapted_qos,
+    declare_all,
+    describe,
+    message_class,
+    qos_from_rclpy,
+)
 
 
 @dataclass
@@ -98,7 +106,7 @@ class BagRecorder(Node):
 
     # -- parameters ----------------------------------------------------------------
     def _declare_parameters(self) -> dict[str, Any]:
-        specs: list[tuple[str, Any, Any]] = [
+        specs: list[ParamSpec] = [
             ("output", "", describe("bag directory to create; refused if it exists "
                                     "(default rosbag2_<date>-<time> in the cwd)",
                                     read_only=True)),
@@ -135,13 +143,7 @@ class BagRecorder(Node):
             ("diagnostics_period", 1.0, describe("seconds between /diagnostics messages",
                                                  lo=0.05, hi=3600.0, read_only=True)),
         ]
-        values: dict[str, Any] = {}
-        for name, default, descriptor in specs:
-            value = self.declare_parameter(name, default, descriptor).value
-            if default is Parameter.Type.STRING_ARRAY:
-                value = list(value or [])
-            values[name] = value
-        return values
+        return declare_all(self, specs)
 
     def _resolve(self, topic: str) -> str:
         return self.resolve_topic_name(topic)

@@ -17,6 +17,8 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -169,3 +171,19 @@ def describe(text: str, *, lo: float | None = None, hi: float | None = None,
             d.floating_point_range = [FloatingPointRange(from_value=float(lo),
                                                          to_value=float(hi), step=0.0)]
     return d
+
+
+#: (name, default, descriptor); a default of Parameter.Type.STRING_ARRAY declares
+#: an empty string-array parameter (rclpy cannot infer the type from [])
+ParamSpec = tuple[str, Any, ParameterDescriptor]
+
+
+def declare_all(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
+    """Declare every spec on `node`; their values, string arrays as lists."""
+    values: dict[str, Any] = {}
+    for name, default, descriptor in specs:
+        value = node.declare_parameter(name, default, descriptor).value
+        if default is Parameter.Type.STRING_ARRAY:
+            value = list(value or [])
+        values[name] = value
+    return values

@@ -159,6 +159,10 @@ def sched_priority_param() -> NodeParam:
                      "runs on a loaded machine (needs root or CAP_SYS_NICE)", 0, 99)
 
 
+#: (message type, topic, callback) of a 1 kHz input subscription
+SampleInput = tuple[type, str, Callable[[Any], None]]
+
+
 class SuspensionNode(Node):
     """A Node whose parameters are the core's dataclass fields plus NODE_PARAMS.
 
@@ -276,6 +280,65 @@ class SuspensionNode(Node):
                 executor.spin_once(timeout_sec=0.1)
         finally:
             executor.remove_node(self)
+        self.on_shutdown()
+        return self.exit_code
+
+    def open_sample_inputs(self, inputs: Sequence[SampleInput],
+                           timeout: float | None = None) -> list[Any] | None:
+        """Subscribe the 1 kHz inputs; in lockstep only once each topic has a publisher.
+
+        Why: a publisher that matched our reader before our reader matched it
+        sends samples we drop; they come back only by a reliability repair,
+        after the writer may have pushed them out of its KEEP_LAST history (a
+        passive lockstep plant lost sample 0 that way on CI). A reader created
+        after its writer was discovered is matched at creation, so the writer,
+        which waits for its subscriber count, can only send to a listening
+        reader. None when stopped, or (after an ERROR) when `timeout` ran out.
+        """
+        if self.run_params.mode == "lockstep":
+            topics = [self.resolve_topic_name(topic) for _, topic, _ in inputs]
+            if not self._wait_for_publishers(topics, timeout):
+                return None
+        return [self.create_subscription(msg_type, topic, callback, QOS_SAMPLES)
+                for msg_type, topic, callback in inputs]
+
+    def _wait_for_publishers(self, topics: Sequence[str], timeout: float | None) -> bool:
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)  # parameters and /diagnostics keep being served
+        deadline = math.inf if timeout is None else time.monotonic() + timeout
+        logged: list[str] = []
+        try:
+            while not self.done and not STOP:
+                missing = [t for t in topics if self.count_publishers(t) < 1]
+                if not missing:
+                    return True
+                if missing != logged:
+                    self.get_logger().info("lockstep: waiting for a publisher on "
+                                           + ", ".join(missing) + " before subscribing")
+                    logged = missing
+                if time.monotonic() > deadline:
+                    self.get_logger().error(f"no publisher on {', '.join(missing)} "
+                                            f"within {timeout:g} s")
+                    self.finish(EXIT_ERROR)
+                    return False
+                executor.spin_once(timeout_sec=0.02)
+        finally:
+            executor.remove_node(self)
+            executor.shutdown()
+        return False
+
+    def spin_hot_until_done(self, subscriptions: Sequence[Any] | None,
+                            service_period: float = 0.02) -> int:
+        """run() for a node that only reacts to 1 kHz samples: HotLoop until finished."""
+        if subscriptions is None:  # stopped (or gave up) while waiting for its inputs
+            self.on_shutdown()
+            return self.exit_code
+        hot = HotLoop(self, subscriptions, service_period=service_period)
+        try:
+            while not self.done and not STOP:
+                hot.spin(0.05)
+        finally:
+            hot.close()
         self.on_shutdown()
         return self.exit_code
 
@@ -534,6 +597,7 @@ def node_param_names(node_cls: type[SuspensionNode]) -> list[str]:
 
 __all__ = [
     "Diagnostics", "ERROR", "EXIT_ERROR", "EXIT_OK", "EXIT_USAGE", "NodeParam", "OK",
-    "ParameterType", "QOS_CLOCK", "QOS_SAMPLES", "QOS_STATUS", "STOP", "SuspensionNode",
+    "ParameterType", "QOS_CLOCK", "QOS_SAMPLES", "QOS_STATUS", "STOP", "SampleInput",
+    "SuspensionNode",
     "WARN", "index_of", "run_node", "stamp_of",
 ]

@@ -40,6 +40,10 @@ from .common import (
 )
 
 
+#: lockstep: how long the first answer waits for the plant's valve reader
+_FIRST_ANSWER_WAIT = 5.0
+
+
 class PiControllerNode(SuspensionNode):
     """PI controller: sprung_accel (Imu) -> valve_voltage (JointState effort, V)."""
 
@@ -56,6 +60,9 @@ class PiControllerNode(SuspensionNode):
                   "m/s^2"),
         NodeParam("failsafe_period", 0.1, "while stale, repeat the 0 V command this often",
                   1e-3, 60.0, "s"),
+        NodeParam("wait_valve_subscribers", -1,
+                  "lockstep: hold the first answer until valve_voltage has this many "
+                  "subscribers (-1: 1 if integrated, else 0; +1 with a recorder)", -1, 100),
     )
 
     def __init__(self) -> None:
@@ -78,7 +85,10 @@ class PiControllerNode(SuspensionNode):
         self._next_failsafe_ns = 0
         self._reported = {"rejected": 0, "saturated": 0}
         self.pub = self.create_publisher(JointState, "valve_voltage", QOS_SAMPLES)
-        self.sub = self.create_subscription(Imu, "sprung_accel", self._on_accel, QOS_SAMPLES)
+        need = self.param("wait_valve_subscribers")
+        if need < 0:
+            need = 1 if self.run_params.configuration == "integrated" else 0
+        self._await_readers = 0 if self.realtime else need
         self.msg = JointState()
         self.msg.name = ["servo_valve"]
         self.msg.effort = array("d", [0.0])
@@ -126,8 +136,27 @@ class PiControllerNode(SuspensionNode):
         out = self.msg
         out.effort[0] = u
         out.header.stamp = stamp
+        if self._await_readers:
+            self._wait_for_valve_readers()
         self.pub.publish(out)
         self.answered += 1
+
+    def _wait_for_valve_readers(self) -> None:
+        """Lockstep: hold the first answer until our writer has matched its readers.
+
+        Why: the plant starts when its reader has matched this writer, but the
+        writer's side of discovery can finish later; an answer published before
+        that never reaches that (VOLATILE) reader: the plant would stall, a
+        recorder would miss the answer to sample 0 (seen in test_run_suite).
+        """
+        need, self._await_readers = self._await_readers, 0
+        deadline = time.monotonic() + _FIRST_ANSWER_WAIT
+        while self.pub.get_subscription_count() < need and time.monotonic() < deadline:
+            time.sleep(0.001)
+        if self.pub.get_subscription_count() < need:
+            self.get_logger().warning(
+                f"valve_voltage has {self.pub.get_subscription_count()} of {need} subscribers "
+                f"after {_FIRST_ANSWER_WAIT:g} s; answering anyway")
 
     # -- fail-safe -------------------------------------------------------------
     def _watch(self) -> None:
@@ -217,7 +246,11 @@ class PiControllerNode(SuspensionNode):
         return level, text, values
 
     def run(self) -> int:
-        hot = HotLoop(self, [self.sub])
+        subs = self.open_sample_inputs([(Imu, "sprung_accel", self._on_accel)])
+        if subs is None:
+            self.on_shutdown()
+            return self.exit_code
+        hot = HotLoop(self, subs)
         # wake often enough to notice a stale input within a quarter of its timeout
         poll = min(0.05, max(self.stale_ns * 1e-9 / 4, 2e-4)) if self.realtime else 0.05
         try:

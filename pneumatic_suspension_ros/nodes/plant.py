@@ -40,6 +40,7 @@ from .common import (
     OK,
     QOS_CLOCK,
     QOS_SAMPLES,
+    SampleInput,
     STOP,
     WARN,
     Diagnostics,
@@ -71,6 +72,9 @@ class PlantNode(SuspensionNode):
         NodeParam("wait_accel_subscribers", -1,
                   "start only when sprung_accel has this many subscribers "
                   "(-1: 1 if integrated, else 0)", -1, 100),
+        NodeParam("wait_sensor_subscribers", 0,
+                  "start only when sprung_displacement and air_spring_pressure each have "
+                  "this many subscribers (1 with a recorder)", 0, 100),
         NodeParam("wait_timeout", 30.0, "give up when the loop's peers do not appear",
                   0.0, 3600.0, "s"),
         NodeParam("stall_timeout", 10.0,
@@ -130,10 +134,6 @@ class PlantNode(SuspensionNode):
                                                   QOS_SAMPLES)
         self.pub_state = self.create_publisher(JointState, "suspension_state", QOS_SAMPLES)
         self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
-        self.sub_road = self.create_subscription(PointStamped, "road_height", self._on_road,
-                                                 QOS_SAMPLES)
-        self.sub_valve = self.create_subscription(JointState, "valve_voltage", self._on_valve,
-                                                  QOS_SAMPLES)
         # prebuilt messages, mutated per tick (no per-sample allocation but the stamp)
         frame = self.param("frame_id")
         self.msg_accel = Imu()
@@ -233,6 +233,17 @@ class PlantNode(SuspensionNode):
 
     # -- loops --------------------------------------------------------------
     def run(self) -> int:
+        inputs: list[SampleInput] = [(PointStamped, "road_height", self._on_road)]
+        valve: SampleInput = (JointState, "valve_voltage", self._on_valve)
+        if self.active:  # waited for; otherwise heard only to count what is ignored
+            inputs.append(valve)
+        subs = self.open_sample_inputs(inputs, self.param("wait_timeout"))
+        if subs is None:
+            self.on_shutdown()
+            return self.exit_code
+        if not self.active:
+            subs.append(self.create_subscription(*valve, QOS_SAMPLES))
+        self.sub_road, self.sub_valve = subs
         hot = HotLoop(self, [self.sub_valve, self.sub_road])
         try:
             if not self._wait_peers(hot):
@@ -277,6 +288,7 @@ class PlantNode(SuspensionNode):
         if need_accel < 0:
             need_accel = 1 if self.active else 0
         need_state = self.param("wait_state_subscribers")
+        need_sensor = self.param("wait_sensor_subscribers")
         deadline = time.monotonic() + self.param("wait_timeout")
         while not STOP:
             missing = []
@@ -284,12 +296,16 @@ class PlantNode(SuspensionNode):
                 missing.append(f"{need_accel} sprung_accel subscriber(s) (pi_controller)")
             if self.pub_state.get_subscription_count() < need_state:
                 missing.append(f"{need_state} suspension_state subscriber(s) (rms_metrics)")
+            for pub in (self.pub_disp, self.pub_pressure):
+                if pub.get_subscription_count() < need_sensor:
+                    missing.append(f"{need_sensor} {pub.topic_name} subscriber(s) (recorder)")
             if 0 not in self._road:
                 missing.append("road_height sample 0 (road_profile)")
             if self.active and self.sub_valve.get_publisher_count() < 1:
                 missing.append("a valve_voltage publisher (pi_controller)")
             if not missing:
                 return self._settle(hot)
+            self.state_text = "waiting for " + ", ".join(missing)
             if time.monotonic() > deadline:
                 return self._fail("gave up waiting for " + ", ".join(missing))
             hot.spin(0.05)

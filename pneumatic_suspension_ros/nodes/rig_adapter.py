@@ -31,10 +31,9 @@ from ..model.safety import SampleGate
 from .common import (
     OK,
     QOS_SAMPLES,
-    STOP,
+    SampleInput,
     WARN,
     Diagnostics,
-    HotLoop,
     NodeParam,
     SuspensionNode,
     run_node,
@@ -108,16 +107,12 @@ class RigAdapterNode(SuspensionNode):
         self.pub_accel = self.create_publisher(Imu, "sprung_accel", QOS_SAMPLES)
         self.pub_pressure = self.create_publisher(FluidPressure, "air_spring_pressure",
                                                   QOS_SAMPLES)
-        self.subs = [
-            self.create_subscription(Imu, "rig/imu", self._on_imu, QOS_SAMPLES),
-            self.create_subscription(FluidPressure, "rig/pressure", self._on_pressure,
-                                     QOS_SAMPLES),
-        ]
+        self.inputs: list[SampleInput] = [(Imu, "rig/imu", self._on_imu),
+                                          (FluidPressure, "rig/pressure", self._on_pressure)]
         if "displacement" in enabled:
             self.pub_disp = self.create_publisher(PointStamped, "sprung_displacement",
                                                   QOS_SAMPLES)
-            self.subs.append(self.create_subscription(
-                PointStamped, "rig/displacement", self._on_disp, QOS_SAMPLES))
+            self.inputs.append((PointStamped, "rig/displacement", self._on_disp))
         self.diagnostics = Diagnostics(self, self._status,
                                        counter=lambda: self.forwarded["accel"])
         m = self.mapping
@@ -216,14 +211,7 @@ class RigAdapterNode(SuspensionNode):
         return (WARN if problems else OK), ("; ".join(problems) or "converting"), values
 
     def run(self) -> int:
-        hot = HotLoop(self, self.subs)
-        try:
-            while not self.done and not STOP:
-                hot.spin(0.05)
-        finally:
-            hot.close()
-        self.on_shutdown()
-        return self.exit_code
+        return self.spin_hot_until_done(self.open_sample_inputs(self.inputs))
 
     def on_shutdown(self) -> None:
         parts = [f"{c} {self.forwarded[c]} forwarded, {g.rejected} non-finite dropped"

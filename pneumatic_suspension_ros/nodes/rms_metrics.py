@@ -19,12 +19,10 @@ from sensor_msgs.msg import Imu, JointState
 from ..model.metrics import TRACKED, RunningMetrics, format_table
 from .common import (
     OK,
-    QOS_SAMPLES,
     QOS_STATUS,
-    STOP,
+    SampleInput,
     WARN,
     Diagnostics,
-    HotLoop,
     NodeParam,
     SuspensionNode,
     index_of,
@@ -64,14 +62,11 @@ class RmsMetricsNode(SuspensionNode):
         self._names: list[str] | None = None
         self._pending_accel: dict[int, float] = {}
         self._pending_disp: dict[int, float] = {}
-        if self.source == "suspension_state":
-            self.subs = [self.create_subscription(JointState, "suspension_state",
-                                                  self._on_state, QOS_SAMPLES)]
-        else:
-            self.subs = [
-                self.create_subscription(Imu, "sprung_accel", self._on_accel, QOS_SAMPLES),
-                self.create_subscription(PointStamped, "sprung_displacement", self._on_disp,
-                                         QOS_SAMPLES)]
+        self.inputs: list[SampleInput] = (
+            [(JointState, "suspension_state", self._on_state)]
+            if self.source == "suspension_state" else
+            [(Imu, "sprung_accel", self._on_accel),
+             (PointStamped, "sprung_displacement", self._on_disp)])
         self.pub = self.create_publisher(JointState, "suspension_metrics", QOS_STATUS)
         self.diagnostics = Diagnostics(self, self._status,
                                        counter=lambda: self.metrics.count)
@@ -193,14 +188,8 @@ class RmsMetricsNode(SuspensionNode):
         return level, "complete" if self.complete else "collecting", values
 
     def run(self) -> int:
-        hot = HotLoop(self, self.subs, service_period=0.05)
-        try:
-            while not self.done and not STOP:
-                hot.spin(0.05)
-        finally:
-            hot.close()
-        self.on_shutdown()
-        return self.exit_code
+        return self.spin_hot_until_done(self.open_sample_inputs(self.inputs),
+                                        service_period=0.05)
 
     def on_shutdown(self) -> None:
         if not self.written:

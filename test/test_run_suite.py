@@ -1,0 +1,110 @@
+"""scripts/run_suite.sh, the user's way in: a lockstep run end to end, and Ctrl-C.
+
+- a short run of paper case 3 (I-Pn, lockstep, recorded) exits 0, prints the
+  metrics table, writes metrics equal to the offline reference loop and a bag
+  holding every sample of every recorded 1 kHz topic;
+- SIGINT (Ctrl-C) in the middle of a run stops every node, leaves no process
+  of the run behind and still leaves a readable bag and the partial metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO_ROOT
+from nodes_support import paper_config
+from rosbags.typesys import Stores, get_typestore
+
+from pneumatic_suspension_ros.bag import BagReader
+from pneumatic_suspension_ros.model.simulate import run_closed_loop
+
+pytestmark = pytest.mark.timeout(180)
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+SCRIPT = REPO_ROOT / "scripts" / "run_suite.sh"
+SAMPLE_TOPICS = ("/road_height", "/sprung_accel", "/sprung_displacement",
+                 "/air_spring_pressure", "/suspension_state", "/valve_voltage")
+
+
+def domain_processes(env: dict[str, str]) -> list[str]:
+    """Processes (other than this one) on the test's ROS domain: the script's nodes."""
+    tag = f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}".encode()
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            if tag in (proc / "environ").read_bytes().split(b"\0"):
+                found.append((proc / "cmdline").read_bytes().replace(b"\0", b" ").decode())
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+    return found
+
+
+def stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def run_folder(out: Path) -> Path:
+    (run,) = list(out.iterdir())
+    return run
+
+
+def test_lockstep_run_records_and_matches_the_reference(spawn, ros_env, tmp_path):
+    out = tmp_path / "runs"
+    suite = spawn(["bash", SCRIPT, "--case", "step", "--config", "integrated", "--mode",
+                   "lockstep", "--duration", "1.0", "--out", out], name="run_suite")
+    assert suite.wait(150) == 0, spawn.output(suite)[-4000:]
+    text = spawn.output(suite)
+    assert "| case3_step_integrated |" in text  # the metrics table
+    assert not domain_processes(ros_env), "nodes left behind"
+    run = run_folder(out)
+    assert run.name.endswith("_step_integrated_lockstep"), run.name
+    doc = json.loads((run / "metrics.json").read_text())
+    assert doc["complete"] and doc["missing"] == 0 and doc["samples"] == 1001
+    ref = run_closed_loop(paper_config("case3_step_integrated", duration=1.0,
+                                       mode="lockstep"), record=False).metrics
+    for key in ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms",
+                "sprung_displacement_max", "valve_voltage_rms", "actuator_force_rms"):
+        assert doc["metrics"][key] == pytest.approx(ref[key], rel=1e-9), key
+    reader = BagReader(run / "bag")
+    want = [k * 1_000_000 for k in range(1001)]
+    for topic in SAMPLE_TOPICS:  # every sample, in order, once (+ the final 0 V command)
+        stamps = [stamp_ns(TS.deserialize_cdr(m.data, m.msgtype).header.stamp)
+                  for m in reader.messages(topics=[topic])]
+        assert stamps[:1001] == want, (topic, len(stamps), stamps[:3])
+        assert len(stamps) == 1001 or (topic == "/valve_voltage" and len(stamps) <= 1003), \
+            (topic, len(stamps), stamps[1001:])
+    for log in ("plant", "pi_controller", "road_profile", "rms_metrics", "bag_recorder"):
+        assert (run / f"{log}.log").exists(), log
+
+
+def test_ctrl_c_stops_every_node_and_keeps_the_bag(spawn, ros_env, tmp_path):
+    out = tmp_path / "runs"
+    suite = spawn(["bash", SCRIPT, "--case", "random", "--config", "integrated", "--mode",
+                   "realtime", "--duration", "60", "--out", out], name="run_suite")
+    deadline = time.monotonic() + 60
+    while not list(out.glob("*/bag_recorder.log")) or "subscribed to /suspension_state" not in \
+            next(out.glob("*/bag_recorder.log")).read_text(errors="replace"):
+        assert time.monotonic() < deadline and suite.poll() is None, spawn.output(suite)
+        time.sleep(0.2)
+    time.sleep(4.0)  # a few thousand realtime ticks
+    os.killpg(suite.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends
+    code = suite.wait(60)
+    text = spawn.output(suite)
+    assert code == 130, text[-3000:]
+    assert "interrupted, stopping the nodes" in text
+    assert not domain_processes(ros_env), "nodes left behind"
+    run = run_folder(out)
+    bag = BagReader(run / "bag")
+    counts = bag.topic_counts()
+    assert counts.get("/sprung_accel", 0) > 1000, counts
+    doc = json.loads((run / "metrics.json").read_text())
+    assert not doc["complete"] and doc["samples"] > 1000
+
