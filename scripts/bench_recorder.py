@@ -4,14 +4,14 @@
 A synthetic publisher (this script re-run with --publish) sends the suite's
 five 1 kHz topics (road_height, sprung_accel, sprung_displacement,
 air_spring_pressure, suspension_state with every PlantSample field) for
---duration seconds; bag_recorder records them. With --suite the real nodes
-(road_profile, plant, pi_controller, rms_metrics) run in realtime mode at
-1 kHz instead, six topics. CPU share is (utime + stime) / wall time of the
+--duration seconds; bag_recorder records them. The suite runs record the real
+nodes (road_profile, plant, pi_controller, rms_metrics) instead, six topics,
+in lockstep (as fast as the loop goes) and in realtime mode (1 kHz wall clock). CPU share is (utime + stime) / wall time of the
 recorder process from /proc/<pid>/stat, sampled every 0.1 s and taken over
 the span of the bag's messages; dropped = published - recorded per topic.
 
-    python scripts/bench_recorder.py [--duration 20] [--rate 1000] [--keep DIR]
-    python scripts/bench_recorder.py --suite [--params config/case1_sine_integrated.yaml]
+    python scripts/bench_recorder.py [--duration 20] [--runs synthetic,lockstep,realtime]
+                                     [--rate 1000] [--params FILE] [--keep DIR] [--json]
 
 Run after `make setup` (uses the installed bag_recorder when present, else
 `python -m pneumatic_suspension_ros.nodes.bag_recorder` from the source tree).
@@ -246,14 +246,14 @@ SUITE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_sprin
                 "suspension_state", "valve_voltage")
 
 
-def bench_suite(duration: float, keep: Path | None, params: Path) -> dict:
-    """The real nodes in realtime mode (1 kHz wall clock), the recorder on their topics."""
+def bench_suite(duration: float, keep: Path | None, params: Path, mode: str) -> dict:
+    """The real nodes in `mode` (lockstep or realtime), the recorder on their topics."""
     work = Path(tempfile.mkdtemp(prefix="bench_recorder_suite_"))
     bag = (keep if keep is not None else work / "bag")
     domain, lock_fd = lock_domain_id()
     env = _env(domain)
     common = ["--params-file", str(params), "-p", f"duration:={duration}",
-              "-p", "mode:=realtime"]
+              "-p", f"mode:={mode}"]
     procs: dict[str, subprocess.Popen] = {}
     try:
         procs["recorder"] = _start(
@@ -261,7 +261,8 @@ def bench_suite(duration: float, keep: Path | None, params: Path) -> dict:
              "-p", "topics:=[" + ", ".join(f"'{t}'" for t in SUITE_TOPICS) + "]"],
             env, work / "recorder.log")
         monitor = CpuMonitor(procs["recorder"].pid)
-        for name, extra in (("pi_controller", []), ("rms_metrics", []),
+        for name, extra in (("pi_controller", ["-p", "wait_valve_subscribers:=2"]),
+                            ("rms_metrics", []),
                             ("road_profile", ["-p", "wait_subscribers:=2"])):
             procs[name] = _start([*exe_cmd(name, f"pneumatic_suspension_ros.nodes.{name}"),
                                   "--ros-args", *common, *extra], env, work / f"{name}.log")
@@ -290,11 +291,11 @@ def bench_suite(duration: float, keep: Path | None, params: Path) -> dict:
         rc = procs["recorder"].wait(timeout=60)
         n = round(duration * 1000) + 1
         expected = {"/" + t: n for t in SUITE_TOPICS}
-        # valve_voltage: what pi_controller actually answered (it may be stopped early)
-        answered = re.search(r"answered (\d+) samples",
-                             (work / "pi_controller.log").read_text(errors="replace"))
-        if answered:
-            expected["/valve_voltage"] = int(answered.group(1))
+        # valve_voltage: what pi_controller published (answers + 0 V fail-safe/final)
+        published = re.search(r"published (\d+) valve commands",
+                              (work / "pi_controller.log").read_text(errors="replace"))
+        if published:
+            expected["/valve_voltage"] = int(published.group(1))
         stats = json.loads((work / "plant_stats.json").read_text())
         return _result(bag, rc, monitor, expected, duration, 1000.0,
                        {"plant_overruns": stats.get("overruns"),
@@ -309,47 +310,65 @@ def bench_suite(duration: float, keep: Path | None, params: Path) -> dict:
             shutil.rmtree(work, ignore_errors=True)
 
 
+RUNS = ("synthetic", "lockstep", "realtime")
+
+
+def report(what: str, r: dict) -> None:
+    dropped = sum(r["dropped"].values())
+    print(f"bag_recorder, {what}: {r['topics']} topics x {r['rate_hz']:g} Hz for "
+          f"{r['duration_s']:g} s ({min(r['expected'].values())} messages per sample topic)")
+    print(f"  recorder CPU share : {100 * r['recorder_cpu_share']:.1f} % of one core "
+          f"(over the {r['window_s']:.1f} s the bag spans)")
+    if "publisher_cpu_share" in r:
+        print(f"  publisher CPU share: {100 * r['publisher_cpu_share']:.1f} % of one core")
+    if "plant_overruns" in r:
+        print(f"  plant              : {r['plant_overruns']} overruns, "
+              f"{r['plant_late_ticks']} late ticks")
+    print(f"  dropped messages   : {dropped} "
+          + ", ".join(f"{t.lstrip('/')}={d}" for t, d in r["dropped"].items()))
+    print(f"  bag                : {r['bag_bytes'] / 1e6:.1f} MB "
+          f"({r['bag_mb_per_s']:.2f} MB/s), recorder exit {r['recorder_exit_code']}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--rate", type=float, default=1000.0)
-    ap.add_argument("--keep", type=Path, default=None, help="keep the bag at this path")
-    ap.add_argument("--json", action="store_true", help="print the result as JSON")
-    ap.add_argument("--suite", action="store_true",
-                    help="record the real nodes (realtime mode) instead of the synthetic "
-                         "publisher")
+    ap.add_argument("--runs", default=",".join(RUNS),
+                    help="comma-separated, of " + ", ".join(RUNS) + " (default: all)")
+    ap.add_argument("--rate", type=float, default=1000.0, help="synthetic: messages/s per topic")
+    ap.add_argument("--keep", type=Path, default=None,
+                    help="keep the bag at this path (one run only)")
+    ap.add_argument("--json", action="store_true", help="print the results as JSON")
     ap.add_argument("--params", type=Path,
                     default=ROOT / "config" / "case1_sine_integrated.yaml",
-                    help="--suite: the run's params file")
+                    help="lockstep/realtime: the run's params file")
     ap.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--ready", help=argparse.SUPPRESS)
     ap.add_argument("--done", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.publish:
         return publish(args.duration, args.rate, args.ready, args.done)
-    if args.suite:
-        r = bench_suite(args.duration, args.keep, args.params)
-    else:
-        r = bench(args.duration, args.rate, args.keep)
+    runs = [r.strip() for r in args.runs.split(",") if r.strip()]
+    bad = [r for r in runs if r not in RUNS]
+    if bad or not runs:
+        ap.error(f"--runs {args.runs!r}: unknown {', '.join(bad) or 'empty list'}; "
+                 f"choose from {', '.join(RUNS)}")
+    if args.keep is not None and len(runs) > 1:
+        ap.error("--keep needs a single run (--runs lockstep, say)")
+    results = {}
+    for run in runs:
+        if run == "synthetic":
+            results[run] = bench(args.duration, args.rate, args.keep)
+        else:
+            results[run] = bench_suite(args.duration, args.keep, args.params, run)
+        if not args.json:
+            report("synthetic publisher" if run == "synthetic" else f"real suite ({run})",
+                   results[run])
     if args.json:
-        print(json.dumps(r, indent=2))
-    else:
-        dropped = sum(r["dropped"].values())
-        what = "real suite (realtime)" if args.suite else "synthetic publisher"
-        print(f"bag_recorder, {what}: {r['topics']} topics x {r['rate_hz']:g} Hz for "
-              f"{r['duration_s']:g} s ({max(r['expected'].values())} messages per topic)")
-        print(f"  recorder CPU share : {100 * r['recorder_cpu_share']:.1f} % of one core "
-              f"(over the {r['window_s']:.1f} s the bag spans)")
-        if "publisher_cpu_share" in r:
-            print(f"  publisher CPU share: {100 * r['publisher_cpu_share']:.1f} % of one core")
-        if "plant_overruns" in r:
-            print(f"  plant              : {r['plant_overruns']} overruns, "
-                  f"{r['plant_late_ticks']} late ticks")
-        print(f"  dropped messages   : {dropped} "
-              + ", ".join(f"{t.lstrip('/')}={d}" for t, d in r["dropped"].items()))
-        print(f"  bag                : {r['bag_bytes'] / 1e6:.1f} MB "
-              f"({r['bag_mb_per_s']:.2f} MB/s), recorder exit {r['recorder_exit_code']}")
-    return 0 if r["recorder_exit_code"] == 0 and not sum(r["dropped"].values()) else 1
+        print(json.dumps(results, indent=2))
+    ok = all(r["recorder_exit_code"] == 0 and not sum(r["dropped"].values())
+             for r in results.values())
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

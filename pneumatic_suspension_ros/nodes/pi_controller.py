@@ -71,6 +71,7 @@ class PiControllerNode(SuspensionNode):
         assert isinstance(params, ControllerParams)
         self.ctrl = PIDController(params, self.run_params.dt)
         self.answered = 0
+        self.zero_commands = 0  # fail-safe and final 0 V commands (not answers)
         self.held = 0
         self.saturated = 0
         self.realtime = self.run_params.mode == "realtime"
@@ -186,6 +187,7 @@ class PiControllerNode(SuspensionNode):
         out.effort[0] = 0.0
         out.header.stamp = stamp_of(t)
         self.pub.publish(out)
+        self.zero_commands += 1
         self._next_failsafe_ns = now + self._failsafe_period_ns
 
     def _resume(self) -> None:
@@ -274,7 +276,9 @@ class PiControllerNode(SuspensionNode):
             f"(non-finite {g.counts[Verdict.NON_FINITE]}, out of range "
             f"{g.counts[Verdict.OUT_OF_RANGE]}, duplicate {g.counts[Verdict.DUPLICATE]}, "
             f"out of order {g.counts[Verdict.OUT_OF_ORDER]}), held {self.held}, stale "
-            f"{g.stale_events} time(s), saturated {self.saturated}")
+            f"{g.stale_events} time(s), saturated {self.saturated}; published "
+            f"{self.answered + self.zero_commands} valve commands ({self.zero_commands} of "
+            "them 0 V fail-safe/final)")
 
 
 def main(argv: list[str] | None = None) -> None:
