@@ -167,6 +167,51 @@ start() {  # start NAME EXE ARGS... : own session (process group), log in the ru
 }
 alive() { kill -0 "$1" 2>/dev/null; }
 
+stop_others() {  # stop_others PID...: SIGINT every other node and wait; non-zero exits set status=1
+    local i pid rc skip
+    for i in "${!pids[@]}"; do
+        pid=${pids[$i]}
+        for skip in "$@"; do [ "$pid" = "$skip" ] && continue 2; done
+        kill -INT -- "-$pid" 2>/dev/null || true
+    done
+    for i in "${!pids[@]}"; do
+        pid=${pids[$i]}
+        for skip in "$@"; do [ "$pid" = "$skip" ] && continue 2; done
+        rc=0
+        for _ in $(seq 150); do alive "$pid" || break; sleep 0.1; done
+        wait "$pid" || rc=$?
+        if [ "$rc" != 0 ]; then echo "run_suite: ${names[$i]} exited with $rc" >&2; status=1; fi
+    done
+}
+
+print_summary() {  # the metrics table, + the plant's timing when a plant ran; status=1 if incomplete
+    if [ -f "$run_dir/metrics.json" ]; then
+        PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" - "$run_dir" <<'EOF' || status=1
+import json, sys
+from pathlib import Path
+from pneumatic_suspension_ros.model.metrics import format_table
+run = Path(sys.argv[1])
+doc = json.loads((run / "metrics.json").read_text())
+print(format_table({doc["label"]: doc["metrics"]}))
+print(f"samples {doc['samples']}/{doc['samples_expected']}, missing {doc['missing']}, "
+      f"complete {doc['complete']}")
+stats = run / "plant_stats.json"
+if stats.exists():
+    s = json.loads(stats.read_text())
+    print(f"plant: {s['mode']}, wall {s['wall_time_s']:.3f} s, real-time factor "
+          f"{s['real_time_factor']:.3f}, {s['tick_rate_hz']:.1f} ticks/s, overruns {s['overruns']}, "
+          f"drift {s['drift_ms']:.3f} ms, sample->valve latency p50/p99/p99.9 "
+          f"{s['latency_p50_ms']:.3f}/{s['latency_p99_ms']:.3f}/{s['latency_p999_ms']:.3f} ms")
+if not doc["complete"]:
+    sys.exit(1)
+EOF
+        echo "metrics JSON: $run_dir/metrics.json"
+    else
+        echo "run_suite: no metrics JSON (see $run_dir/rms_metrics.log)" >&2
+        status=1
+    fi
+}
+
 stop_all() {  # SIGINT every group, then TERM, then KILL; wait for all
     local sig pid i deadline
     for sig in INT TERM KILL; do
@@ -238,33 +283,9 @@ if [ "$rig" = 1 ]; then
     status=0
     wait "$metrics_pid" || status=$?   # rms_metrics exits after the final sample
     if [ "$status" != 0 ]; then echo "run_suite: rms_metrics exited with $status" >&2; fi
-    for i in "${!pids[@]}"; do
-        [ "${pids[$i]}" = "$metrics_pid" ] || kill -INT -- "-${pids[$i]}" 2>/dev/null || true
-    done
-    for i in "${!pids[@]}"; do
-        pid=${pids[$i]}
-        [ "$pid" = "$metrics_pid" ] && continue
-        rc=0
-        for _ in $(seq 150); do alive "$pid" || break; sleep 0.1; done
-        wait "$pid" || rc=$?
-        if [ "$rc" != 0 ]; then echo "run_suite: ${names[$i]} exited with $rc" >&2; status=1; fi
-    done
+    stop_others "$metrics_pid"
     cleanup
-    if [ -f "$run_dir/metrics.json" ]; then
-        PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" - "$run_dir/metrics.json" <<'EOF' || status=1
-import json, sys
-from pneumatic_suspension_ros.model.metrics import format_table
-doc = json.loads(open(sys.argv[1]).read())
-print(format_table({doc["label"]: doc["metrics"]}))
-print(f"samples {doc['samples']}/{doc['samples_expected']}, missing {doc['missing']}, "
-      f"complete {doc['complete']}")
-sys.exit(0 if doc["complete"] else 1)
-EOF
-        echo "metrics JSON: $run_dir/metrics.json"
-    else
-        echo "run_suite: no metrics JSON (see $run_dir/rms_metrics.log)" >&2
-        status=1
-    fi
+    print_summary
     if [ "$record" = 1 ]; then echo "bag: $run_dir/bag"; fi
     echo "logs: $run_dir/*.log"
     [ "$status" = 0 ] || exit 1
@@ -322,46 +343,9 @@ wait "$metrics_pid" || metrics_rc=$?
 if [ "$metrics_rc" != 0 ]; then echo "run_suite: rms_metrics exited with $metrics_rc" >&2; status=1; fi
 
 # the rest run until stopped: SIGINT, and they must exit 0
-for i in "${!pids[@]}"; do
-    pid=${pids[$i]}
-    [ "$pid" = "$plant_pid" ] || [ "$pid" = "$metrics_pid" ] && continue
-    kill -INT -- "-$pid" 2>/dev/null || true
-done
-for i in "${!pids[@]}"; do
-    pid=${pids[$i]}
-    [ "$pid" = "$plant_pid" ] || [ "$pid" = "$metrics_pid" ] && continue
-    rc=0
-    for _ in $(seq 150); do alive "$pid" || break; sleep 0.1; done
-    wait "$pid" || rc=$?
-    if [ "$rc" != 0 ]; then echo "run_suite: ${names[$i]} exited with $rc" >&2; status=1; fi
-done
+stop_others "$plant_pid" "$metrics_pid"
 cleanup
-
-if [ -f "$run_dir/metrics.json" ]; then
-    PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" - "$run_dir" <<'EOF' || status=1
-import json, sys
-from pathlib import Path
-from pneumatic_suspension_ros.model.metrics import format_table
-run = Path(sys.argv[1])
-doc = json.loads((run / "metrics.json").read_text())
-print(format_table({doc["label"]: doc["metrics"]}))
-print(f"samples {doc['samples']}/{doc['samples_expected']}, missing {doc['missing']}, "
-      f"complete {doc['complete']}")
-stats = run / "plant_stats.json"
-if stats.exists():
-    s = json.loads(stats.read_text())
-    print(f"plant: {s['mode']}, wall {s['wall_time_s']:.3f} s, real-time factor "
-          f"{s['real_time_factor']:.3f}, {s['tick_rate_hz']:.1f} ticks/s, overruns {s['overruns']}, "
-          f"drift {s['drift_ms']:.3f} ms, sample->valve latency p50/p99/p99.9 "
-          f"{s['latency_p50_ms']:.3f}/{s['latency_p99_ms']:.3f}/{s['latency_p999_ms']:.3f} ms")
-if not doc["complete"]:
-    sys.exit(1)
-EOF
-    echo "metrics JSON: $run_dir/metrics.json"
-else
-    echo "run_suite: no metrics JSON (see $run_dir/rms_metrics.log)" >&2
-    status=1
-fi
+print_summary
 if [ "$record" = 1 ]; then
     if [ -d "$run_dir/bag" ]; then echo "bag: $run_dir/bag"; else echo "run_suite: no bag written" >&2; status=1; fi
 fi
