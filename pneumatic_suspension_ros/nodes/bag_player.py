@@ -35,7 +35,8 @@ from rosgraph_msgs.msg import Clock
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
-from .bag_ros import ParamSpec, StopFlag, declare_all, describe, message_class, offer_qos
+from .bag_ros import ParamSpec, declare_all, describe, message_class, offer_qos
+from .common import StopFlag
 
 
 def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
@@ -202,7 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point `bag_player [BAG] [--ros-args ...]`; 0 when the bag was played out."""
     args = list(sys.argv if argv is None else argv)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopFlag().install()
+    stop = StopFlag(second_sigint_exits=False).install()
     node: BagPlayer | None = None
     try:
         positional = remove_ros_args(args)[1:]

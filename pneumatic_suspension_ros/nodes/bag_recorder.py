@@ -43,16 +43,15 @@ from ..bag.cdr import header_stamp_ns
 from ..bag.errors import BagError
 from ..bag.msgdef import starts_with_header
 from ..bag.writer import BagWriter
-from .common import DrainedGroup
 from .bag_ros import (
     ParamSpec,
-    StopFlag,
     adapted_qos,
     declare_all,
     describe,
     message_class,
     qos_from_rclpy,
 )
+from .common import DrainedGroup, StopFlag
 
 
 @dataclass
@@ -290,7 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point `bag_recorder`; returns 0 after a clean finish, 1 on a bad output."""
     args = list(sys.argv if argv is None else argv)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopFlag().install()
+    stop = StopFlag(second_sigint_exits=False).install()
     node: BagRecorder | None = None
     try:
         try:

@@ -9,10 +9,7 @@ which means replacing rclpy's own SIGINT handler.
 from __future__ import annotations
 
 import importlib
-import signal
-import threading
 from collections.abc import Sequence
-from types import FrameType
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -128,36 +125,6 @@ def offer_qos(recorded: Sequence[QosProfile], depth: int) -> QoSProfile:
         profile.liveliness_lease_duration = _duration(first.liveliness_lease_duration)
     profile.deadline = _duration(first.deadline)
     return profile
-
-
-class StopFlag:
-    """Set by SIGINT or SIGTERM, checked by the node's spin loop.
-
-    rclpy must be initialised with SignalHandlerOptions.NO so that its SIGINT
-    handler does not shut the context down before the bag is finalised.
-    """
-
-    def __init__(self) -> None:
-        self.event = threading.Event()
-        self.signal_name: str | None = None
-        self._previous: dict[int, Any] = {}
-
-    def install(self) -> StopFlag:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def restore(self) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous.clear()
-
-    def _handle(self, signum: int, _frame: FrameType | None) -> None:
-        self.signal_name = signal.Signals(signum).name
-        self.event.set()
-
-    def __bool__(self) -> bool:
-        return self.event.is_set()
 
 
 def describe(text: str, *, lo: float | None = None, hi: float | None = None,

@@ -136,18 +136,40 @@ def index_of(stamp: Time, dt_ns: int) -> int:
 
 
 class StopFlag:
-    """Set by SIGINT/SIGTERM; loops poll it so that every node ends cleanly."""
+    """Set by SIGINT/SIGTERM; loops poll it so that every node ends cleanly.
 
-    def __init__(self) -> None:
+    rclpy must be initialised with SignalHandlerOptions.NO so that its own
+    SIGINT handler does not shut the context down before the node has said
+    its last word (the final 0 V, the bag's summary). With `second_sigint_exits`
+    a second Ctrl-C raises KeyboardInterrupt: leave now.
+    """
+
+    def __init__(self, second_sigint_exits: bool = True) -> None:
         self.signal: int | None = None
+        self.second_sigint_exits = second_sigint_exits
+        self._previous: dict[int, Any] = {}
 
     def __bool__(self) -> bool:
         return self.signal is not None
 
+    @property
+    def signal_name(self) -> str | None:
+        return None if self.signal is None else signal.Signals(self.signal).name
+
     def handler(self, signum: int, _frame: FrameType | None) -> None:
-        if self.signal is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt  # a second Ctrl-C: leave now
+        if self.signal is not None and signum == signal.SIGINT and self.second_sigint_exits:
+            raise KeyboardInterrupt
         self.signal = signum
+
+    def install(self) -> StopFlag:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self.handler)
+        return self
+
+    def restore(self) -> None:
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+        self._previous.clear()
 
 
 STOP = StopFlag()
@@ -564,7 +586,7 @@ def run_node(node_cls: type[SuspensionNode], argv: Sequence[str] | None = None) 
     except Exception as exc:  # rcl's argument errors (unknown ROS args, bad remap)
         _error(prog, f"invalid ROS arguments: {str(exc).splitlines()[0]}")
         return EXIT_USAGE
-    previous = {s: signal.signal(s, STOP.handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    STOP.install()
     node: SuspensionNode | None = None
     try:
         try:
@@ -587,8 +609,7 @@ def run_node(node_cls: type[SuspensionNode], argv: Sequence[str] | None = None) 
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        for s, h in previous.items():
-            signal.signal(s, h)
+        STOP.restore()
 
 
 def node_param_names(node_cls: type[SuspensionNode]) -> list[str]:
@@ -597,7 +618,7 @@ def node_param_names(node_cls: type[SuspensionNode]) -> list[str]:
 
 __all__ = [
     "Diagnostics", "ERROR", "EXIT_ERROR", "EXIT_OK", "EXIT_USAGE", "NodeParam", "OK",
-    "ParameterType", "QOS_CLOCK", "QOS_SAMPLES", "QOS_STATUS", "STOP", "SampleInput",
+    "ParameterType", "QOS_CLOCK", "QOS_SAMPLES", "QOS_STATUS", "STOP", "SampleInput", "StopFlag",
     "SuspensionNode",
     "WARN", "index_of", "run_node", "stamp_of",
 ]
