@@ -20,8 +20,6 @@ Run after `make setup` (uses the installed bag_recorder when present, else
 from __future__ import annotations
 
 import argparse
-import errno
-import fcntl
 import json
 import os
 import re
@@ -34,6 +32,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from pneumatic_suspension_ros.bag import BagReader  # noqa: E402
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+
 INSTALLED = ROOT / "install" / "pneumatic_suspension_ros" / "lib" / "pneumatic_suspension_ros"
 TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
           "suspension_state")
@@ -100,22 +102,6 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def lock_domain_id() -> tuple[int, int]:
-    """A ROS_DOMAIN_ID no test or other bench holds (same lock files as test/conftest.py)."""
-    lock_dir = Path(tempfile.gettempdir()) / "pneumatic_suspension_ros-domain-ids"
-    lock_dir.mkdir(exist_ok=True)
-    for domain in range(101, 0, -1):
-        fd = os.open(lock_dir / f"{domain}.lock", os.O_RDONLY | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return domain, fd
-        except OSError as exc:
-            os.close(fd)
-            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
-                raise
-    raise RuntimeError("no free ROS_DOMAIN_ID")
-
-
 def recorder_cmd() -> list[str]:
     return exe_cmd("bag_recorder", "pneumatic_suspension_ros.nodes.bag_recorder")
 
@@ -174,9 +160,6 @@ def _wait_log(path: Path, text: str, proc: subprocess.Popen, timeout: float) -> 
 
 def _result(bag: Path, rec_rc: int, monitor: CpuMonitor, expected: dict[str, int],
             duration: float, rate: float, extra: dict) -> dict:
-    sys.path.insert(0, str(ROOT))
-    from pneumatic_suspension_ros.bag import BagReader
-
     reader = BagReader(bag)
     counts = reader.topic_counts()
     size = sum(f.stat().st_size for f in bag.glob("*.mcap"))
@@ -198,7 +181,7 @@ def bench(duration: float, rate: float, keep: Path | None) -> dict:
     """Synthetic suite: this script as publisher of the five 1 kHz topics."""
     work = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
     bag = (keep if keep is not None else work / "bag")
-    domain, lock_fd = lock_domain_id()
+    domain, lock_fd = reserve_domain_id()
     env = _env(domain)
     ready, done = work / "ready", work / "done"
     procs: list[subprocess.Popen] = []
@@ -250,7 +233,7 @@ def bench_suite(duration: float, keep: Path | None, params: Path, mode: str) -> 
     """The real nodes in `mode` (lockstep or realtime), the recorder on their topics."""
     work = Path(tempfile.mkdtemp(prefix="bench_recorder_suite_"))
     bag = (keep if keep is not None else work / "bag")
-    domain, lock_fd = lock_domain_id()
+    domain, lock_fd = reserve_domain_id()
     env = _env(domain)
     common = ["--params-file", str(params), "-p", f"duration:={duration}",
               "-p", f"mode:={mode}"]

@@ -30,8 +30,6 @@ takes ten minutes of two busy cores, and its figures depend on the machine.
 from __future__ import annotations
 
 import argparse
-import errno
-import fcntl
 import json
 import math
 import os
@@ -47,10 +45,12 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+
 PACKAGE = "pneumatic_suspension_ros"
 LIB = ROOT / "install" / PACKAGE / "lib" / PACKAGE
 CONFIG = ROOT / "config" / "rig_default.yaml"
-DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "pneumatic_suspension_ros-domain-ids"
 BAG_TOPICS = ["sprung_accel", "valve_voltage", "road_height", "suspension_state",
               "/diagnostics"]
 
@@ -64,26 +64,6 @@ def install_environ() -> dict[str, str]:
                          check=True, stdout=subprocess.PIPE, timeout=60).stdout.decode()
     pairs = (item.split("=", 1) for item in out.split("\0") if "=" in item)
     return {k: v for k, v in pairs if k not in ("_", "SHLVL", "PWD", "OLDPWD")}
-
-
-def acquire_domain_id() -> tuple[int, int]:
-    """A ROS_DOMAIN_ID no test holds (flock per ID, as test/conftest.py does)."""
-    DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
-    for offset in range(101):
-        domain_id = 1 + (os.getpid() * 37 + offset) % 101
-        try:
-            fd = os.open(DOMAIN_LOCK_DIR / f"{domain_id}.lock", os.O_RDONLY | os.O_CREAT, 0o666)
-        except PermissionError:
-            continue
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            os.close(fd)
-            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-                continue
-            raise
-        return domain_id, fd
-    sys.exit("bench_soak: every ROS_DOMAIN_ID 1..101 is taken")
 
 
 def rss_kib(pid: int) -> int | None:
@@ -207,7 +187,10 @@ def slope_mb_per_min(points: list[tuple[float, int]]) -> float:
 
 def run(args: argparse.Namespace) -> int:
     env = install_environ()
-    domain_id, lock_fd = acquire_domain_id()
+    try:
+        domain_id, lock_fd = reserve_domain_id()
+    except RuntimeError as exc:
+        sys.exit(f"bench_soak: {exc}")
     for key in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"):
         env.pop(key, None)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",

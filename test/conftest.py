@@ -26,8 +26,6 @@ skipping them.
 
 from __future__ import annotations
 
-import errno
-import fcntl
 import functools
 import itertools
 import os
@@ -35,10 +33,15 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 
 import pytest
+
+from pneumatic_suspension_ros.domain_ids import (  # noqa: F401 (test_packaging uses them)
+    DOMAIN_ID_MAX,
+    DOMAIN_ID_MIN,
+)
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id as acquire_domain_id
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'pneumatic_suspension_ros'
@@ -48,12 +51,6 @@ INSTALL_PREFIX = INSTALL_BASE / PACKAGE
 INSTALL_LIB_DIR = INSTALL_PREFIX / 'lib' / PACKAGE
 INSTALL_SHARE_DIR = INSTALL_PREFIX / 'share' / PACKAGE
 
-# ROS_DOMAIN_IDs handed out to tests (0 left to humans; <= 101 keeps the
-# DDS ports clear of Linux's ephemeral range).
-DOMAIN_ID_MIN = 1
-DOMAIN_ID_MAX = 101
-_DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'pneumatic_suspension_ros-domain-ids'
-_domain_counter = itertools.count()
 
 
 # --------------------------------------------------------------------- install
@@ -120,39 +117,6 @@ def install_env() -> dict[str, str]:
 
 
 # ------------------------------------------------------------------ domain IDs
-
-def acquire_domain_id() -> tuple[int, int]:
-    """Reserve a ROS_DOMAIN_ID machine-wide; returns (domain_id, lock_fd).
-
-    The first candidate is derived from the pid and a per-process counter, so
-    parallel pytest processes start far apart and consecutive tests in one
-    process do not reuse the previous test's domain; an flock() per ID makes
-    the reservation exclusive among every process using this helper. Close
-    lock_fd to release.
-    """
-    _DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
-    try:
-        os.chmod(_DOMAIN_LOCK_DIR, 0o1777)  # shared by every user, like /tmp
-    except PermissionError:
-        pass
-    span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
-    start = os.getpid() * 37 + next(_domain_counter)
-    for offset in range(span):
-        domain_id = DOMAIN_ID_MIN + (start + offset) % span
-        try:
-            fd = os.open(_DOMAIN_LOCK_DIR / f'{domain_id}.lock', os.O_RDONLY | os.O_CREAT, 0o666)
-        except PermissionError:
-            continue  # another user's lock file
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            os.close(fd)
-            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-                continue
-            raise
-        return domain_id, fd
-    raise RuntimeError(f'all ROS_DOMAIN_IDs {DOMAIN_ID_MIN}..{DOMAIN_ID_MAX} are in use')
-
 
 @pytest.fixture
 def ros_env(tmp_path):
