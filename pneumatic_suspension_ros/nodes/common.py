@@ -350,15 +350,21 @@ class SuspensionNode(Node):
         return False
 
     def spin_hot_until_done(self, subscriptions: Sequence[Any] | None,
-                            service_period: float = 0.02) -> int:
-        """run() for a node that only reacts to 1 kHz samples: HotLoop until finished."""
+                            service_period: float = 0.02, poll: float = 0.05,
+                            between: Callable[[], None] | None = None) -> int:
+        """run() for a node that reacts to 1 kHz samples: HotLoop until finished.
+
+        `between` runs after every wake-up (at least every `poll` seconds).
+        """
         if subscriptions is None:  # stopped (or gave up) while waiting for its inputs
             self.on_shutdown()
             return self.exit_code
         hot = HotLoop(self, subscriptions, service_period=service_period)
         try:
             while not self.done and not STOP:
-                hot.spin(0.05)
+                hot.spin(poll)
+                if between is not None:
+                    between()
         finally:
             hot.close()
         self.on_shutdown()

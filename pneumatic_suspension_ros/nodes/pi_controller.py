@@ -28,10 +28,8 @@ from .common import (
     ERROR,
     OK,
     QOS_SAMPLES,
-    STOP,
     WARN,
     Diagnostics,
-    HotLoop,
     NodeParam,
     SuspensionNode,
     run_node,
@@ -248,21 +246,11 @@ class PiControllerNode(SuspensionNode):
         return level, text, values
 
     def run(self) -> int:
-        subs = self.open_sample_inputs([(Imu, "sprung_accel", self._on_accel)])
-        if subs is None:
-            self.on_shutdown()
-            return self.exit_code
-        hot = HotLoop(self, subs)
         # wake often enough to notice a stale input within a quarter of its timeout
         poll = min(0.05, max(self.stale_ns * 1e-9 / 4, 2e-4)) if self.realtime else 0.05
-        try:
-            while not self.done and not STOP:
-                hot.spin(poll)
-                self._watch()
-        finally:
-            hot.close()
-        self.on_shutdown()
-        return self.exit_code
+        return self.spin_hot_until_done(
+            self.open_sample_inputs([(Imu, "sprung_accel", self._on_accel)]),
+            poll=poll, between=self._watch)
 
     def on_shutdown(self) -> None:
         """Leave the valve at 0 V: a last command, acknowledged before the process goes."""
