@@ -317,7 +317,9 @@ class PlantNode(SuspensionNode):
         Why: get_subscription_count() says our writer matched the controller's
         reader, not that its reader matched our writer; samples sent in between
         arrive only after the reliability repair, ~150 ms late (measured), which
-        a realtime loop cannot afford. Lockstep just waits for them.
+        a realtime loop cannot afford. Lockstep needs no settling: its readers
+        subscribe only once our writer exists (open_sample_inputs), so they
+        have matched it before it matches them.
         """
         if self.lockstep:
             return True
