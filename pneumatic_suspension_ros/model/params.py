@@ -161,11 +161,22 @@ class ActuatorParams(ParamSet):
     k_sv: float = positive(1e-3, "m/V", "servo-valve spool gain", 1.0)
 
 
+CONTROL_LAWS = ("pi", "pi_ride_height", "skyhook")
+
+
 @dataclass(frozen=True)
 class ControllerParams(ParamSet):
-    """PI(D) of eq. 20; u limits of +-inf mean no saturation (paper configs)."""
+    """The valve-voltage law (model/laws.py); u limits of +-inf mean no saturation.
+
+    `law` picks the equations; each law reads only the gains it names
+    (docs/CONTROL.md): pi = the paper's PI(D) of eq. 20 on sprung acceleration;
+    pi_ride_height = that PI plus a slow PI on suspension travel; skyhook = a
+    force loop on the actuator that tracks a skyhook force, with travel-rate
+    feedforward and the same ride-height loop.
+    """
 
     group = "controller"
+    law: str = spec("pi", choices=CONTROL_LAWS, doc="pi, pi_ride_height or skyhook")
     kp: float = spec(0.0, 0.0, 1e9, "V/(m/s^2)", "proportional gain")
     Ti: float = positive(1.0, "s", "integral time (inf disables the I term)")
     Td: float = spec(0.0, 0.0, 1e3, "s", "derivative time (0 for PI)")
@@ -173,6 +184,15 @@ class ControllerParams(ParamSet):
     u_min: float = spec(-math.inf, -math.inf, 0.0, "V", "lower valve-voltage limit")
     u_max: float = spec(math.inf, 0.0, math.inf, "V", "upper valve-voltage limit")
     anti_windup: float = spec(1.0, 0.0, 1.0, "", "1: freeze the integrator while saturated")
+    height_gain: float = spec(0.0, -1e6, 1e6, "V/m",
+                              "ride height: volts per metre of suspension travel z2-z1")
+    height_Ti: float = positive(5.0, "s", "ride height: integral time of the travel loop")
+    sky_damping: float = spec(0.0, 0.0, 1e7, "N*s/m", "skyhook: force per m/s of body velocity")
+    velocity_leak: float = positive(1.0, "s", "skyhook: leak time of the body-velocity estimate",
+                                    1e4)
+    force_gain: float = spec(0.0, 0.0, 1.0, "V/N", "skyhook: actuator force loop gain")
+    travel_rate_gain: float = spec(0.0, -1e4, 1e4, "V/(m/s)",
+                                   "skyhook: volts per m/s of travel rate (feedforward)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -227,11 +247,25 @@ class RunParams(ParamSet):
     substeps: float = spec(0.0, 0.0, 1000.0, "", "integrator sub-steps per tick (0: default)")
     mode: str = spec("lockstep", choices=("lockstep", "realtime"),
                      doc="lockstep: advance on the controller's answer; realtime: wall clock")
+    actuation_delay_ticks: float = spec(
+        -1.0, -1.0, 100.0, "ticks",
+        "d: tick k applies the answer to sample k-d (-1: 0 in lockstep, 1 in realtime)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.substeps != int(self.substeps):
-            raise ParameterError(f"substeps: {self.substeps!r} is not a whole number")
+        for name in ("substeps", "actuation_delay_ticks"):
+            value = getattr(self, name)
+            if value != int(value):
+                raise ParameterError(f"{name}: {value!r} is not a whole number")
+
+    @property
+    def delay_ticks(self) -> int:
+        """d resolved: a realtime controller answers during the tick, so its
+        command can act only from the next one (d = 1); lockstep and the offline
+        core default to the paper's same-tick hold (d = 0)."""
+        if self.actuation_delay_ticks >= 0:
+            return int(self.actuation_delay_ticks)
+        return 1 if self.mode == "realtime" else 0
 
 
 @dataclass(frozen=True)

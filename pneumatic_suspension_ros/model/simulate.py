@@ -2,17 +2,21 @@
 
 Its loop order is the contract of docs/ARCHITECTURE.md: at sample k the road
 height h_k is read, the plant reports s_k, the controller answers u_k from
-s_k's sprung acceleration, and the plant steps with (u_k, h_k) held.
+s_k's sensors, and the plant steps over tick k with (u_{k-d}, h_k) held, where
+d = cfg.run.delay_ticks is the actuation delay (0: the paper's same-tick hold;
+1: a digital controller whose answer acts from the next tick). Before any
+answer is due the valve sees 0 V.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .controller import PIDController
+from .laws import SensorReading, make_law
 from .metrics import RunningMetrics
 from .params import Configuration, SuiteConfig
 from .plant import PlantSample, QuarterCarPlant
@@ -31,22 +35,41 @@ def build_plant(cfg: SuiteConfig) -> QuarterCarPlant:
                            dt=cfg.run.dt, substeps=int(cfg.run.substeps) or None)
 
 
+def sensor_reading(s: PlantSample) -> SensorReading:
+    """What a law sees of a plant sample (the sprung_accel and actuator_state topics)."""
+    return SensorReading(s.sprung_accel, s.suspension_travel,
+                         s.unsprung_velocity - s.sprung_velocity, s.actuator_force)
+
+
 def run_closed_loop(cfg: SuiteConfig,
                     progress: Callable[[int, int], None] | None = None,
-                    record: bool = True) -> SimulationResult:
-    """Run cfg for its duration; `progress(k, N)` is called every 1000 samples."""
+                    record: bool = True,
+                    accel_bias: float = 0.0) -> SimulationResult:
+    """Run cfg for its duration; `progress(k, N)` is called every 1000 samples.
+
+    accel_bias is added to the sprung acceleration the law sees (a miscalibrated
+    accelerometer); the plant and the metrics keep the true value.
+    """
     plant = build_plant(cfg)
     road = make_road(cfg.road, cfg.run.dt, cfg.run.duration)
-    controller = PIDController(cfg.controller, cfg.run.dt)
+    law = make_law(cfg.controller, cfg.run.dt)
     metrics = RunningMetrics(cfg.run.dt)
     active = cfg.configuration is Configuration.INTEGRATED
+    pending: deque[float] = deque([0.0] * cfg.run.delay_ticks)
     n = cfg.n_steps
     names = PlantSample.field_names()
     rows: list[list[float]] = []
     for k in range(n + 1):
         h = road.height_at(k)
         s = plant.sample(h)
-        u = controller.update(s.sprung_accel) if active else 0.0
+        if active:
+            reading = sensor_reading(s)
+            if accel_bias:
+                reading = replace(reading, sprung_accel=reading.sprung_accel + accel_bias)
+            pending.append(law.update(reading))
+        else:
+            pending.append(0.0)
+        u = pending.popleft()
         metrics.update(s)
         if record:
             rows.append(s.values())

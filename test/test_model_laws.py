@@ -1,0 +1,141 @@
+"""The control laws of model/laws.py and the actuation delay of the offline loop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pneumatic_suspension_ros.model import ControllerParams, ParameterError, PIDController
+from pneumatic_suspension_ros.model.laws import LAWS, SensorReading, make_law
+from pneumatic_suspension_ros.model.paper import paper_suite_config
+from pneumatic_suspension_ros.model.params import RunParams
+from pneumatic_suspension_ros.model.simulate import run_closed_loop
+
+GAINS = {
+    "pi": ControllerParams(law="pi", kp=0.7, Ti=0.15),
+    "pi_ride_height": ControllerParams(law="pi_ride_height", kp=0.5, Ti=0.2,
+                                       height_gain=20.0, height_Ti=3.0),
+    "skyhook": ControllerParams(law="skyhook", sky_damping=4000.0, velocity_leak=2.0,
+                                force_gain=2e-4, travel_rate_gain=-9.0, height_gain=30.0,
+                                height_Ti=4.0),
+}
+
+
+def _readings(n: int, seed: int = 3) -> list[SensorReading]:
+    rng = np.random.default_rng(seed)
+    y = rng.normal(size=(n, 4)) * np.array([5.0, 0.02, 0.3, 800.0])
+    return [SensorReading(*map(float, row)) for row in y]
+
+
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_linear_model_is_the_law_that_runs(law: str) -> None:
+    """tuning.py analyses the (A, B, C, D) a law reports: it must be that law, unsaturated."""
+    ctrl = make_law(GAINS[law], 1e-3)
+    a, b, c, d = ctrl.linear_model()
+    x = np.zeros(a.shape[0])
+    for reading in _readings(500):
+        y = np.array(reading.vector())
+        expected = float((c @ x + d @ y)[0])
+        x = a @ x + b @ y
+        assert ctrl.update(reading) == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
+def test_pi_law_is_the_papers_pid_bit_for_bit() -> None:
+    params = ControllerParams(kp=0.7665, Ti=0.1499, u_min=-10.0, u_max=10.0)
+    law, pid = make_law(params, 1e-3), PIDController(params, 1e-3)
+    for reading in _readings(2000):
+        assert law.update(reading) == pid.update(reading.sprung_accel)
+
+
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_saturation_clamps_and_freezes_the_integrators(law: str) -> None:
+    params = GAINS[law].replace(u_min=-1.0, u_max=1.0)
+    ctrl = make_law(params, 1e-3)
+    big = SensorReading(-50.0, 0.5, -2.0, -5e4)   # every term pushes u up
+    outputs = [ctrl.update(big) for _ in range(200)]
+    assert max(outputs) == 1.0 and ctrl.saturated
+    # the integrators did not wind up while the output was pinned
+    owners = [ctrl, getattr(ctrl, "pid", None)]
+    frozen = {name: value for owner in owners if owner is not None
+              for name, value in vars(owner).items() if name.endswith("integral")}
+    assert frozen and all(abs(v) < 1e-6 for v in frozen.values()), frozen
+
+
+def test_unknown_law_and_bad_gain_change_are_refused() -> None:
+    with pytest.raises(ParameterError, match="controller.law: 'lqr' is not one of"):
+        ControllerParams(law="lqr")
+    ctrl = make_law(GAINS["skyhook"], 1e-3)
+    with pytest.raises(ParameterError, match="controller.force_gain: -1.0 is outside"):
+        ctrl.set_gains(force_gain=-1.0)
+    with pytest.raises(ParameterError, match="cannot change in flight"):
+        ctrl.set_gains(law="pi")
+    ctrl.set_gains(sky_damping=1000.0)
+    assert ctrl.params.sky_damping == 1000.0
+
+
+def test_non_finite_reading_is_refused() -> None:
+    for law in ("pi_ride_height", "skyhook"):
+        with pytest.raises(ValueError, match="not finite"):
+            make_law(GAINS[law], 1e-3).update(SensorReading(0.0, math.nan))
+
+
+def test_delay_resolves_by_mode_and_is_a_whole_number() -> None:
+    assert RunParams(mode="lockstep").delay_ticks == 0
+    assert RunParams(mode="realtime").delay_ticks == 1
+    assert RunParams(mode="realtime", actuation_delay_ticks=0).delay_ticks == 0
+    assert RunParams(actuation_delay_ticks=3).delay_ticks == 3
+    with pytest.raises(ParameterError, match="actuation_delay_ticks: 1.5 is not a whole"):
+        RunParams(actuation_delay_ticks=1.5)
+    with pytest.raises(ParameterError, match="actuation_delay_ticks: -2.0 is outside"):
+        RunParams(actuation_delay_ticks=-2)
+
+
+def test_delay_applies_the_answer_to_sample_k_minus_d() -> None:
+    """The valve voltage the plant holds over tick k is u_{k-d}; 0 V before the first."""
+    base = paper_suite_config("step", "integrated")
+    runs = {}
+    for d in (0, 1, 3):
+        cfg = base.replace(run=base.run.replace(actuation_delay_ticks=d, duration=0.8))
+        runs[d] = run_closed_loop(cfg).series
+    # with the same first d samples (rest, road flat until 0.5 s) the laws answer the same
+    # sensors until the step; after it, the applied voltage lags by d ticks
+    u0 = runs[0]["valve_voltage"]
+    for d in (1, 3):
+        applied = runs[d]["valve_voltage"]
+        assert np.all(applied[:d + 1] == 0.0)
+        assert not np.allclose(applied, u0)
+    # a delayed loop differs from the paper's: the delay is honoured, not ignored
+    assert runs[1]["sprung_accel"][600] != runs[0]["sprung_accel"][600]
+
+
+def test_applied_voltage_is_the_delayed_answer_exactly() -> None:
+    """Replay the answers a d = 2 run's law gave and check the plant held them 2 ticks late."""
+    from pneumatic_suspension_ros.model.simulate import build_plant, sensor_reading
+    from pneumatic_suspension_ros.model.road import make_road
+
+    base = paper_suite_config("random", "integrated")
+    cfg = base.replace(run=base.run.replace(actuation_delay_ticks=2, duration=0.3))
+    series = run_closed_loop(cfg).series
+    plant, law = build_plant(cfg), make_law(cfg.controller, cfg.run.dt)
+    road = make_road(cfg.road, cfg.run.dt, cfg.run.duration)
+    answers = []
+    for k in range(cfg.n_steps + 1):
+        h = road.height_at(k)
+        s = plant.sample(h)
+        answers.append(law.update(sensor_reading(s)))
+        assert s.sprung_accel == series["sprung_accel"][k]
+        if k < cfg.n_steps:
+            plant.step(answers[k - 2] if k >= 2 else 0.0, h)
+    # a sample reports the voltage held over the tick before it: u_{k-1-d}
+    held = series["valve_voltage"]
+    assert list(held[1:3]) == [0.0, 0.0]
+    assert list(held[3:]) == answers[:cfg.n_steps - 2]
+
+
+def test_accel_bias_reaches_the_law_only() -> None:
+    cfg = paper_suite_config("step", "integrated")
+    clean = run_closed_loop(cfg, record=False).metrics
+    biased = run_closed_loop(cfg, record=False, accel_bias=0.2).metrics
+    assert clean != biased
