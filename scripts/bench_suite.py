@@ -1,22 +1,29 @@
 #!/usr/bin/env python3
 """Benchmark the node suite: lockstep real-time factor and realtime timing (case 2).
 
-Runs scripts/run_suite.sh twice on the random road (integrated): lockstep
+First measures the machine's floor (scripts/bench_floor.py: two bare rclpy
+processes ping-ponging the loop's messages, raw and as objects, same QoS and
+transport), then runs scripts/run_suite.sh twice on the random road (integrated): lockstep
 (four nodes + bag_recorder unless --no-record) and realtime, then prints
   lockstep: wall time of the loop, real-time factor, sample->valve latency;
   realtime: achieved tick rate, overruns/late ticks, drift of sim time vs wall
             time, 50/99/99.9th percentile of the sample->command->plant latency
 (the plant stamps when it publishes sprung_accel k and when the valve command
-stamped k arrives; see plant_stats.json in each run folder).
+stamped k arrives; see plant_stats.json in each run folder), and each figure
+as a ratio to the floor: the lockstep tick rate over the bare round trip rate
+(one tick is one round trip plant -> controller -> plant), the latency
+percentiles over the bare RTT percentiles. The ratios hold across machines;
+the absolute figures do not.
 
     python scripts/bench_suite.py [--duration 20] [--no-record] [--sched-priority N]
-                                  [--out DIR] [--json FILE]
+                                  [--floor-seconds 5] [--out DIR] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -25,6 +32,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+from bench_floor import measure_floor, summary_lines  # noqa: E402
+
 TARGETS = {"lockstep_rtf": 1.0, "realtime_tick_rate": 999.0, "realtime_drift_ms": 5.0}
 
 
@@ -49,19 +59,46 @@ def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
     return stats
 
 
+def _ratio(a: float, b: float) -> float:
+    return a / b if b > 0 and math.isfinite(b) else math.nan
+
+
+def floor_ratios(ls: dict, rt: dict, floor: dict) -> dict[str, float]:
+    """Suite figure / floor figure: tick rate over round trips/s, latency over RTT."""
+    out: dict[str, float] = {}
+    for variant in ("raw", "object"):
+        f = floor[variant]
+        out[f"lockstep_rate_{variant}"] = _ratio(ls["tick_rate_hz"], f["round_trips_per_s"])
+        for mode, stats in (("lockstep", ls), ("realtime", rt)):
+            for q in ("p50", "p99"):
+                out[f"{mode}_{q}_{variant}"] = _ratio(stats[f"latency_{q}_ms"],
+                                                      f[f"rtt_{q}_ms"])
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds (20)")
     p.add_argument("--no-record", action="store_true", help="without bag_recorder")
     p.add_argument("--sched-priority", type=int, default=0,
                    help="SCHED_FIFO priority of plant/controller/road (0: normal)")
+    p.add_argument("--floor-seconds", type=float, default=5.0,
+                   help="seconds of each bare ping-pong variant (5)")
     p.add_argument("--out", type=Path, default=None, help="run folders (default: a temp dir)")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args(argv)
+    if not (args.floor_seconds > 0 and math.isfinite(args.floor_seconds)):
+        p.error(f"--floor-seconds {args.floor_seconds!r}: need a positive number")
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_suite_"))
+    try:
+        floor = measure_floor(args.floor_seconds)
+    except RuntimeError as exc:
+        raise SystemExit(str(exc)) from exc
+    print("\n".join(summary_lines(floor)), flush=True)
     load = os.getloadavg()[0]
     ls = run("lockstep", args, out)
     rt = run("realtime", args, out)
+    ratios = floor_ratios(ls, rt, floor)
     rows = [
         ("lockstep loop wall time", f"{ls['wall_time_s']:.2f} s for {ls['sim_time_s']:.1f} s "
          f"simulated (whole script {ls['script_wall_s']:.1f} s)"),
@@ -78,9 +115,20 @@ def main(argv: list[str] | None = None) -> int:
         ("realtime sample->command->plant p50/p99/p99.9",
          f"{rt['latency_p50_ms']:.3f}/{rt['latency_p99_ms']:.3f}/{rt['latency_p999_ms']:.3f} ms"),
         ("realtime answers later than answer_window", f"{rt['late_answers']}"),
+        ("lockstep tick rate / floor round trip rate",
+         f"{ls['tick_rate_hz']:.1f} ticks/s: {ratios['lockstep_rate_raw']:.3f} of raw "
+         f"({floor['raw']['round_trips_per_s']:.1f}/s), {ratios['lockstep_rate_object']:.3f} "
+         f"of object ({floor['object']['round_trips_per_s']:.1f}/s)"),
+        ("lockstep latency p50/p99 / floor RTT p50/p99",
+         f"{ratios['lockstep_p50_raw']:.2f}/{ratios['lockstep_p99_raw']:.2f} x raw, "
+         f"{ratios['lockstep_p50_object']:.2f}/{ratios['lockstep_p99_object']:.2f} x object"),
+        ("realtime latency p50/p99 / floor RTT p50/p99",
+         f"{ratios['realtime_p50_raw']:.2f}/{ratios['realtime_p99_raw']:.2f} x raw, "
+         f"{ratios['realtime_p50_object']:.2f}/{ratios['realtime_p99_object']:.2f} x object"),
         ("recorded / samples missing", f"{ls['recorded']}/{rt['recorded']}, "
          f"{ls['missing']}/{rt['missing']}"),
-        ("load average at start", f"{load:.2f} on {os.cpu_count()} CPUs"),
+        ("load average at start", f"{load:.2f} on {os.cpu_count()} CPUs (floor: "
+         f"{floor['load']:.2f})"),
     ]
     width = max(len(name) for name, _ in rows)
     print(f"bench_suite: case 2 random, integrated, {args.duration:g} s, "
@@ -93,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
           and abs(rt["drift_ms"]) < TARGETS["realtime_drift_ms"])
     print(f"  targets {'met' if ok else 'NOT met'}; run folders in {out}")
     if args.json:
-        args.json.write_text(json.dumps({"lockstep": ls, "realtime": rt, "load": load}, indent=2))
+        args.json.write_text(json.dumps({"lockstep": ls, "realtime": rt, "load": load,
+                                         "floor": floor, "ratios": ratios}, indent=2))
     return 0
 
 

@@ -1,0 +1,420 @@
+#!/usr/bin/env python3
+"""The machine's floor: two bare rclpy processes ping-ponging one message as fast as they can.
+
+Why: the suite's 1 kHz loop is one round trip per tick (plant -> sprung_accel ->
+controller -> valve_voltage -> plant). Its tick rate and latency mean little
+alone, because they depend on the machine and on its load; next to the round
+trip rate of two processes that do nothing but answer each other, with the
+same QoS and transport, they become a ratio that holds across machines.
+
+Two variants, each in fresh processes, for --seconds (5) after a warm-up:
+  raw     raw=True subscriptions, publish() of bytes serialized once (no
+          per-message (de)serialization at all: the DDS + rclpy floor);
+  object  message objects both ways, the stamp set and read per message.
+The ping sends the suite's loop pair by default (sensor_msgs/Imu out,
+sensor_msgs/JointState back; --message float64 for std_msgs/Float64 both ways),
+on QOS_SAMPLES of nodes/common.py (RELIABLE, KEEP_LAST 1000, VOLATILE), with
+the caller's Fast DDS environment (FASTDDS_BUILTIN_TRANSPORTS and any profile
+file pass through, as run_suite.sh passes them to the nodes), on a
+ROS_DOMAIN_ID of its own (pneumatic_suspension_ros/domain_ids.py). Each
+process waits on one reusable rcl wait set, as the suite's HotLoop does
+(falling back to SingleThreadedExecutor.spin_once where that private API is
+missing; the result says which).
+
+    python scripts/bench_floor.py [--seconds 5] [--variant raw|object|both]
+                                  [--message loop|float64] [--json [FILE]]
+
+Printed: round trips/s and RTT p50/p99/p99.9 per variant; --json writes the
+same dict (to FILE, or to stdout alone without FILE). As a module:
+measure_floor(seconds) -> that dict (bench_suite.py calls it first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+
+VARIANTS = ("raw", "object")
+#: --message: (ping type, pong type) as "package/msg/Name"
+MESSAGES = {
+    "loop": ("sensor_msgs/msg/Imu", "sensor_msgs/msg/JointState"),
+    "float64": ("std_msgs/msg/Float64", "std_msgs/msg/Float64"),
+}
+WARMUP_S = 0.5
+#: no answer within this long: the ping is sent again (counted as a timeout)
+ANSWER_TIMEOUT_S = 1.0
+#: how long the two processes may take to start and discover each other
+START_TIMEOUT_S = 60.0
+
+
+# -- the two processes (run as `bench_floor.py --role ping|echo ...`) -----------
+def _msg_class(name: str) -> type:
+    import importlib
+    pkg, _, cls = name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), cls)
+
+
+def _example(cls: type) -> Any:
+    """The message the suite sends of this type (the small values set), else the default."""
+    msg = cls()
+    if cls.__name__ == "Imu":
+        msg.header.frame_id = "sprung_mass"
+        msg.orientation_covariance[0] = -1.0
+        msg.angular_velocity_covariance[0] = -1.0
+    elif cls.__name__ == "JointState":
+        msg.name = ["servo_valve"]
+        msg.effort = [0.0]
+    return msg
+
+
+def _set_seq(msg: Any, seq: int) -> None:
+    """Carry the round trip number in the stamp (or the value), as the loop carries k."""
+    if hasattr(msg, "header"):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(seq, 1_000_000_000)
+    else:
+        msg.data = float(seq)
+
+
+def _get_seq(msg: Any) -> int:
+    if hasattr(msg, "header"):
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return int(msg.data)
+
+
+class _Waiter:
+    """Block until one subscription has data, then take everything it holds."""
+
+    def __init__(self, node: Any, sub: Any) -> None:
+        self.sub = sub
+        self.taken: list[Any] = []
+        self.kind = "waitset"
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            self._ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+        except (ImportError, AttributeError, TypeError):
+            from rclpy.executors import SingleThreadedExecutor
+            self._ws = None
+            self.kind = "spin_once"
+            self.executor = SingleThreadedExecutor(context=node.context)
+            self.executor.add_node(node)
+
+    def wait(self, timeout_s: float) -> list[Any]:
+        """Messages taken within timeout_s (empty on timeout)."""
+        if self._ws is None:
+            self.taken = []
+            self.executor.spin_once(timeout_sec=timeout_s)
+            return self.taken
+        ws, handle = self._ws, self.sub.handle
+        ws.clear_entities()
+        ws.add_subscription(handle)
+        ws.wait(int(timeout_s * 1e9))
+        out = []
+        if ws.get_ready_entities("subscription"):
+            while True:
+                taken = handle.take_message(self.sub.msg_type, self.sub.raw)
+                if taken is None:
+                    break
+                out.append(taken[0])
+        return out
+
+    def on_message(self, msg: Any) -> None:  # the spin_once path's callback
+        self.taken.append(msg)
+
+
+def _open(role: str, variant: str, message: str, prefix: str) -> tuple[Any, ...]:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES
+
+    ping_t, pong_t = (_msg_class(n) for n in MESSAGES[message])
+    out_t, in_t = (ping_t, pong_t) if role == "ping" else (pong_t, ping_t)
+    out_topic, in_topic = f"{prefix}_ping", f"{prefix}_pong"
+    if role == "echo":
+        out_topic, in_topic = in_topic, out_topic
+    context = rclpy.Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f"floor_{role}", context=context)
+    pub = node.create_publisher(out_t, out_topic, QOS_SAMPLES)
+    raw = variant == "raw"
+    waiter: _Waiter | None = None
+
+    def callback(msg: Any) -> None:
+        if waiter is not None:
+            waiter.on_message(msg)
+
+    sub = node.create_subscription(in_t, in_topic, callback, QOS_SAMPLES, raw=raw)
+    waiter = _Waiter(node, sub)
+    return context, node, pub, sub, waiter, _example(out_t)
+
+
+def _matched(pub: Any, sub: Any, deadline: float) -> None:
+    """Both directions matched (sleeping: a message taken now would be lost)."""
+    while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
+        if time.monotonic() > deadline:
+            raise SystemExit("bench_floor: the other process was not discovered in time")
+        time.sleep(0.01)
+
+
+def run_echo(variant: str, message: str, prefix: str, lifetime_s: float) -> int:
+    """Answer every ping until SIGINT/SIGTERM or lifetime_s (never outlive the bench)."""
+    from rclpy.serialization import serialize_message
+
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    context, node, pub, sub, waiter, pong = _open("echo", variant, message, prefix)
+    end = time.monotonic() + lifetime_s
+    _matched(pub, sub, end)
+    print("ready", flush=True)
+    raw = serialize_message(pong) if variant == "raw" else None
+    publish = pub.publish
+    while not stop and time.monotonic() < end:
+        for msg in waiter.wait(0.1):
+            if raw is not None:
+                publish(raw)
+            else:
+                _set_seq(pong, _get_seq(msg))
+                publish(pong)
+    node.destroy_node()
+    context.try_shutdown()
+    return 0
+
+
+def run_ping(variant: str, message: str, prefix: str, seconds: float, warmup_s: float) -> int:
+    """Ping, wait for the answer, repeat; print one JSON line with the figures."""
+    from rclpy.serialization import serialize_message
+
+    context, node, pub, sub, waiter, ping = _open("ping", variant, message, prefix)
+    _matched(pub, sub, time.monotonic() + START_TIMEOUT_S)
+    raw = serialize_message(ping) if variant == "raw" else None
+    publish, wait, clock = pub.publish, waiter.wait, time.monotonic_ns
+    rtts: list[int] = []
+    timeouts = 0
+    mismatched = 0
+    seq = 0
+    # warm-up: discovery of the echo's writer may finish after ours; resend until answered
+    end = time.monotonic() + warmup_s
+    answered = 0
+    while time.monotonic() < end or answered == 0:
+        publish(raw if raw is not None else ping)
+        if wait(0.2):
+            answered += 1
+        elif time.monotonic() > end + START_TIMEOUT_S:
+            raise SystemExit("bench_floor: no answer from the echo process")
+    while wait(0.2):  # late answers to resent pings must not count as round trips
+        pass
+    t_start = clock()
+    t_end = t_start + int(seconds * 1e9)
+    timeout_ns = int(ANSWER_TIMEOUT_S * 1e9)
+    while True:
+        seq += 1
+        if raw is None:
+            _set_seq(ping, seq)
+        t0 = clock()
+        if t0 >= t_end:
+            break
+        publish(raw if raw is not None else ping)
+        got = wait(ANSWER_TIMEOUT_S)
+        while not got and clock() - t0 < timeout_ns:
+            got = wait(ANSWER_TIMEOUT_S)
+        t1 = clock()
+        if not got:
+            timeouts += 1
+            continue
+        if raw is None and _get_seq(got[-1]) != seq:
+            mismatched += 1
+            continue
+        rtts.append(t1 - t0)
+    elapsed = (clock() - t_start) * 1e-9
+    node.destroy_node()
+    context.try_shutdown()
+    p50, p99, p999 = percentiles(rtts, (50, 99, 99.9))
+    print(json.dumps({
+        "round_trips": len(rtts), "seconds": elapsed,
+        "round_trips_per_s": len(rtts) / elapsed if elapsed > 0 else math.nan,
+        "rtt_p50_ms": p50 * 1e-6, "rtt_p99_ms": p99 * 1e-6, "rtt_p999_ms": p999 * 1e-6,
+        "rtt_max_ms": max(rtts) * 1e-6 if rtts else math.nan,
+        "timeouts": timeouts, "mismatched": mismatched, "loop": waiter.kind,
+    }), flush=True)
+    return 0
+
+
+def percentiles(values: list[int], qs: tuple[float, ...]) -> list[float]:
+    """Nearest-rank percentiles (the rank LatencyHistogram uses); NaN when empty."""
+    if not values:
+        return [math.nan] * len(qs)
+    s = sorted(values)
+    return [float(s[min(len(s), max(1, math.ceil(q / 100.0 * len(s)))) - 1]) for q in qs]
+
+
+# -- the bench (parent) -------------------------------------------------------------
+def ros_environ() -> dict[str, str]:
+    """os.environ after `. scripts/env.sh` (the environment run_suite.sh gives the nodes)."""
+    out = subprocess.run(["bash", "-c", ". scripts/env.sh >/dev/null && env -0"], cwd=ROOT,
+                         check=True, stdout=subprocess.PIPE, timeout=60).stdout.decode()
+    pairs = (item.split("=", 1) for item in out.split("\0") if "=" in item)
+    return {k: v for k, v in pairs if k not in ("_", "SHLVL", "PWD", "OLDPWD")}
+
+
+def transport_text(env: dict[str, str]) -> str:
+    """What Fast DDS will use, from the variables that change it."""
+    text = env.get("FASTDDS_BUILTIN_TRANSPORTS") or "DEFAULT (SHM + UDPv4)"
+    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE") or env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
+    return f"{env.get('RMW_IMPLEMENTATION', 'rmw default')}, FASTDDS_BUILTIN_TRANSPORTS=" \
+        f"{text}" + (f", profile {profile}" if profile else "")
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """SIGINT the process group, then SIGKILL it after 5 s."""
+    for sig, wait in ((signal.SIGINT, 5.0), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(wait)
+        except subprocess.TimeoutExpired:
+            continue
+        try:  # the leader is gone; anything left of its group goes too
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        break
+
+
+def _python(env: dict[str, str]) -> str:
+    venv = ROOT / ".venv" / "bin" / "python"
+    return str(venv) if venv.exists() else sys.executable
+
+
+def measure_variant(variant: str, seconds: float, env: dict[str, str], work: Path,
+                    message: str = "loop", warmup_s: float = WARMUP_S) -> dict[str, Any]:
+    """One variant in two fresh processes; the ping's figures."""
+    if variant not in VARIANTS:
+        raise ValueError(f"variant {variant!r}: one of {', '.join(VARIANTS)}")
+    if message not in MESSAGES:
+        raise ValueError(f"message {message!r}: one of {', '.join(MESSAGES)}")
+    if not (seconds > 0 and math.isfinite(seconds)):
+        raise ValueError(f"seconds {seconds!r}: need a positive number")
+    prefix = f"floor_{variant}_{os.getpid()}"
+    base = [_python(env), str(Path(__file__).resolve()), "--variant", variant,
+            "--message", message, "--prefix", prefix]
+    lifetime = seconds + warmup_s + 2 * START_TIMEOUT_S
+    procs: list[subprocess.Popen] = []
+    logs = {role: work / f"{variant}_{role}.log" for role in ("echo", "ping")}
+    try:
+        for role, extra in (("echo", ["--lifetime", str(lifetime)]),
+                            ("ping", ["--seconds", str(seconds), "--warmup", str(warmup_s)])):
+            with open(logs[role], "wb") as fh:
+                procs.append(subprocess.Popen(
+                    [*base, "--role", role, *extra], env=env, stdin=subprocess.DEVNULL,
+                    stdout=fh, stderr=subprocess.STDOUT, start_new_session=True))
+        ping = procs[1]
+        try:
+            ping.wait(lifetime)
+        except subprocess.TimeoutExpired:
+            pass
+        out = logs["ping"].read_text(errors="replace")
+        lines = [ln for ln in out.splitlines() if ln.startswith("{")]
+        if ping.returncode != 0 or not lines:
+            echo = logs["echo"].read_text(errors="replace")
+            raise RuntimeError(f"bench_floor: {variant} ping failed (exit {ping.returncode}):\n"
+                               f"{out[-2000:]}\n-- echo:\n{echo[-2000:]}")
+        return json.loads(lines[-1])
+    finally:
+        for proc in procs:
+            _stop(proc)
+
+
+def measure_floor(seconds: float = 5.0, variants: tuple[str, ...] = VARIANTS,
+                  message: str = "loop", env: dict[str, str] | None = None) -> dict[str, Any]:
+    """Round trips/s and RTT percentiles of each variant, with what they were measured on."""
+    env = dict(ros_environ() if env is None else env)
+    domain_id, lock_fd = reserve_domain_id()
+    work = Path(tempfile.mkdtemp(prefix="bench_floor_"))
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_LOG_DIR=str(work / "ros_log"),
+               PYTHONUNBUFFERED="1")
+    result: dict[str, Any] = {
+        "seconds": seconds, "message": "->".join(MESSAGES[message]),
+        "transport": transport_text(env), "domain_id": domain_id,
+        "load": os.getloadavg()[0], "cpus": os.cpu_count(),
+    }
+    try:
+        for variant in variants:
+            result[variant] = measure_variant(variant, seconds, env, work, message)
+    finally:
+        os.close(lock_fd)
+        shutil.rmtree(work, ignore_errors=True)  # a failure's log tails are in its error
+    return result
+
+
+def summary_lines(floor: dict[str, Any]) -> list[str]:
+    """The printed table of measure_floor's result."""
+    lines = [f"bench_floor: 2 bare rclpy processes, {floor['message']}, {floor['seconds']:g} s "
+             f"per variant, QOS_SAMPLES, {floor['transport']}, load {floor['load']:.2f} "
+             f"on {floor['cpus']} CPUs"]
+    for variant in VARIANTS:
+        f = floor.get(variant)
+        if f is None:
+            continue
+        lines.append(
+            f"  {variant:<6}  {f['round_trips_per_s']:8.1f} round trips/s  RTT p50/p99/p99.9 "
+            f"{f['rtt_p50_ms']:.3f}/{f['rtt_p99_ms']:.3f}/{f['rtt_p999_ms']:.3f} ms "
+            f"(max {f['rtt_max_ms']:.3f}; {f['round_trips']} round trips, {f['timeouts']} "
+            f"timeouts, {f['loop']})")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=5.0, help="measured seconds per variant (5)")
+    p.add_argument("--variant", choices=(*VARIANTS, "both"), default="both")
+    p.add_argument("--message", choices=tuple(MESSAGES), default="loop",
+                   help="loop: Imu -> JointState (the suite's pair); float64: Float64 both ways")
+    p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
+                   help="write the figures as JSON to FILE (stdout without FILE)")
+    # the two processes' own arguments (the bench starts them)
+    p.add_argument("--role", choices=("ping", "echo"), help=argparse.SUPPRESS)
+    p.add_argument("--prefix", default="floor", help=argparse.SUPPRESS)
+    p.add_argument("--warmup", type=float, default=WARMUP_S, help=argparse.SUPPRESS)
+    p.add_argument("--lifetime", type=float, default=600.0, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.role == "echo":
+        return run_echo(args.variant, args.message, args.prefix, args.lifetime)
+    if args.role == "ping":
+        return run_ping(args.variant, args.message, args.prefix, args.seconds, args.warmup)
+    if not (args.seconds > 0 and math.isfinite(args.seconds)):
+        p.error(f"--seconds {args.seconds!r}: need a positive number")
+    variants = VARIANTS if args.variant == "both" else (args.variant,)
+    try:
+        floor = measure_floor(args.seconds, variants, args.message)
+    except RuntimeError as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    if args.json == "-":
+        print(json.dumps(floor, indent=2))
+        return 0
+    print("\n".join(summary_lines(floor)))
+    if args.json:
+        Path(args.json).write_text(json.dumps(floor, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
