@@ -8,6 +8,14 @@ by measured convergence against scipy's Radau at rtol=1e-10
 
 Scalar Python floats, not numpy, because a 1 ms step of 8 states is far too
 small for numpy's per-call overhead to pay off.
+
+Two codings of the same equations: the `_rhs_*` methods read like the paper
+and MODEL.md and serve `derivatives()` and `sample()`; `step()` runs a
+per-configuration RK4 with the right-hand side written out inline and the
+parameters bound once (`_passive_stepper` and friends), because the method
+calls, tuples and list comprehensions of a generic RK4 cost twice the
+arithmetic. The inline code keeps the reference's operation order, so both give
+the same floats bit for bit (test/test_plant_fast_step.py checks it).
 """
 
 from __future__ import annotations
@@ -15,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
+from operator import attrgetter
 
 from .air_spring import AirSpringConstants
 from .params import ActuatorParams, AirSpringParams, Configuration, VehicleParams
@@ -60,13 +69,25 @@ class PlantSample:
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
+        return _SAMPLE_FIELDS
 
     def values(self) -> list[float]:
-        return [getattr(self, name) for name in self.field_names()]
+        """The fields in declaration order (one row of a recorded series)."""
+        return list(_sample_values(self))
 
+
+_SAMPLE_FIELDS = tuple(f.name for f in fields(PlantSample))
+_sample_values = attrgetter(*_SAMPLE_FIELDS)
 
 Rhs = Callable[..., tuple[float, ...]]
+#: (state list, valve voltage, road height) -> the next tick's first n states
+Stepper = Callable[[list, float, float], tuple[float, ...]]
+
+
+def _collapsed_bellows(volume: float, travel: float) -> PlantDivergedError:
+    return PlantDivergedError(
+        f"bellows volume collapsed: Vb0 - Ae*(z2-z1) = {volume!r} m^3 "
+        f"at suspension travel {travel!r} m")
 
 
 class QuarterCarPlant:
@@ -95,6 +116,13 @@ class QuarterCarPlant:
             Configuration.PNEUMATIC: self._rhs_pneumatic,
             Configuration.INTEGRATED: self._rhs_integrated,
         }[self.configuration]
+        self._has_actuator = self.configuration is Configuration.INTEGRATED
+        make = {
+            Configuration.PASSIVE: _passive_stepper,
+            Configuration.PNEUMATIC: _pneumatic_stepper,
+            Configuration.INTEGRATED: _integrated_stepper,
+        }[self.configuration]
+        self._advance: Stepper = make(self, self.dt / self.substeps, self.substeps)
         self.reset()
 
     # -- state --------------------------------------------------------------
@@ -118,9 +146,7 @@ class QuarterCarPlant:
         a = self.air_spring
         volume = a.Vb0 - a.Ae * travel
         if not volume > 0.0:
-            raise PlantDivergedError(
-                f"bellows volume collapsed: Vb0 - Ae*(z2-z1) = {volume!r} m^3 "
-                f"at suspension travel {travel!r} m")
+            raise _collapsed_bellows(volume, travel)
         return a.Vb0 / volume
 
     def _rhs_passive(self, z1: float, v1: float, z2: float, v2: float,
@@ -181,37 +207,28 @@ class QuarterCarPlant:
     # -- stepping -------------------------------------------------------------
     def step(self, valve_voltage: float, road_height: float) -> None:
         """Advance one tick with u and h held (zero-order hold)."""
-        u = float(valve_voltage) if self.has_actuator else 0.0
+        u = float(valve_voltage) if self._has_actuator else 0.0
         h = float(road_height)
         if not (math.isfinite(u) and math.isfinite(h)):
             raise ValueError(f"non-finite input: valve_voltage={u!r}, road_height={h!r}")
-        n = self._n_states
-        x = self.state[:n]
-        rhs = self._rhs
-        hs = self.dt / self.substeps
-        half = 0.5 * hs
-        sixth = hs / 6.0
-        for _ in range(self.substeps):
-            k1 = rhs(*x, h, u)
-            k2 = rhs(*[xi + half * di for xi, di in zip(x, k1)], h, u)
-            k3 = rhs(*[xi + half * di for xi, di in zip(x, k2)], h, u)
-            k4 = rhs(*[xi + hs * di for xi, di in zip(x, k3)], h, u)
-            x = [xi + sixth * (a + 2.0 * b + 2.0 * c + d)
-                 for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
-        for name, value in zip(STATE_NAMES, x):
-            if not math.isfinite(value):
-                raise PlantDivergedError(
-                    f"state {name} became {value!r} at t={self.time + self.dt:.6f} s "
-                    f"(valve_voltage={u!r} V, road_height={h!r} m)")
-        self.state[:n] = x
+        x = self._advance(self.state, u, h)
+        if not math.isfinite(sum(x)):     # one test for all; a finite overflow passes below
+            for name, value in zip(STATE_NAMES, x):
+                if not math.isfinite(value):
+                    raise PlantDivergedError(
+                        f"state {name} became {value!r} at t={self.time + self.dt:.6f} s "
+                        f"(valve_voltage={u!r} V, road_height={h!r} m)")
+        self.state[:self._n_states] = x
         self.k += 1
         self.last_valve_voltage = u
 
     def sample(self, road_height: float) -> PlantSample:
         """The outputs at the current state; they do not advance time."""
-        z1, v1, z2, v2, za, va, dp, x_sv = self.state
+        state = self.state
+        z1, v1, z2, v2, za, va, dp, x_sv = state
         h = float(road_height)
-        d = self.derivatives(self.state, self.last_valve_voltage, h)
+        u = self.last_valve_voltage
+        d = self._rhs(*state[:self._n_states], h, u)     # derivatives() without the padding
         travel = z2 - z1
         if self.configuration is Configuration.PASSIVE:
             pressure, F_S = 0.0, 0.0   # no air spring: reported as 0 Pa
@@ -220,13 +237,268 @@ class QuarterCarPlant:
             pressure = a.p0 * self._bellows_ratio(travel) ** a.n
             F_S = (pressure - a.p0) * a.Ae
         return PlantSample(
-            t=self.time,
-            sprung_displacement=z1, sprung_velocity=v1, sprung_accel=d[1],
-            unsprung_displacement=z2, unsprung_velocity=v2, unsprung_accel=d[3],
-            air_mass_displacement=za, air_mass_velocity=va,
-            load_pressure=dp, spool_position=x_sv,
-            air_spring_pressure=pressure, pneumatic_force=F_S,
-            actuator_force=self.actuator.Sp * dp if self.has_actuator else 0.0,
-            suspension_travel=travel, tyre_force=self.vehicle.KT * (h - z2),
-            road_height=h, valve_voltage=self.last_valve_voltage,
+            self.k * self.dt,                                  # t
+            z1, v1, d[1],                                      # sprung
+            z2, v2, d[3],                                      # unsprung
+            za, va,                                            # air mass
+            dp, x_sv,                                          # load pressure, spool
+            pressure, F_S,
+            self.actuator.Sp * dp if self._has_actuator else 0.0,
+            travel, self.vehicle.KT * (h - z2),                # travel, tyre force
+            h, u,                                              # road height, valve voltage
         )
+
+
+# -- the fast steppers ---------------------------------------------------------
+# Each is the classic RK4 of step() for one configuration: x + h/6 (k1 + 2 k2 +
+# 2 k3 + k4), with k_i from the `_rhs_*` equations written out with the same
+# operations in the same order (so the floats are identical), the parameters
+# bound to closure locals once, and every state its own local float. Stage
+# variables: y* is the state where the stage is evaluated, k* its derivative
+# (the derivative of a position is the stage's velocity y*), a* the running
+# sum k1 + 2 k2 + 2 k3 + k4.
+
+def _passive_stepper(plant: QuarterCarPlant, hs: float, substeps: int) -> Stepper:
+    veh = plant.vehicle
+    C, K, KT, m1, m2 = veh.C, veh.K_pass, veh.KT, veh.m1, veh.m2
+    half, sixth = 0.5 * hs, hs / 6.0
+    steps = range(substeps)
+
+    def advance(state: list, u: float, h: float) -> tuple[float, ...]:
+        z1, v1, z2, v2 = state[0], state[1], state[2], state[3]
+        for _ in steps:
+            # k1 at x
+            F_C = C * (v2 - v1)
+            F_K = K * (z2 - z1)
+            kv1 = (F_C + F_K) / m1
+            kv2 = (KT * (h - z2) - F_C - F_K) / m2
+            az1, av1, az2, av2 = v1, kv1, v2, kv2
+            yz1, yv1 = z1 + half * v1, v1 + half * kv1
+            yz2, yv2 = z2 + half * v2, v2 + half * kv2
+            # k2 at x + hs/2 k1
+            F_C = C * (yv2 - yv1)
+            F_K = K * (yz2 - yz1)
+            kv1 = (F_C + F_K) / m1
+            kv2 = (KT * (h - yz2) - F_C - F_K) / m2
+            az1, av1 = az1 + 2.0 * yv1, av1 + 2.0 * kv1
+            az2, av2 = az2 + 2.0 * yv2, av2 + 2.0 * kv2
+            yz1, yv1 = z1 + half * yv1, v1 + half * kv1
+            yz2, yv2 = z2 + half * yv2, v2 + half * kv2
+            # k3 at x + hs/2 k2
+            F_C = C * (yv2 - yv1)
+            F_K = K * (yz2 - yz1)
+            kv1 = (F_C + F_K) / m1
+            kv2 = (KT * (h - yz2) - F_C - F_K) / m2
+            az1, av1 = az1 + 2.0 * yv1, av1 + 2.0 * kv1
+            az2, av2 = az2 + 2.0 * yv2, av2 + 2.0 * kv2
+            yz1, yv1 = z1 + hs * yv1, v1 + hs * kv1
+            yz2, yv2 = z2 + hs * yv2, v2 + hs * kv2
+            # k4 at x + hs k3
+            F_C = C * (yv2 - yv1)
+            F_K = K * (yz2 - yz1)
+            kv1 = (F_C + F_K) / m1
+            kv2 = (KT * (h - yz2) - F_C - F_K) / m2
+            z1, v1 = z1 + sixth * (az1 + yv1), v1 + sixth * (av1 + kv1)
+            z2, v2 = z2 + sixth * (az2 + yv2), v2 + sixth * (av2 + kv2)
+        return z1, v1, z2, v2
+
+    return advance
+
+
+def _pneumatic_stepper(plant: QuarterCarPlant, hs: float, substeps: int) -> Stepper:
+    veh, g, a = plant.vehicle, plant.gensys, plant.air_spring
+    C, KT, m1, m2 = veh.C, veh.KT, veh.m1, veh.m2
+    Ke, Kv, Ca, ma = g.Ke, g.Kv, g.Ca, g.ma
+    p0, n, Ae, Vb0 = a.p0, a.n, a.Ae, a.Vb0
+    half, sixth = 0.5 * hs, hs / 6.0
+    steps = range(substeps)
+
+    def advance(state: list, u: float, h: float) -> tuple[float, ...]:
+        z1, v1, z2, v2, za, va = state[0], state[1], state[2], state[3], state[4], state[5]
+        for _ in steps:
+            # k1 at x
+            travel = z2 - z1
+            volume = Vb0 - Ae * travel
+            if not volume > 0.0:
+                raise _collapsed_bellows(volume, travel)
+            F_spring = C * (v2 - v1) + Ke * travel + p0 * ((Vb0 / volume) ** n - 1.0) * Ae
+            F_Kv = Kv * (za - z1)
+            rel = v2 - va
+            F_Ca = Ca * abs(rel) * rel
+            kv1 = (F_spring + F_Kv) / m1
+            kv2 = (KT * (h - z2) - F_spring - F_Ca) / m2
+            kva = (F_Ca - F_Kv) / ma
+            az1, av1, az2, av2, aza, ava = v1, kv1, v2, kv2, va, kva
+            yz1, yv1 = z1 + half * v1, v1 + half * kv1
+            yz2, yv2 = z2 + half * v2, v2 + half * kv2
+            yza, yva = za + half * va, va + half * kva
+            # k2 at x + hs/2 k1
+            travel = yz2 - yz1
+            volume = Vb0 - Ae * travel
+            if not volume > 0.0:
+                raise _collapsed_bellows(volume, travel)
+            F_spring = C * (yv2 - yv1) + Ke * travel + p0 * ((Vb0 / volume) ** n - 1.0) * Ae
+            F_Kv = Kv * (yza - yz1)
+            rel = yv2 - yva
+            F_Ca = Ca * abs(rel) * rel
+            kv1 = (F_spring + F_Kv) / m1
+            kv2 = (KT * (h - yz2) - F_spring - F_Ca) / m2
+            kva = (F_Ca - F_Kv) / ma
+            az1, av1 = az1 + 2.0 * yv1, av1 + 2.0 * kv1
+            az2, av2 = az2 + 2.0 * yv2, av2 + 2.0 * kv2
+            aza, ava = aza + 2.0 * yva, ava + 2.0 * kva
+            yz1, yv1 = z1 + half * yv1, v1 + half * kv1
+            yz2, yv2 = z2 + half * yv2, v2 + half * kv2
+            yza, yva = za + half * yva, va + half * kva
+            # k3 at x + hs/2 k2
+            travel = yz2 - yz1
+            volume = Vb0 - Ae * travel
+            if not volume > 0.0:
+                raise _collapsed_bellows(volume, travel)
+            F_spring = C * (yv2 - yv1) + Ke * travel + p0 * ((Vb0 / volume) ** n - 1.0) * Ae
+            F_Kv = Kv * (yza - yz1)
+            rel = yv2 - yva
+            F_Ca = Ca * abs(rel) * rel
+            kv1 = (F_spring + F_Kv) / m1
+            kv2 = (KT * (h - yz2) - F_spring - F_Ca) / m2
+            kva = (F_Ca - F_Kv) / ma
+            az1, av1 = az1 + 2.0 * yv1, av1 + 2.0 * kv1
+            az2, av2 = az2 + 2.0 * yv2, av2 + 2.0 * kv2
+            aza, ava = aza + 2.0 * yva, ava + 2.0 * kva
+            yz1, yv1 = z1 + hs * yv1, v1 + hs * kv1
+            yz2, yv2 = z2 + hs * yv2, v2 + hs * kv2
+            yza, yva = za + hs * yva, va + hs * kva
+            # k4 at x + hs k3
+            travel = yz2 - yz1
+            volume = Vb0 - Ae * travel
+            if not volume > 0.0:
+                raise _collapsed_bellows(volume, travel)
+            F_spring = C * (yv2 - yv1) + Ke * travel + p0 * ((Vb0 / volume) ** n - 1.0) * Ae
+            F_Kv = Kv * (yza - yz1)
+            rel = yv2 - yva
+            F_Ca = Ca * abs(rel) * rel
+            kv1 = (F_spring + F_Kv) / m1
+            kv2 = (KT * (h - yz2) - F_spring - F_Ca) / m2
+            kva = (F_Ca - F_Kv) / ma
+            z1, v1 = z1 + sixth * (az1 + yv1), v1 + sixth * (av1 + kv1)
+            z2, v2 = z2 + sixth * (az2 + yv2), v2 + sixth * (av2 + kv2)
+            za, va = za + sixth * (aza + yva), va + sixth * (ava + kva)
+        return z1, v1, z2, v2, za, va
+
+    return advance
+
+
+def _integrated_stepper(plant: QuarterCarPlant, hs: float, substeps: int) -> Stepper:
+    veh, g, a, act = plant.vehicle, plant.gensys, plant.air_spring, plant.actuator
+    C, KT, m1, m2 = veh.C, veh.KT, veh.m1, veh.m2
+    Ke, Kv, Ca, ma = g.Ke, g.Kv, g.Ca, g.ma
+    p0, n, Ae, Vb0 = a.p0, a.n, a.Ae, a.Vb0
+    Sp, Ps, gamma2, gamma3, tau = act.Sp, act.Ps, act.gamma2, act.gamma3, act.tau
+    k_sv, g1Sp = act.k_sv, act.gamma1 * act.Sp   # eq. 17 multiplies left to right
+    sqrt = math.sqrt
+    half, sixth = 0.5 * hs, hs / 6.0
+    steps = range(substeps)
+
+    # eq. 18's sign(x_sv) * dP as a branch: Ps - 1.0 dP, Ps - (-1.0) dP and Ps - 0.0 dP
+    # are exactly Ps - dP, Ps + dP and Ps for every finite dP (a non-finite one
+    # gives a non-finite state either way).
+    def advance(state: list, u: float, h: float) -> tuple[float, ...]:
+        z1, v1, z2, v2, za, va, dp, xs = state
+        ksu = k_sv * u
+        for _ in steps:
+            # k1 at x
+            travel = z2 - z1
+            volume = Vb0 - Ae * travel
+            if not volume > 0.0:
+                raise _collapsed_bellows(volume, travel)
+            F_spring = C * (v2 - v1) + Ke * travel + p0 * ((Vb0 / volume) ** n - 1.0) * Ae
+            F_Kv = Kv * (za - z1)
+            rel = v2 - va
+            F_Ca = Ca * abs(rel) * rel
+            F_A = Sp * dp
+            head = Ps - dp if xs > 0.0 else (Ps + dp if xs < 0.0 else Ps)
+            kdp = (gamma3 * xs * (sqrt(head) if head > 0.0 else 0.0)
+                   - gamma2 * dp - g1Sp * (v1 - v2))
+            kxs = (ksu - xs) / tau
+            kv1 = (F_spring + F_Kv + F_A) / m1
+            kv2 = (KT * (h - z2) - F_spring - F_Ca - F_A) / m2
+            kva = (F_Ca - F_Kv) / ma
+            az1, av1, az2, av2, aza, ava, adp, axs = v1, kv1, v2, kv2, va, kva, kdp, kxs
+            yz1, yv1 = z1 + half * v1, v1 + half * kv1
+            yz2, yv2 = z2 + half * v2, v2 + half * kv2
+            yza, yva = za + half * va, va + half * kva
+            ydp, yxs = dp + half * kdp, xs + half * kxs
+            # k2 at x + hs/2 k1
+            travel = yz2 - yz1
+            volume = Vb0 - Ae * travel
+            if not volume > 0.0:
+                raise _collapsed_bellows(volume, travel)
+            F_spring = C * (yv2 - yv1) + Ke * travel + p0 * ((Vb0 / volume) ** n - 1.0) * Ae
+            F_Kv = Kv * (yza - yz1)
+            rel = yv2 - yva
+            F_Ca = Ca * abs(rel) * rel
+            F_A = Sp * ydp
+            head = Ps - ydp if yxs > 0.0 else (Ps + ydp if yxs < 0.0 else Ps)
+            kdp = (gamma3 * yxs * (sqrt(head) if head > 0.0 else 0.0)
+                   - gamma2 * ydp - g1Sp * (yv1 - yv2))
+            kxs = (ksu - yxs) / tau
+            kv1 = (F_spring + F_Kv + F_A) / m1
+            kv2 = (KT * (h - yz2) - F_spring - F_Ca - F_A) / m2
+            kva = (F_Ca - F_Kv) / ma
+            az1, av1 = az1 + 2.0 * yv1, av1 + 2.0 * kv1
+            az2, av2 = az2 + 2.0 * yv2, av2 + 2.0 * kv2
+            aza, ava = aza + 2.0 * yva, ava + 2.0 * kva
+            adp, axs = adp + 2.0 * kdp, axs + 2.0 * kxs
+            yz1, yv1 = z1 + half * yv1, v1 + half * kv1
+            yz2, yv2 = z2 + half * yv2, v2 + half * kv2
+            yza, yva = za + half * yva, va + half * kva
+            ydp, yxs = dp + half * kdp, xs + half * kxs
+            # k3 at x + hs/2 k2
+            travel = yz2 - yz1
+            volume = Vb0 - Ae * travel
+            if not volume > 0.0:
+                raise _collapsed_bellows(volume, travel)
+            F_spring = C * (yv2 - yv1) + Ke * travel + p0 * ((Vb0 / volume) ** n - 1.0) * Ae
+            F_Kv = Kv * (yza - yz1)
+            rel = yv2 - yva
+            F_Ca = Ca * abs(rel) * rel
+            F_A = Sp * ydp
+            head = Ps - ydp if yxs > 0.0 else (Ps + ydp if yxs < 0.0 else Ps)
+            kdp = (gamma3 * yxs * (sqrt(head) if head > 0.0 else 0.0)
+                   - gamma2 * ydp - g1Sp * (yv1 - yv2))
+            kxs = (ksu - yxs) / tau
+            kv1 = (F_spring + F_Kv + F_A) / m1
+            kv2 = (KT * (h - yz2) - F_spring - F_Ca - F_A) / m2
+            kva = (F_Ca - F_Kv) / ma
+            az1, av1 = az1 + 2.0 * yv1, av1 + 2.0 * kv1
+            az2, av2 = az2 + 2.0 * yv2, av2 + 2.0 * kv2
+            aza, ava = aza + 2.0 * yva, ava + 2.0 * kva
+            adp, axs = adp + 2.0 * kdp, axs + 2.0 * kxs
+            yz1, yv1 = z1 + hs * yv1, v1 + hs * kv1
+            yz2, yv2 = z2 + hs * yv2, v2 + hs * kv2
+            yza, yva = za + hs * yva, va + hs * kva
+            ydp, yxs = dp + hs * kdp, xs + hs * kxs
+            # k4 at x + hs k3
+            travel = yz2 - yz1
+            volume = Vb0 - Ae * travel
+            if not volume > 0.0:
+                raise _collapsed_bellows(volume, travel)
+            F_spring = C * (yv2 - yv1) + Ke * travel + p0 * ((Vb0 / volume) ** n - 1.0) * Ae
+            F_Kv = Kv * (yza - yz1)
+            rel = yv2 - yva
+            F_Ca = Ca * abs(rel) * rel
+            F_A = Sp * ydp
+            head = Ps - ydp if yxs > 0.0 else (Ps + ydp if yxs < 0.0 else Ps)
+            kdp = (gamma3 * yxs * (sqrt(head) if head > 0.0 else 0.0)
+                   - gamma2 * ydp - g1Sp * (yv1 - yv2))
+            kxs = (ksu - yxs) / tau
+            kv1 = (F_spring + F_Kv + F_A) / m1
+            kv2 = (KT * (h - yz2) - F_spring - F_Ca - F_A) / m2
+            kva = (F_Ca - F_Kv) / ma
+            z1, v1 = z1 + sixth * (az1 + yv1), v1 + sixth * (av1 + kv1)
+            z2, v2 = z2 + sixth * (az2 + yv2), v2 + sixth * (av2 + kv2)
+            za, va = za + sixth * (aza + yva), va + sixth * (ava + kva)
+            dp, xs = dp + sixth * (adp + kdp), xs + sixth * (axs + kxs)
+        return z1, v1, z2, v2, za, va, dp, xs
+
+    return advance
