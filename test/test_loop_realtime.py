@@ -1,0 +1,134 @@
+"""loop.realtime.RealtimeLoop with a fake clock: which answer every tick steps with.
+
+The controller is scripted: its answer to sample k arrives `latency(k)` after
+the plant published k (None: never). The plant records the voltage of every
+step, so each test asserts the decisions tick by tick and the exact counters.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import pytest
+
+from loop_fakes import MS, US, FakeIO, RecordingPlant
+from pneumatic_suspension_ros.loop.answers import AnswerStore
+from pneumatic_suspension_ros.loop.handshake import Handshake
+from pneumatic_suspension_ros.loop.ports import LoopEnd
+from pneumatic_suspension_ros.loop.realtime import RealtimeLoop
+from pneumatic_suspension_ros.loop.road import RoadInput
+from pneumatic_suspension_ros.loop.stats import PlantStats
+
+WINDOW = 800 * US
+
+
+def volts(k: int) -> float:
+    return 1.0 + k
+
+
+def run(n: int, delay: int, latency: Callable[[int], int | None], *,
+        active: bool = True, publish_cost: Callable[[int], int] = lambda k: 0,
+        road_missing: frozenset[int] = frozenset(),
+        stop_at_ns: int | None = None) -> tuple[RealtimeLoop, RecordingPlant, LoopEnd]:
+    st = PlantStats()
+    answers, road = AnswerStore(st), RoadInput(st)
+    io = FakeIO(publish_cost=publish_cost, stop_at_ns=stop_at_ns)
+    for k in range(n + 1):
+        if k not in road_missing:
+            road.offer(k, 0.01 * k)  # the road is always ahead
+
+    def controller(k: int, _sample: object) -> None:
+        lat = latency(k)
+        if lat is not None:
+            io.at(io.t_ns + lat, lambda: answers.offer(k, volts(k), io.t_ns))
+
+    io.on_publish = controller
+    plant = RecordingPlant()
+    loop = RealtimeLoop(plant, io, Handshake(n, delay, active), road, answers, MS, WINDOW, st)
+    return loop, plant, loop.run()
+
+
+def test_d0_answers_within_the_window_are_applied_on_their_own_tick() -> None:
+    loop, plant, end = run(10, 0, lambda k: 300 * US)
+    assert end is LoopEnd.FINISHED and loop.k == 11
+    assert plant.volts == [volts(k) for k in range(10)]
+    st = loop.stats
+    assert st.answers_on_time == 10 and st.late_answers == 0 and st.late_ticks == 0
+    assert st.drift_ns == 0 and st.answers_missing == 0
+
+
+def test_d0_an_answer_after_the_window_is_held_and_applied_one_tick_late() -> None:
+    loop, plant, _ = run(6, 0, lambda k: 900 * US if k == 2 else 300 * US)
+    # tick 2 holds answer 1; answer 2 came late, but answer 3 is in for tick 3
+    assert plant.volts == [volts(0), volts(1), volts(1), volts(3), volts(4), volts(5)]
+    st = loop.stats
+    assert st.late_answers == 1 and st.answers_late == 1 and st.answers_superseded == 1
+    assert st.answers_on_time == 5 and st.answers_missing == 0
+
+
+def test_d1_gives_the_controller_the_whole_tick() -> None:
+    # 1.5 ms: later than a d = 0 window, in time for the next tick's window
+    loop, plant, _ = run(8, 1, lambda k: 1500 * US)
+    assert plant.volts == [0.0] + [volts(k) for k in range(7)]  # k < d: 0 V
+    st = loop.stats
+    assert st.answers_on_time == 7 and st.late_answers == 0
+
+
+def test_d1_late_and_missing_answers_hold_and_never_go_back() -> None:
+    lat = {2: 1900 * US, 3: None}   # answer 2 at 3.9 ms: after tick 3's window (3.8 ms)
+    loop, plant, _ = run(7, 1, lambda k: lat.get(k, 100 * US))
+    # tick 3 needs answer 2 (late): holds 1; tick 4 needs 3 (never) and applies the
+    # late 2, the newest older one; tick 5 applies 4, tick 6 applies 5
+    assert plant.volts == [0.0, volts(0), volts(1), volts(1), volts(2), volts(4), volts(5)]
+    st = loop.stats
+    assert st.late_answers == 2 and st.answers_late == 1 and st.answers_missing == 1
+    assert st.answers_on_time == 4 and st.answers_superseded == 0
+
+
+def test_a_newer_answer_ends_the_wait_and_the_older_late_one_is_never_applied() -> None:
+    lat = {2: 2500 * US, 3: None}   # answer 2 at 4.5 ms, after answer 4 (4.1 ms)
+    loop, plant, _ = run(7, 1, lambda k: lat.get(k, 100 * US))
+    # tick 4 stops waiting for answer 3 when 4 is in (4.1 ms), holds 1; tick 5 applies 4
+    assert plant.volts == [0.0, volts(0), volts(1), volts(1), volts(1), volts(4), volts(5)]
+    st = loop.stats
+    assert st.late_answers == 2 and st.answers_late == 1 and st.answers_missing == 1
+    assert st.answers_superseded == 1 and st.answers_on_time == 4
+    io = loop.io
+    assert isinstance(io, FakeIO) and dict(io.published)[5] == 5 * MS
+
+
+def test_a_late_tick_is_caught_up_without_stretching_sim_time() -> None:
+    # publishing sample 3 costs 3.5 ms (a stalled machine): ticks 4..6 start late
+    loop, plant, end = run(10, 1, lambda k: 100 * US,
+                           publish_cost=lambda k: 3500 * US if k == 3 else 0)
+    assert end is LoopEnd.FINISHED
+    io = loop.io
+    assert isinstance(io, FakeIO)
+    starts = dict(io.published)
+    assert starts[10] == 10 * MS                 # back on the t0 + k*dt grid
+    assert [starts[k] for k in (4, 5, 6, 7)] == [
+        6500 * US, 6500 * US, 6500 * US, 7 * MS]  # stepped back to back, then on time
+    st = loop.stats
+    assert st.late_ticks == 2 and st.overruns == 1      # ticks 4 and 5 lagged >= 1 ms
+    assert st.max_lag_sample == 4 and st.max_lag_ns == 2500 * US
+    assert st.drift_ns == 0 and len(plant.steps) == 10
+
+
+def test_missing_road_samples_hold_the_last_height() -> None:
+    loop, plant, _ = run(5, 1, lambda k: 100 * US, road_missing=frozenset({2, 3}))
+    assert [h for _, h in plant.steps] == pytest.approx([0.0, 0.01, 0.01, 0.01, 0.04])
+    assert loop.stats.road_held == 2
+
+
+def test_passive_never_waits_and_applies_zero_volts() -> None:
+    loop, plant, _ = run(5, 0, lambda k: None, active=False)
+    assert plant.volts == [0.0] * 5
+    assert loop.stats.late_answers == 0 and loop.stats.answers_missing == 0
+
+
+def test_a_stop_between_ticks_ends_the_run_without_a_drift_figure() -> None:
+    loop, plant, end = run(100, 1, lambda k: 100 * US, stop_at_ns=20 * MS + 1)
+    assert end is LoopEnd.STOPPED
+    assert loop.k == 21 and len(plant.steps) == 21
+    assert math.isnan(loop.stats.drift_ms)
