@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .model import ParameterError, PlantDivergedError, SuiteConfig, run_closed_loop
+from .model.batch import run_batch
 from .model.config_io import load_suite_config, save_suite_config
 from .model.paper import (
     CASES,
@@ -35,6 +36,7 @@ from .model.paper import (
     RIG_VALVE_LIMIT,
     case_name,
     config_file_name,
+    paper_runs,
     paper_suite_config,
 )
 
@@ -93,12 +95,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_paper_case(job: tuple[str, str]) -> tuple[str, str, dict[str, float], dict]:
-    case, configuration = job
-    res = run_closed_loop(paper_suite_config(case, configuration))
-    keep = ("t", "sprung_displacement", "sprung_accel", "air_spring_pressure", "valve_voltage",
-            "road_height")
-    return case, configuration, res.metrics, {k: res.series[k] for k in keep}
+#: the series reproduce's plots draw; the workers send back only these
+PLOTTED_SERIES = ("t", "sprung_displacement", "sprung_accel", "air_spring_pressure",
+                  "valve_voltage", "road_height")
 
 
 def paper_comparison(results: dict[tuple[str, str], dict[str, float]]) -> tuple[str, dict]:
@@ -158,15 +157,17 @@ def _plot_case(case: str, series: dict[str, dict], out: Path) -> list[Path]:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(case, c) for case in CASES for c in CONFIGS]
-    results: dict[tuple[str, str], dict[str, float]] = {}
-    series: dict[str, dict[str, dict]] = {}
     start = time.monotonic()
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for case, c, metrics, s in pool.map(_run_paper_case, jobs):
-            results[(case, c)] = metrics
-            series.setdefault(case, {})[c] = s
-            print(f"  {case:>6} {SHORT[c]:>4}: done", file=sys.stderr)
+
+    def done(key: tuple[str, str]) -> None:
+        print(f"  {key[0]:>6} {SHORT[key[1]]:>4}: done", file=sys.stderr)
+
+    runs = run_batch(paper_runs(), workers=args.jobs,
+                     keep=() if args.no_plots else PLOTTED_SERIES, done=done)
+    results = {key: run.metrics for key, run in runs.items()}
+    series: dict[str, dict[str, dict]] = {}
+    for (case, c), run in runs.items():
+        series.setdefault(case, {})[c] = run.series
     markdown, table = paper_comparison(results)
     pa_pn = [v for k, row in table.items() if not k.endswith("integrated") for v in row.values()]
     within = sum(abs(v["ratio"] - 1) <= 0.10 for v in pa_pn)

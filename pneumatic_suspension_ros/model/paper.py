@@ -71,6 +71,11 @@ def paper_suite_config(case: str, configuration: str, *, kp: float = DEFAULT_KP,
     )
 
 
+def paper_runs() -> dict[tuple[str, str], SuiteConfig]:
+    """The runs behind `reproduce`'s tables: (case, configuration) -> config, in table order."""
+    return {(case, c): paper_suite_config(case, c) for case in CASES for c in CONFIGS}
+
+
 CASE_NUMBERS = {"1": "sine", "2": "random", "3": "step"}
 
 
