@@ -23,9 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import ParameterError, PlantDivergedError, SuiteConfig, run_closed_loop
+from .model import (
+    ControllerParams,
+    ParameterError,
+    PlantDivergedError,
+    SuiteConfig,
+    run_closed_loop,
+)
 from .model.batch import run_batch
 from .model.config_io import load_suite_config, save_suite_config
+from .model.tuning import LoopMargins
 from .model.paper import (
     CASES,
     CONFIGS,
@@ -186,32 +193,63 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _margin_row(label: str, params: ControllerParams, m: LoopMargins) -> str:
+    gains = {"pi": f"kp {params.kp:.4g}, Ti {params.Ti:.4g} s",
+             "pi_ride_height": f"kp {params.kp:.4g}, Ti {params.Ti:.4g} s, "
+                               f"k_h {params.height_gain:.4g} V/m, Ti_h {params.height_Ti:.4g} s",
+             "skyhook": f"c_sky {params.sky_damping:.4g}, T_v {params.velocity_leak:.4g} s, "
+                        f"k_f {params.force_gain:.3g}, k_r {params.travel_rate_gain:.4g}, "
+                        f"k_h {params.height_gain:.4g}, Ti_h {params.height_Ti:.4g} s"}[params.law]
+    return (f"| {label} | {params.law}: {gains} | {m.delay_ticks} | "
+            f"{'yes' if m.stable else 'NO'} | {m.gain_margin:.3g} ({m.gain_margin_db:.1f} dB) | "
+            f"{m.phase_margin_deg:.1f}° at {m.crossover_hz:.3g} Hz | "
+            f"{m.delay_margin_ticks:.2f} | {m.extra_ticks_stable} | {m.largest_pole:.5f} |")
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
-    from .model.tuning import tune_gains
+    from .model.tuning import MIN_EXTRA_TICKS, MIN_GAIN_MARGIN, loop_margins, robust_pi, tune_gains
 
     cfg = load_suite_config(args.params) if args.params else paper_suite_config("random",
                                                                                "integrated")
-    rep = tune_gains(cfg, ti_margin=args.ti_margin)
+    if args.delay is not None:
+        cfg = cfg.replace(run=cfg.run.replace(actuation_delay_ticks=args.delay))
+    d = cfg.run.delay_ticks
+    rep = tune_gains(cfg)
     zn = rep.zn
-    print(f"Ziegler-Nichols second method on the {1 / cfg.run.dt:g} Hz sampled loop (P only):")
+    print(f"Ziegler-Nichols second method on the {1 / cfg.run.dt:g} Hz sampled loop "
+          f"(P only, actuation delay d = {d}):")
     print(f"  critical gain    k_th = {zn.k_th:.4g} V/(m/s²)")
     print(f"  period           T_th = {1e3 * zn.T_th:.4g} ms ({zn.ultimate_frequency:.4g} Hz, "
           f"Nyquist {0.5 / cfg.run.dt:g} Hz)")
     print(f"  classic PI       kp = {zn.delta} k_th = {zn.kp:.4g}, "
           f"Ti = {zn.lam} T_th = {1e3 * zn.Ti:.4g} ms")
-    print(f"  linearized loop with the classic PI: largest pole |z| = {rep.classic_growth:.4f} "
-          f"({'diverges' if rep.classic_growth > 1 else 'stable'})")
-    print(f"  smallest stable Ti at that kp: {rep.min_stable_Ti:.4g} s")
-    print(f"chosen: kp = {rep.kp:.4g}, Ti = {rep.Ti:.4g} s"
-          + (f" (detuned: {rep.ti_margin:g} x the stability limit)" if rep.detuned else ""))
+    robust, robust_m = robust_pi(cfg, zn)
+    print(f"\nMargins on the linearized loop (gain margin: the factor on the whole law at "
+          f"which a pole leaves the unit circle; delay margin: phase margin / crossover, in "
+          f"ticks; extra ticks: whole ticks of delay beyond d it survives). Default laws need "
+          f"gain margin >= {MIN_GAIN_MARGIN:g} and >= {MIN_EXTRA_TICKS} extra tick.\n")
+    print("| loop | law and gains | d | stable | gain margin | phase margin | delay margin "
+          "[ticks] | extra ticks | largest pole |z| |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    classic = cfg.controller.replace(law="pi", kp=zn.kp, Ti=zn.Ti, Td=0.0)
+    print(_margin_row("classic ZN PI", classic, rep.classic))
+    print(_margin_row(f"robust PI (d = {d})", robust, robust_m))
+    print(_margin_row("configured", cfg.controller, rep.chosen))
+    if cfg.controller.law != "pi" or cfg.controller.kp != DEFAULT_KP:
+        paper_pi = cfg.controller.replace(law="pi", kp=DEFAULT_KP, Ti=DEFAULT_TI, Td=0.0)
+        print(_margin_row("paper PI", paper_pi, loop_margins(cfg, paper_pi)))
     if args.json:
-        Path(args.json).write_text(json.dumps(rep.as_dict(), indent=2) + "\n")
+        out = rep.as_dict()
+        out["robust_pi"] = {"kp": robust.kp, "Ti": robust.Ti, "margins": robust_m.as_dict()}
+        Path(args.json).write_text(json.dumps(out, indent=2, default=float) + "\n")
     if args.write:
-        tuned = cfg.replace(controller=cfg.controller.replace(kp=rep.kp, Ti=rep.Ti))
-        save_suite_config(tuned, args.write,
-                          header=f"written by pneumatic-suspension tune: k_th={zn.k_th:.6g}, "
-                                 f"T_th={zn.T_th:.6g} s")
-        print(f"wrote {args.write}")
+        chosen = cfg.controller if rep.chosen.meets(MIN_GAIN_MARGIN, MIN_EXTRA_TICKS) else robust
+        save_suite_config(cfg.replace(controller=chosen), args.write,
+                          header=f"written by pneumatic-suspension tune (d = {d}): "
+                                 f"k_th={zn.k_th:.6g}, T_th={zn.T_th:.6g} s; law {chosen.law}")
+        print(f"wrote {args.write} ({chosen.law}"
+              + ("" if chosen is cfg.controller else ": the configured law misses the margins, "
+                 "so the robust PI") + ")")
     return 0
 
 
@@ -342,7 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("tune", help="Ziegler-Nichols second method")
     t.add_argument("--params", help="base config (default: case 2, integrated)")
-    t.add_argument("--ti-margin", type=float, default=2.0)
+    t.add_argument("--delay", type=int, help="actuation delay d in ticks (default: the config's)")
     t.add_argument("--write", help="write a config file with the chosen gains")
     t.add_argument("--json", help="write the tuning report as JSON")
     t.set_defaults(func=cmd_tune)

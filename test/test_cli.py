@@ -75,11 +75,19 @@ def test_bad_case_is_a_clear_error(capsys: pytest.CaptureFixture) -> None:
 
 
 def test_tune_writes_a_config_with_the_chosen_gains(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """The paper PI misses the delay margin, so tune writes the robust PI it found."""
+    from pneumatic_suspension_ros.model.tuning import loop_margins
+
     out = tmp_path / "tuned.yaml"
     assert main(["tune", "--write", str(out), "--json", str(tmp_path / "t.json")]) == 0
     printed = capsys.readouterr().out
-    assert "critical gain" in printed and "diverges" in printed
+    assert "critical gain" in printed and "| configured | pi: kp 0.7665" in printed
+    assert "the configured law misses the margins, so the robust PI" in printed
     cfg = load_suite_config(out)
-    assert cfg.controller.kp == pytest.approx(DEFAULT_KP, rel=2e-3)
     report = json.loads((tmp_path / "t.json").read_text())
-    assert report["ziegler_nichols"]["k_th"] == pytest.approx(cfg.controller.kp / 0.45)
+    assert report["chosen"]["extra_ticks_stable"] == 0
+    assert cfg.controller.kp == pytest.approx(report["robust_pi"]["kp"])
+    assert cfg.controller.kp < DEFAULT_KP
+    assert report["ziegler_nichols"]["k_th"] == pytest.approx(1.703, rel=2e-3)
+    written = loop_margins(cfg)
+    assert written.gain_margin >= 2.0 and written.extra_ticks_stable >= 1
