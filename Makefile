@@ -13,12 +13,14 @@ PYTEST_ARGS ?=
 # Arguments for scripts/run_suite.sh (none: the default scenario)
 RUN_ARGS ?=
 
-.PHONY: help setup run test lint bench clean distclean
+.PHONY: help setup run test test-realtime test-slow lint bench clean distclean
 
 help:
 	@echo 'make setup      create .venv (requirements.txt) and colcon-build install/ (idempotent, fast)'
 	@echo 'make run        setup, then scripts/run_suite.sh (default scenario)'
-	@echo 'make test       setup, then ruff check and pytest test/'
+	@echo 'make test       setup, then ruff check and pytest test/ (behaviour only: no realtime, no slow tests)'
+	@echo 'make test-realtime  setup, then the tests marked realtime (timing of this machine: run it quiet)'
+	@echo 'make test-slow  setup, then the tests marked slow (the full-length Radau runs, minutes)'
 	@echo 'make lint       ruff check only'
 	@echo 'make bench      setup, then every scripts/bench_*.py (soak: SOAK_MINUTES=10 for the full 10 min)'
 	@echo 'make clean      remove build/ install/ log/ and caches (keeps .venv)'
@@ -40,6 +42,15 @@ test: setup
 	if [ $$lint_rc -ne 0 ]; then echo "make test: ruff check failed ($$lint_rc)" >&2; fi; \
 	if [ $$test_rc -ne 0 ]; then echo "make test: pytest failed ($$test_rc)" >&2; fi; \
 	[ $$lint_rc -eq 0 ] && [ $$test_rc -eq 0 ]
+
+# The tests the default run deselects (setup.cfg addopts), by marker; no
+# test collected (exit 5) is a failure here too.
+test-realtime test-slow: setup
+	@$(ENV); \
+	test_rc=0; python -m pytest test/ -m $(@:test-%=%) $(PYTEST_ARGS) || test_rc=$$?; \
+	if [ $$test_rc -eq 5 ]; then echo 'make $@: pytest collected no tests' >&2; test_rc=1; fi; \
+	if [ $$test_rc -ne 0 ]; then echo "make $@: pytest failed ($$test_rc)" >&2; fi; \
+	[ $$test_rc -eq 0 ]
 
 lint:
 	@if [ ! -x .venv/bin/ruff ]; then bash scripts/setup_env.sh; fi
