@@ -160,6 +160,7 @@ def test_last_arrival_time_is_kept() -> None:
     assert s.last_arrival_ns is None
     s.offer(0, 1.0, 123)
     s.offer(0, 1.0, 456)  # a duplicate still shows the commander is alive
+    s.offer(1, None, 789)  # a refused one does not
     assert s.last_arrival_ns == 456
 
 

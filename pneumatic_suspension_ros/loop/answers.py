@@ -60,12 +60,13 @@ class AnswerStore:
         self._burst = 0                          # accepted since the last take
         self.applied_voltage = 0.0
         self.applied_index = -1
-        self.last_arrival_ns: int | None = None
+        self.last_arrival_ns: int | None = None  # of the last answer with a voltage
 
     def offer(self, index: int, voltage: float | None, now_ns: int) -> Arrival:
         """An answer to sample `index` arrived at `now_ns` (None: refused, hold)."""
         st = self.stats
-        self.last_arrival_ns = now_ns
+        if voltage is not None:  # a refused answer says nothing of the commander's health
+            self.last_arrival_ns = now_ns
         slot = index % self.ring
         if self._seen[slot] == index:
             st.answers_duplicate += 1

@@ -1,13 +1,11 @@
 """plant: the quarter car (model.plant.QuarterCarPlant) ticking at 1 kHz.
 
-Lockstep: the plant owns sim time. It publishes /clock and advances k -> k+1
-only when road sample k and (integrated) the controller's answer stamped t_k
-have arrived, in the order of ARCHITECTURE.md's reference loop, so a run
-equals model.simulate.run_closed_loop bit for bit.
-
-Realtime (hardware-in-the-loop): ticks against the steady clock; a late tick
-is caught up by stepping the missed ticks (sim time never stretches), and the
-latest valve voltage and road height are held.
+The timing is pneumatic_suspension_ros.loop's (ROS-free, tested with a fake
+clock): lockstep (the plant owns /clock, steps k -> k+1 when road sample k and
+the answer the tick needs are in, so a run equals model.simulate's to the bit)
+and realtime (ticks against the steady clock, catch-up, late answers held).
+This module is the rclpy plumbing: parameters, topics, waiting for peers,
+/diagnostics and the statistics file.
 
 Inputs are judged by model.safety.SampleGate (docs/HIL.md): a valve voltage
 or road height that is not finite or beyond its bound is refused, counted,
@@ -22,6 +20,7 @@ import math
 import time
 from array import array
 from pathlib import Path
+from typing import Any
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
@@ -29,33 +28,33 @@ from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
-from ..model.health import LatencyHistogram
+from ..loop.handshake import Handshake, LockstepLoop
+from ..loop.inputs import PlantInputs
+from ..loop.ports import LoopEnd, WaitOutcome, wait_until
+from ..loop.realtime import RealtimeLoop
 from ..model.params import Configuration, SuiteConfig
 from ..model.plant import PlantDivergedError, PlantSample
-from ..model.safety import GateLimits, SampleGate, Verdict
+from ..model.safety import Verdict
 from ..model.simulate import build_plant
 from .common import (
-    ERROR,
-    EXIT_ERROR,
-    OK,
-    QOS_CLOCK,
-    QOS_SAMPLES,
-    SampleInput,
-    STOP,
-    WARN,
-    Diagnostics,
-    HotLoop,
-    NodeParam,
-    SuspensionNode,
-    index_of,
-    run_node,
-    sched_priority_param,
-    stamp_of,
+    ERROR, EXIT_ERROR, OK, QOS_CLOCK, QOS_SAMPLES, STOP, WARN, Diagnostics, HotLoop, NodeParam,
+    SampleInput, SuspensionNode, index_of, run_node, sched_priority_param, stamp_of,
 )
 
-_RING = 1 << 14  # publish times kept for the latency of late answers
 _FIELDS = PlantSample.field_names()  # suspension_state.name, set once
 _WARN_EVERY_NS = 1_000_000_000  # refused inputs: at most one warning line a second
+
+
+class _NodeIO:
+    """loop.ports.LoopIO on rclpy: the steady clock, the hot loop, the stop flag."""
+
+    def __init__(self, node: PlantNode, hot: HotLoop) -> None:
+        self.now_ns = time.monotonic_ns
+        self.spin = hot.spin
+        self.publish = node.publish_sample
+
+    def stopped(self) -> bool:
+        return bool(STOP)
 
 
 class PlantNode(SuspensionNode):
@@ -81,8 +80,8 @@ class PlantNode(SuspensionNode):
                   "lockstep: error out when road or valve sample k does not come",
                   0.0, 3600.0, "s"),
         NodeParam("answer_window", 0.0008,
-                  "realtime: how long after its tick the plant waits for the answer to "
-                  "that sample before stepping with the last voltage held", 0.0, 0.1, "s"),
+                  "realtime: how long after its tick the plant waits for the answer that "
+                  "tick needs before stepping with the last voltage held", 0.0, 0.1, "s"),
         NodeParam("settle_time", 0.5, "realtime: wait this long after the peers appeared "
                   "before the first tick", 0.0, 60.0, "s"),
         NodeParam("stats_path", "", "write timing statistics as JSON here at exit"),
@@ -102,119 +101,76 @@ class PlantNode(SuspensionNode):
         self.active = cfg.configuration is Configuration.INTEGRATED
         self.lockstep = self.run_params.mode == "lockstep"
         self.N = cfg.n_steps
-        self.k = 0
-        self._road: dict[int, float] = {}
-        self._u: dict[int, float] = {}
-        self._u_last = 0.0
-        self._u_last_k = -1
-        self._h_last = 0.0
-        self._t_pub = array("q", bytes(8 * _RING))
-        # bounded: a list of every latency grew the soak's RSS by ~2 MB a minute
-        self.latency = LatencyHistogram(resolution=1e-5, limit=1.0)
-        self.valve_gate = SampleGate(
-            GateLimits.symmetric(self.param("max_abs_valve_voltage")), ordered=False)
-        self.road_gate = SampleGate(
-            GateLimits.symmetric(self.param("max_abs_road_height")), ordered=False)
-        self._u_good = 0.0   # lockstep: the last good voltage, for a refused answer
-        self._h_good = 0.0   # the last good road height, for a refused sample
+        self.handshake = Handshake(self.N, 0, self.active)
+        self.inputs = PlantInputs(self.handshake, self.lockstep,
+                                  self.param("max_abs_valve_voltage"),
+                                  self.param("max_abs_road_height"))
+        self.loop: LockstepLoop | RealtimeLoop | None = None
         self._warned_ns = {"valve": 0, "road": 0}
-        self._reported_rejections = 0
-        self._valve_seen_ns: int | None = None
-        self.counts = {"overruns": 0, "late_ticks": 0, "rejected_voltages": 0,
-                       "ignored_voltages": 0, "road_held": 0, "max_lag_sample": 0,
-                       "late_answers": 0, "max_lag_ms": 0.0, "mean_lag_ms": 0.0}
-        self.drift_ms = math.nan
         self.wall = math.nan
         self.state_text = "waiting for peers"
         self.level = OK
 
-        self.pub_accel = self.create_publisher(Imu, "sprung_accel", QOS_SAMPLES)
-        self.pub_disp = self.create_publisher(PointStamped, "sprung_displacement", QOS_SAMPLES)
-        self.pub_pressure = self.create_publisher(FluidPressure, "air_spring_pressure",
-                                                  QOS_SAMPLES)
-        self.pub_state = self.create_publisher(JointState, "suspension_state", QOS_SAMPLES)
-        self.pub_clock = self.create_publisher(Clock, "/clock", QOS_CLOCK)
+        pub = self.create_publisher
+        self.pub_accel = pub(Imu, "sprung_accel", QOS_SAMPLES)
+        self.pub_disp = pub(PointStamped, "sprung_displacement", QOS_SAMPLES)
+        self.pub_pressure = pub(FluidPressure, "air_spring_pressure", QOS_SAMPLES)
+        self.pub_state = pub(JointState, "suspension_state", QOS_SAMPLES)
+        self.pub_clock = pub(Clock, "/clock", QOS_CLOCK)
         # prebuilt messages, mutated per tick (no per-sample allocation but the stamp)
         frame = self.param("frame_id")
-        self.msg_accel = Imu()
-        self.msg_accel.header.frame_id = frame
+        self.msg_accel, self.msg_disp = Imu(), PointStamped()
+        self.msg_pressure, self.msg_state, self.msg_clock = FluidPressure(), JointState(), Clock()
+        for m in (self.msg_accel, self.msg_disp, self.msg_pressure, self.msg_state):
+            m.header.frame_id = frame
         self.msg_accel.orientation_covariance[0] = -1.0  # no orientation estimate
         self.msg_accel.angular_velocity_covariance[0] = -1.0
-        self.msg_disp = PointStamped()
-        self.msg_disp.header.frame_id = frame
-        self.msg_pressure = FluidPressure()
-        self.msg_pressure.header.frame_id = frame
-        self.msg_state = JointState()
-        self.msg_state.header.frame_id = frame
         self.msg_state.name = list(_FIELDS)
-        self.msg_clock = Clock()
         self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.k)
         self.get_logger().info(
             f"{cfg.configuration.value} plant, {self.run_params.mode}, "
             f"{self.N + 1} samples of dt={self.run_params.dt:g} s, "
             f"{self.plant.substeps} RK4 sub-steps")
 
+    @property
+    def k(self) -> int:
+        """The sample being handled (N+1 when finished)."""
+        return self.loop.k if self.loop is not None else 0
+
     # -- inputs -------------------------------------------------------------
-    def _refused(self, what: str, k: int, value: float, verdict: Verdict, held: float) -> None:
+    def _refused(self, what: str, k: int, value: float, verdict: Verdict | None,
+                 held: float) -> None:
         """Count is the gate's; say so in the log, at most once a second per input."""
+        if verdict is None or verdict.accepted:
+            return
         now = time.monotonic_ns()
         if now - self._warned_ns[what] >= _WARN_EVERY_NS:
             self._warned_ns[what] = now
-            gate = self.valve_gate if what == "valve" else self.road_gate
+            gate = self.inputs.valve_gate if what == "valve" else self.inputs.road_gate
             self.get_logger().warning(
                 f"refused {what} sample {k}: {value!r} ({verdict.value.replace('_', ' ')}); "
                 f"holding {held:g} ({gate.rejected} refused so far)")
 
     def _on_road(self, msg: PointStamped) -> None:
-        k = index_of(msg.header.stamp, self.dt_ns)
-        h = msg.point.z
-        verdict = self.road_gate.offer(h, None, time.monotonic_ns())
-        if verdict.accepted:
-            self._h_good = h
-        else:
-            self._refused("road", k, h, verdict, self._h_good)
-            h = self._h_good
-        self._road[k] = h
+        k, h = index_of(msg.header.stamp, self.dt_ns), msg.point.z
+        verdict = self.inputs.offer_road(k, h, time.monotonic_ns())
+        self._refused("road", k, h, verdict, self.inputs.road_good)
 
     def _on_valve(self, msg: JointState) -> None:
         now = time.monotonic_ns()
         k = index_of(msg.header.stamp, self.dt_ns)
-        if not self.active:  # passive/pneumatic have no valve: answers are ignored
-            self.counts["ignored_voltages"] += 1
-            return
-        if k < self.k - (0 if self.lockstep else _RING):
-            self.counts["rejected_voltages"] += 1  # an answer to a sample long gone
-            return
         u = msg.effort[0] if len(msg.effort) else math.nan
-        verdict = self.valve_gate.offer(u, None, now)
-        if not verdict.accepted:
-            self.counts["rejected_voltages"] += 1
-            held = self._u_good if self.lockstep else self._u_last
-            self._refused("valve", k, u, verdict, held)
-            if self.lockstep:
-                self._u[k] = held   # sample k is answered, with the last good voltage
-            elif k > self._u_last_k:
-                self._u_last_k = k  # answered (held): no need to wait for it
-            return
-        self._valve_seen_ns = now
-        # the first answer to a published sample; not a fail-safe command stamped ahead
-        if k <= min(self.k, self.N) and self._t_pub[k % _RING] and k >= self.k - _RING:
-            self.latency.add((now - self._t_pub[k % _RING]) * 1e-9)
-            self._t_pub[k % _RING] = 0
-        if self.lockstep:
-            self._u[k] = u
-            self._u_good = u
-        elif k > self._u_last_k:
-            self._u_last, self._u_last_k = u, k
+        verdict = self.inputs.offer_valve(k, u, now)
+        self._refused("valve", k, u, verdict, self.inputs.answers.applied_voltage)
 
     # -- outputs ------------------------------------------------------------
-    def _publish(self, k: int, s: PlantSample) -> None:
+    def publish_sample(self, k: int, s: PlantSample) -> None:
         stamp = stamp_of(k * self.dt_ns, Time())
-        m = self.msg_accel
+        m: Any = self.msg_accel
         m.header.stamp = stamp
         m.linear_acceleration.z = s.sprung_accel
         self.pub_accel.publish(m)  # first: the controller's critical path
-        self._t_pub[k % _RING] = time.monotonic_ns()
+        self.inputs.published(k, time.monotonic_ns())
         m = self.msg_state
         m.header.stamp = stamp
         m.position = array("d", [getattr(s, name) for name in _FIELDS])
@@ -231,7 +187,7 @@ class PlantNode(SuspensionNode):
             self.msg_clock.clock = stamp
             self.pub_clock.publish(self.msg_clock)
 
-    # -- loops --------------------------------------------------------------
+    # -- the run --------------------------------------------------------------
     def run(self) -> int:
         inputs: list[SampleInput] = [(PointStamped, "road_height", self._on_road)]
         valve: SampleInput = (JointState, "valve_voltage", self._on_valve)
@@ -246,20 +202,8 @@ class PlantNode(SuspensionNode):
         self.sub_road, self.sub_valve = subs
         hot = HotLoop(self, [self.sub_valve, self.sub_road])
         try:
-            if not self._wait_peers(hot):
-                return self.exit_code
-            self.state_text = "running"
-            t0 = time.monotonic()
-            if self.lockstep:
-                self._run_lockstep(hot)
-            else:
-                self._run_realtime(hot)
-            self.wall = time.monotonic() - t0
-            if not self.done:  # finished the run (not stopped)
-                self.state_text = "finished"
-                for pub in (self.pub_accel, self.pub_state, self.pub_disp, self.pub_pressure):
-                    pub.wait_for_all_acked(Duration(seconds=5.0))
-                self._final_status()
+            if self._wait_peers(hot):
+                self._run_loop(hot)
         except PlantDivergedError as exc:
             self.level, self.state_text = ERROR, f"diverged: {exc}"
             self.get_logger().error(f"plant diverged at sample {self.k}: {exc}; stopping")
@@ -269,6 +213,27 @@ class PlantNode(SuspensionNode):
             hot.close()
         self.on_shutdown()
         return self.exit_code
+
+    def _run_loop(self, hot: HotLoop) -> None:
+        io, inp = _NodeIO(self, hot), self.inputs
+        if self.lockstep:
+            self.loop = LockstepLoop(self.plant, io, self.handshake, inp.road, inp.answers,
+                                     int(self.param("stall_timeout") * 1e9), self.run_params.dt)
+        else:
+            self.loop = RealtimeLoop(self.plant, io, self.handshake, inp.road, inp.answers,
+                                     self.dt_ns, int(self.param("answer_window") * 1e9),
+                                     inp.stats)
+        self.state_text = "running"
+        t0 = time.monotonic()
+        end = self.loop.run()
+        self.wall = time.monotonic() - t0
+        if end is LoopEnd.STALLED:
+            self._fail(self.loop.stall_message)
+            return
+        self.state_text = "finished"  # (also when stopped: the samples sent are delivered)
+        for pub in (self.pub_accel, self.pub_state, self.pub_disp, self.pub_pressure):
+            pub.wait_for_all_acked(Duration(seconds=5.0))
+        self._final_status()
 
     def _final_status(self) -> None:
         """The last word on /diagnostics (finished, diverged), delivered before exit."""
@@ -284,22 +249,15 @@ class PlantNode(SuspensionNode):
 
     def _wait_peers(self, hot: HotLoop) -> bool:
         """Start only when the loop can close: subscribers matched, road sample 0 here."""
-        need_accel = self.param("wait_accel_subscribers")
-        if need_accel < 0:
-            need_accel = 1 if self.active else 0
-        need_state = self.param("wait_state_subscribers")
-        need_sensor = self.param("wait_sensor_subscribers")
+        accel, sensor = self.param("wait_accel_subscribers"), self.param("wait_sensor_subscribers")
+        needs = [(self.pub_accel, accel if accel >= 0 else int(self.active), "pi_controller"),
+                 (self.pub_state, self.param("wait_state_subscribers"), "rms_metrics"),
+                 (self.pub_disp, sensor, "recorder"), (self.pub_pressure, sensor, "recorder")]
         deadline = time.monotonic() + self.param("wait_timeout")
         while not STOP:
-            missing = []
-            if self.pub_accel.get_subscription_count() < need_accel:
-                missing.append(f"{need_accel} sprung_accel subscriber(s) (pi_controller)")
-            if self.pub_state.get_subscription_count() < need_state:
-                missing.append(f"{need_state} suspension_state subscriber(s) (rms_metrics)")
-            for pub in (self.pub_disp, self.pub_pressure):
-                if pub.get_subscription_count() < need_sensor:
-                    missing.append(f"{need_sensor} {pub.topic_name} subscriber(s) (recorder)")
-            if 0 not in self._road:
+            missing = [f"{need} {pub.topic_name.lstrip('/')} subscriber(s) ({who})"
+                       for pub, need, who in needs if pub.get_subscription_count() < need]
+            if not self.inputs.road.has(0):
                 missing.append("road_height sample 0 (road_profile)")
             if self.active and self.sub_valve.get_publisher_count() < 1:
                 missing.append("a valve_voltage publisher (pi_controller)")
@@ -314,190 +272,39 @@ class PlantNode(SuspensionNode):
     def _settle(self, hot: HotLoop) -> bool:
         """Realtime: let discovery finish on the peers' side too before the clock starts.
 
-        Why: get_subscription_count() says our writer matched the controller's
-        reader, not that its reader matched our writer; samples sent in between
-        arrive only after the reliability repair, ~150 ms late (measured), which
-        a realtime loop cannot afford. Lockstep needs no settling: its readers
-        subscribe only once our writer exists (open_sample_inputs), so they
-        have matched it before it matches them.
+        Why: a subscription count says our writer matched their reader, not
+        that their reader matched our writer; samples sent in between arrive
+        only after the reliability repair, ~150 ms late (measured). Lockstep
+        needs none: its readers subscribe once our writer exists.
         """
         if self.lockstep:
             return True
-        until = time.monotonic() + self.param("settle_time")
-        while not STOP and time.monotonic() < until:
-            hot.spin(0.01)
-        return not STOP
-
-    def _take(self, hot: HotLoop, store: dict[int, float], k: int, what: str) -> float | None:
-        """Block (lockstep) until sample k of `store` arrives; None when stopped."""
-        if k in store:
-            return store.pop(k)
-        deadline = time.monotonic() + self.param("stall_timeout")
-        while not STOP:
-            hot.spin(0.1)
-            if k in store:
-                return store.pop(k)
-            if time.monotonic() > deadline:
-                self._fail(f"lockstep stalled: no {what} for sample {k} "
-                           f"(t={k * self.run_params.dt:.3f} s) within "
-                           f"{self.param('stall_timeout'):g} s")
-                return None
-        return None
-
-    def _run_lockstep(self, hot: HotLoop) -> None:
-        plant, n, active = self.plant, self.N, self.active
-        road, volts = self._road, self._u
-        for k in range(n + 1):
-            self.k = k
-            h = self._take(hot, road, k, "road_height")
-            if h is None:
-                return
-            s = plant.sample(h)                       # the reference loop, in order
-            self._publish(k, s)
-            if active:
-                u = self._take(hot, volts, k, "valve_voltage")
-                if u is None:
-                    return
-            else:
-                u = 0.0
-                if k % 20 == 0:
-                    hot.spin(0.0)  # keep the road's queue drained
-            if k < n:
-                plant.step(u, h)
-        self.k = n + 1
-
-    def _run_realtime(self, hot: HotLoop) -> None:
-        plant, n, dt_ns = self.plant, self.N, self.dt_ns
-        road = self._road
-        counts = self.counts
-        t0 = time.monotonic_ns()
-        max_lag = prev_lag = sum_lag = 0
-        window_ns = int(self.param("answer_window") * 1e9)
-        for k in range(n + 1):
-            self.k = k
-            deadline = t0 + k * dt_ns
-            now = time.monotonic_ns()
-            while now < deadline:
-                hot.spin((deadline - now) * 1e-9)
-                now = time.monotonic_ns()
-                if STOP:
-                    return
-            lag = now - deadline
-            if lag > max_lag:
-                max_lag = lag
-                counts["max_lag_sample"] = k
-            if lag >= dt_ns:  # started after the next tick was due: caught up
-                counts["late_ticks"] += 1
-                if prev_lag < dt_ns:  # an overrun is one fall behind, however long
-                    counts["overruns"] += 1
-            prev_lag = lag
-            sum_lag += lag
-            h = road.pop(k, None)
-            if h is None:
-                counts["road_held"] += 1
-                h = self._h_last
-            else:
-                self._h_last = h
-                for old in [i for i in road if i < k]:
-                    del road[old]
-            s = plant.sample(h)
-            self._publish(k, s)
-            if k < n:
-                u = 0.0
-                if self.active:
-                    u = self._await_answer(hot, k, deadline + window_ns)
-                plant.step(u, h)
-            hot.spin(0.0)
-        self.k = n + 1
-        # wall minus sim time when the final sample was taken (its tick's lag)
-        self.drift_ms = prev_lag * 1e-6
-        counts["max_lag_ms"] = max_lag * 1e-6
-        counts["mean_lag_ms"] = sum_lag / (n + 1) * 1e-6
-
-    def _await_answer(self, hot: HotLoop, k: int, until_ns: int) -> float:
-        """Realtime: the answer to sample k if it comes by until_ns, else the last one held.
-
-        Why wait at all: stepping with the answer to k-1 adds a sample of delay
-        to a loop whose ultimate frequency is near Nyquist (MODEL_NOTES item 8).
-        """
-        now = time.monotonic_ns()
-        while self._u_last_k < k and now < until_ns:
-            hot.spin((until_ns - now) * 1e-9)
-            now = time.monotonic_ns()
-        if self._u_last_k < k:
-            self.counts["late_answers"] += 1
-        return self._u_last
+        until = time.monotonic_ns() + int(self.param("settle_time") * 1e9)
+        io = _NodeIO(self, hot)
+        outcome, _ = wait_until(lambda: False, until, io.now_ns, io.spin, io.stopped, 0.01)
+        return outcome is not WaitOutcome.STOPPED
 
     # -- reporting ------------------------------------------------------------
-    def stats(self) -> dict[str, float | int | str]:
-        p50, p99, p999 = self.latency.percentiles((50, 99, 99.9))
-        ticks = min(self.k, self.N + 1)
-        sim = max(ticks - 1, 0) * self.run_params.dt
-        return {
-            "configuration": self.cfg.configuration.value,
-            "mode": self.run_params.mode,
-            "samples": ticks,
-            "samples_expected": self.N + 1,
-            "sim_time_s": sim,
-            "wall_time_s": self.wall,
-            "real_time_factor": sim / self.wall if self.wall and self.wall > 0 else math.nan,
-            "tick_rate_hz": max(ticks - 1, 0) / self.wall if self.wall and self.wall > 0
-            else math.nan,
-            "overruns": self.counts["overruns"],
-            "late_ticks": self.counts["late_ticks"],
-            "max_lag_ms": self.counts["max_lag_ms"],
-            "max_lag_sample": self.counts["max_lag_sample"],
-            "mean_lag_ms": self.counts["mean_lag_ms"],
-            "drift_ms": self.drift_ms,
-            "road_held": self.counts["road_held"],
-            "rejected_voltages": self.counts["rejected_voltages"],
-            "ignored_voltages": self.counts["ignored_voltages"],
-            "late_answers": self.counts["late_answers"],
-            "latency_samples": len(self.latency),
-            "latency_max_ms": self.latency.max * 1e3 if len(self.latency) else math.nan,
-            "valve_refused": self.valve_gate.rejected,
-            "road_refused": self.road_gate.rejected,
-            "latency_p50_ms": p50 * 1e3,
-            "latency_p99_ms": p99 * 1e3,
-            "latency_p999_ms": p999 * 1e3,
-        }
-
     def _status(self) -> tuple[int, str, dict[str, object]]:
         level, text = self.level, self.state_text
-        refused = self.valve_gate.rejected + self.road_gate.rejected
-        new_refused = refused - self._reported_rejections
-        self._reported_rejections = refused
-        if level == OK and (self.counts["late_ticks"] or new_refused):
+        new_refused = self.inputs.new_refusals()
+        if level == OK and (self.inputs.stats.late_ticks or new_refused):
             level = WARN
             if new_refused:
                 text = f"{text}; {new_refused} input sample(s) refused, last good held"
         values: dict[str, object] = {"sample": self.k, "sim_time": self.k * self.run_params.dt}
-        values.update({k: v for k, v in self.counts.items()})
-        values.update(self.valve_gate.summary("valve_"))
-        values.update(self.road_gate.summary("road_"))
-        values["valve_latency_samples"] = len(self.latency)
-        if len(self.latency):
-            values["valve_latency_last_ms"] = self.latency.last * 1e3
-        if self.active and not self.lockstep:
-            seen = self._valve_seen_ns
-            values["valve_age_ms"] = (-1.0 if seen is None
-                                      else (time.monotonic_ns() - seen) * 1e-6)
+        values.update(self.inputs.values(time.monotonic_ns()))
         return level, text, values
 
     def on_shutdown(self) -> None:
-        st = self.stats()
-        self.get_logger().info(
-            "summary: {samples}/{samples_expected} samples, sim {sim_time_s:.3f} s in "
-            "wall {wall_time_s:.3f} s (RTF {real_time_factor:.3f}, {tick_rate_hz:.1f} ticks/s), "
-            "overruns {overruns}, late ticks {late_ticks}, late answers {late_answers}, "
-            "lag mean/max {mean_lag_ms:.3f}/{max_lag_ms:.3f} ms, "
-            "drift {drift_ms:.3f} ms, road held {road_held}, rejected voltages "
-            "{rejected_voltages}, sample->valve latency p50/p99/p99.9 "
-            "{latency_p50_ms:.3f}/{latency_p99_ms:.3f}/{latency_p999_ms:.3f} ms".format(**st))
+        summary = self.inputs.summary(self.cfg.configuration.value, self.run_params.mode,
+                                      min(self.k, self.N + 1), self.run_params.dt, self.wall)
+        self.get_logger().info(summary.summary_line())
         path = self.param("stats_path")
         if path:
             try:
-                Path(path).write_text(json.dumps(st, indent=2, allow_nan=True) + "\n")
+                Path(path).write_text(json.dumps(summary.as_dict(), indent=2,
+                                                 allow_nan=True) + "\n")
             except OSError as exc:
                 self.get_logger().error(f"stats_path {path!r}: cannot write: {exc.strerror}")
 

@@ -1,0 +1,100 @@
+"""The plant's inputs: guards, stores and the counters a node reports.
+
+Why here and not in the node: what happens to a refused, ignored or stale
+valve answer or road sample decides what the plant steps with, so it is
+tested without DDS like the rest of the loop. The node hands every message
+over with its index and arrival time and only logs what comes back.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..model.health import LatencyHistogram
+from ..model.safety import GateLimits, SampleGate, Verdict
+from .answers import AnswerStore, Arrival, LatencyTracker
+from .handshake import Handshake
+from .road import RoadInput
+from .stats import PlantStats, RunSummary
+
+
+class PlantInputs:
+    """Valve answers and road samples of one plant run, judged, stored and counted."""
+
+    def __init__(self, handshake: Handshake, lockstep: bool, max_abs_valve_voltage: float,
+                 max_abs_road_height: float) -> None:
+        self.handshake = handshake
+        self.lockstep = lockstep
+        self.stats = PlantStats()
+        self.answers = AnswerStore(self.stats)
+        self.road = RoadInput(self.stats)
+        # bounded: a list of every latency grew the soak's RSS by ~2 MB a minute
+        self.latency = LatencyHistogram(resolution=1e-5, limit=1.0)
+        self.answer_latency = LatencyTracker(self.latency)
+        self.valve_gate = SampleGate(GateLimits.symmetric(max_abs_valve_voltage), ordered=False)
+        self.road_gate = SampleGate(GateLimits.symmetric(max_abs_road_height), ordered=False)
+        self.road_good = 0.0  # the last good road height, held for a refused one
+        self._reported_rejections = 0
+
+    def offer_road(self, k: int, height: float, now_ns: int) -> Verdict:
+        """Road sample k; a refused height is replaced by the last good one."""
+        verdict = self.road_gate.offer(height, None, now_ns)
+        if verdict.accepted:
+            self.road_good = height
+        self.road.offer(k, self.road_good)
+        return verdict
+
+    def offer_valve(self, k: int, voltage: float, now_ns: int) -> Verdict | None:
+        """The answer to sample k (None: there is no valve, ignored).
+
+        A refused voltage still answers sample k: its tick holds the voltage
+        applied before it (lockstep does not stall on it).
+        """
+        st = self.stats
+        if not self.handshake.active:
+            st.ignored_voltages += 1
+            return None
+        verdict = self.valve_gate.offer(voltage, None, now_ns)
+        if verdict.accepted:
+            self.answer_latency.answered(k, now_ns)
+            arrival = self.answers.offer(k, voltage, now_ns)
+        else:
+            st.rejected_voltages += 1
+            arrival = self.answers.offer(k, None, now_ns)
+        if arrival is Arrival.STALE and self.lockstep:
+            st.rejected_voltages += 1  # an answer to a sample already stepped
+        return verdict
+
+    def published(self, k: int, now_ns: int) -> None:
+        """Sample k left (the latency of its answer is measured from here)."""
+        self.answer_latency.published(k, now_ns)
+
+    def new_refusals(self) -> int:
+        """Input samples refused since the last call (a diagnostic's WARN)."""
+        refused = self.valve_gate.rejected + self.road_gate.rejected
+        new = refused - self._reported_rejections
+        self._reported_rejections = refused
+        return new
+
+    def values(self, now_ns: int) -> dict[str, object]:
+        """The /diagnostics values: counters, the gates' counts, latency, valve age."""
+        out: dict[str, object] = {"delay_ticks": self.handshake.delay}
+        out.update(self.stats.counters())
+        out.update(self.valve_gate.summary("valve_"))
+        out.update(self.road_gate.summary("road_"))
+        out["valve_latency_samples"] = len(self.latency)
+        if len(self.latency):
+            out["valve_latency_last_ms"] = self.latency.last * 1e3
+        if self.handshake.active and not self.lockstep:
+            seen = self.answers.last_arrival_ns
+            out["valve_age_ms"] = -1.0 if seen is None else (now_ns - seen) * 1e-6
+        return out
+
+    def summary(self, configuration: str, mode: str, samples: int, dt: float,
+                wall_time_s: float) -> RunSummary:
+        p50, p99, p999 = self.latency.percentiles((50, 99, 99.9))
+        n = len(self.latency)
+        return RunSummary(configuration, mode, self.handshake.delay, samples,
+                          self.handshake.n_steps + 1, dt, wall_time_s, self.stats, n,
+                          self.latency.max if n else math.nan, p50, p99, p999,
+                          self.valve_gate.rejected, self.road_gate.rejected)
