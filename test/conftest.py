@@ -10,6 +10,8 @@ the colcon install made by ``make setup`` / ``scripts/setup_env.sh``:
                                    holds, localhost-only discovery, Fast DDS, per-test ROS_LOG_DIR
     spawn(cmd, name=...)        -> subprocess.Popen in its own process group (session), output
                                    to a log file; the whole group is stopped at teardown
+    wait_until(cond, timeout, what) -> poll until cond() is truthy; fail naming `what` (never
+                                   a fixed sleep before a check)
 
 Example::
 
@@ -26,6 +28,7 @@ skipping them.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import functools
 import itertools
 import os
@@ -34,6 +37,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Any
 
 import pytest
 
@@ -143,6 +147,40 @@ def ros_env(tmp_path):
         yield env
     finally:
         os.close(lock_fd)
+
+
+# ------------------------------------------------------------------- waiting
+
+def wait_until(cond: Callable[[], Any], timeout: float, what: str, *,
+               interval: float = 0.02, abort: Callable[[], str | None] | None = None) -> Any:
+    """Poll ``cond`` until it returns something truthy, and return that.
+
+    Why not a fixed sleep: a test waits for the state it then checks, as long
+    as that takes on a loaded machine and no longer. Fails naming ``what``
+    after ``timeout`` s, or at once when ``abort`` returns a reason (say, a
+    process the condition depends on has exited).
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        result = cond()
+        if result:
+            return result
+        reason = abort() if abort is not None else None
+        if reason:
+            pytest.fail(f'gave up waiting for {what}: {reason}', pytrace=False)
+        if time.monotonic() > deadline:
+            pytest.fail(f'{what} did not happen within {timeout} s', pytrace=False)
+        time.sleep(interval)
+
+
+def exited(proc: subprocess.Popen, log: Callable[[], str] | None = None) -> Callable[[], str | None]:
+    """An ``abort`` for :func:`wait_until`: the reason once ``proc`` has exited."""
+    def reason() -> str | None:
+        if proc.poll() is None:
+            return None
+        tail = f':\n{_tail(log())}' if log is not None else ''
+        return f'{getattr(proc, "name", proc.args)} exited with {proc.returncode}{tail}'
+    return reason
 
 
 # ------------------------------------------------------------- process groups

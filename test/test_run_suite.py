@@ -12,12 +12,12 @@ from __future__ import annotations
 import json
 import os
 import signal
-import time
 from pathlib import Path
 
 import pytest
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, exited, wait_until
+from hil_support import probe_fixture  # noqa: F401
 from nodes_support import paper_config
 from rosbags.typesys import Stores, get_typestore
 
@@ -85,16 +85,21 @@ def test_lockstep_run_records_and_matches_the_reference(spawn, ros_env, tmp_path
         assert (run / f"{log}.log").exists(), log
 
 
-def test_ctrl_c_stops_every_node_and_keeps_the_bag(spawn, ros_env, tmp_path):
+def test_ctrl_c_stops_every_node_and_keeps_the_bag(spawn, ros_env, probe, tmp_path):
     out = tmp_path / "runs"
     suite = spawn(["bash", SCRIPT, "--case", "random", "--config", "integrated", "--mode",
                    "realtime", "--duration", "60", "--out", out], name="run_suite")
-    deadline = time.monotonic() + 60
-    while not list(out.glob("*/bag_recorder.log")) or "subscribed to /suspension_state" not in \
-            next(out.glob("*/bag_recorder.log")).read_text(errors="replace"):
-        assert time.monotonic() < deadline and suite.poll() is None, spawn.output(suite)
-        time.sleep(0.2)
-    time.sleep(4.0)  # a few thousand realtime ticks
+
+    def recorder_ready() -> bool:
+        logs = list(out.glob("*/bag_recorder.log"))
+        return bool(logs) and "subscribed to /suspension_state" in logs[0].read_text(
+            errors="replace")
+
+    wait_until(recorder_ready, 60, "the recorder subscribed to /suspension_state",
+               abort=exited(suite, lambda: spawn.output(suite)))
+    # a couple of thousand realtime ticks, as the plant's own 1 Hz report counts them
+    probe.wait_status("plant", lambda s: s.num("sample") >= 2000, timeout=60,
+                      what="the plant past sample 2000")
     os.killpg(suite.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends
     code = suite.wait(60)
     text = spawn.output(suite)
