@@ -40,7 +40,6 @@ from .model.paper import (
     DEFAULT_TI,
     PAPER,
     PAPER_METRICS,
-    RIG_VALVE_LIMIT,
     case_name,
     config_file_name,
     paper_runs,
@@ -133,6 +132,35 @@ def paper_comparison(results: dict[tuple[str, str], dict[str, float]]) -> tuple[
     return "\n".join(lines), table
 
 
+def law_comparison(variants: dict[tuple[str, str], dict[str, float]],
+                   results: dict[tuple[str, str], dict[str, float]]) -> tuple[str, dict]:
+    """Markdown of I-Pn under each law of model.designs, as ratios to Pn, with wins counted."""
+    from .model.designs import VARIANTS, wins
+
+    by_config = {c: {case: results[(case, c)] for case in CASES} for c in CONFIGS}
+    short = {"sprung_displacement_max_mm": "max dis", "sprung_accel_max": "max acc",
+             "sprung_displacement_rms_mm": "RMS dis", "sprung_accel_rms": "RMS acc"}
+    lines = ["| I-Pn law | " + " | ".join(f"{case}: max dis / max acc / RMS dis / RMS acc"
+                                         for case in CASES)
+             + " | lower than Pn | lower than Pa |", "|---|---|---|---|---|---|"]
+    table: dict[str, dict] = {}
+    for v in VARIANTS:
+        ours = {case: variants[(case, v.label)] for case in CASES}
+        cells = []
+        for case in CASES:
+            pn = by_config["pneumatic"][case]
+            ratios = [ours[case][m] / pn[m] for m in PAPER_METRICS]
+            cells.append(" / ".join(f"{r:.3f}" for r in ratios))
+        vs_pn, vs_pa = wins(ours, by_config["pneumatic"]), wins(ours, by_config["passive"])
+        lines.append(f"| {v.label} | " + " | ".join(cells)
+                     + f" | {vs_pn[0]} of {vs_pn[1]} | {vs_pa[0]} of {vs_pa[1]} |")
+        table[v.label] = {"metrics": ours, "lower_than_pn": vs_pn[0],
+                          "lower_than_pa": vs_pa[0], "cells": vs_pn[1]}
+    lines += ["", "Each cell is I-Pn / Pn under the same road (below 1: better than Pn); "
+              + ", ".join(f"{v}" for v in short.values()) + " of z1 [mm] and z1'' [m/s²]."]
+    return "\n".join(lines) + "\n", table
+
+
 def _plot_case(case: str, series: dict[str, dict], out: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
@@ -167,24 +195,31 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     start = time.monotonic()
 
     def done(key: tuple[str, str]) -> None:
-        print(f"  {key[0]:>6} {SHORT[key[1]]:>4}: done", file=sys.stderr)
+        print(f"  {key[0]:>6} {SHORT.get(key[1], key[1])}: done", file=sys.stderr)
 
-    runs = run_batch(paper_runs(), workers=args.jobs,
+    from .model.designs import variant_runs
+
+    laws = variant_runs()
+    paper = paper_runs()
+    runs = run_batch({**paper, **laws}, workers=args.jobs,
                      keep=() if args.no_plots else PLOTTED_SERIES, done=done)
-    results = {key: run.metrics for key, run in runs.items()}
+    results = {key: runs[key].metrics for key in paper}
     series: dict[str, dict[str, dict]] = {}
-    for (case, c), run in runs.items():
-        series.setdefault(case, {})[c] = run.series
+    for (case, c) in paper:
+        series.setdefault(case, {})[c] = runs[(case, c)].series
     markdown, table = paper_comparison(results)
     pa_pn = [v for k, row in table.items() if not k.endswith("integrated") for v in row.values()]
     within = sum(abs(v["ratio"] - 1) <= 0.10 for v in pa_pn)
     summary = f"{within} of {len(pa_pn)} Pa and Pn cells within ±10 % of the paper"
-    text = f"{markdown}\n{summary} (✗ marks a cell outside ±10 %).\n"
+    law_md, law_table = law_comparison({key: runs[key].metrics for key in laws}, results)
+    text = (f"{markdown}\n{summary} (✗ marks a cell outside ±10 %).\n\n"
+            f"### I-Pn under other laws, delays and valve limits\n\n{law_md}")
     print(text)
     (out / "reproduce.md").write_text(text)
     (out / "reproduce.json").write_text(json.dumps(
         {"cells": table, "pa_pn_within_10pct": within, "pa_pn_cells": len(pa_pn),
-         "metrics": {f"{k[0]}/{k[1]}": v for k, v in results.items()}}, indent=2) + "\n")
+         "metrics": {f"{k[0]}/{k[1]}": v for k, v in results.items()},
+         "laws": law_table}, indent=2) + "\n")
     if not args.no_plots:
         for case in CASES:
             _plot_case(case, series[case], out)
@@ -323,9 +358,9 @@ def write_paper_configs(out_dir: str | Path) -> list[Path]:
     """config/*.yaml: one file per paper case x configuration, plus the rig default."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    gains = (f"PI gains (integrated): kp = {DEFAULT_KP:g}, Ti = {DEFAULT_TI:g} s, the detuned "
-             "Ziegler-Nichols gains of `pneumatic-suspension tune`\n(docs/MODEL_NOTES.md, "
-             "item 8).")
+    gains = (f"PI gains (integrated): kp = {DEFAULT_KP:g} = 0.45 k_th of the Ziegler-Nichols\n"
+             f"experiment at d = 0, Ti = {DEFAULT_TI:g} s (docs/MODEL_NOTES.md item 8, "
+             "docs/CONTROL.md).")
     written = []
     for case in CASES:
         for c in CONFIGS:
@@ -336,12 +371,17 @@ def write_paper_configs(out_dir: str | Path) -> list[Path]:
                 f"{gains}\nNo valve-voltage limit: the paper states none (MODEL.md, Controller)."
                 "\nRun: scripts/run_suite.sh --params this_file"))
             written.append(path)
-    rig = paper_suite_config("random", "integrated", valve_limit=RIG_VALVE_LIMIT,
-                             mode="realtime")
+    from .model.designs import ROBUST_PI_D1
+
+    rig = paper_suite_config("random", "integrated", mode="realtime")
+    rig = rig.replace(controller=ROBUST_PI_D1)
     path = out / "rig_default.yaml"
     save_suite_config(rig, path, header=(
-        "Defaults for a real rig: realtime mode and a +-10 V servo-valve limit with\n"
-        "anti-windup. Generated by `pneumatic-suspension make-configs`.\n" + gains))
+        "Defaults for a real rig: realtime mode, so actuation delay d = 1 (auto), and a\n"
+        "+-10 V servo-valve limit with anti-windup. Generated by `pneumatic-suspension\n"
+        f"make-configs`. PI gains kp = {ROBUST_PI_D1.kp:g}, Ti = {ROBUST_PI_D1.Ti:g} s: the PI of\n"
+        "`pneumatic-suspension tune --delay 1` (gain margin >= 2, stable with d = 2);\n"
+        "the paper's PI (kp 0.7665) diverges with one tick of delay (docs/CONTROL.md)."))
     written.append(path)
     return written
 

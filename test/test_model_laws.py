@@ -24,9 +24,10 @@ GAINS = {
 
 
 def _readings(n: int, seed: int = 3) -> list[SensorReading]:
+    """Noise after one sample at rest (where the skyhook law reads its accelerometer bias)."""
     rng = np.random.default_rng(seed)
     y = rng.normal(size=(n, 4)) * np.array([5.0, 0.02, 0.3, 800.0])
-    return [SensorReading(*map(float, row)) for row in y]
+    return [SensorReading(0.0)] + [SensorReading(*map(float, row)) for row in y]
 
 
 @pytest.mark.parametrize("law", sorted(LAWS))
@@ -134,8 +135,39 @@ def test_applied_voltage_is_the_delayed_answer_exactly() -> None:
     assert list(held[3:]) == answers[:cfg.n_steps - 2]
 
 
+def test_skyhook_reads_the_bias_at_rest_and_keeps_it_over_a_reset() -> None:
+    law = make_law(GAINS["skyhook"], 1e-3)
+    law.update(SensorReading(0.2))
+    assert law.accel_bias == 0.2 and law.body_velocity == 0.0
+    for _ in range(100):
+        law.update(SensorReading(0.2))
+    assert law.body_velocity == pytest.approx(0.0, abs=1e-15)
+    law.reset()
+    assert law.accel_bias == pytest.approx(0.2) and law.body_velocity == 0.0
+
+
 def test_accel_bias_reaches_the_law_only() -> None:
     cfg = paper_suite_config("step", "integrated")
     clean = run_closed_loop(cfg, record=False).metrics
     biased = run_closed_loop(cfg, record=False, accel_bias=0.2).metrics
     assert clean != biased
+
+
+def test_rig_law_holds_ride_height_with_a_biased_accelerometer() -> None:
+    """PI on acceleration integrates a bias into a drift; the rig law must not."""
+    from pneumatic_suspension_ros.model.designs import PAPER_PI, RIG_D1
+
+    base = paper_suite_config("random", "integrated")
+    run = base.run.replace(duration=20.0, actuation_delay_ticks=1)
+    pn = run_closed_loop(paper_suite_config("random", "pneumatic").replace(
+        run=run.replace(configuration="pneumatic")), record=False).metrics
+    rig = base.replace(run=run, controller=RIG_D1)
+    clean = run_closed_loop(rig, record=False).metrics
+    biased = run_closed_loop(rig, record=False, accel_bias=0.2).metrics
+    key = "sprung_displacement_max_mm"
+    assert biased[key] == pytest.approx(clean[key], rel=0.02)
+    assert biased[key] < 2.0 * pn[key]
+    # the paper's PI (made stable at d = 0) drifts away under the same bias
+    paper = base.replace(run=run.replace(actuation_delay_ticks=0),
+                         controller=PAPER_PI.replace(u_min=-10.0, u_max=10.0))
+    assert run_closed_loop(paper, record=False, accel_bias=0.2).metrics[key] > 3.0 * pn[key]

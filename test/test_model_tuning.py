@@ -88,3 +88,16 @@ def test_robust_pi_meets_the_margins_it_claims(d: int) -> None:
     assert loop_growth(cfg, 1.9 * params.kp, params.Ti, delay=d) < 1.0
     assert loop_growth(cfg, params.kp, params.Ti, delay=d + 1) < 1.0
     assert loop_growth(cfg, 2.5 * margins.gain_margin * params.kp, params.Ti, delay=d) > 1.0
+
+
+def test_shipped_laws_meet_the_margins_they_are_documented_with() -> None:
+    from pneumatic_suspension_ros.model.designs import COMFORT_D0, RIG_D1, ROBUST_PI_D1
+
+    d1 = _delayed(paper_suite_config("random", "integrated"), 1)
+    params, _ = robust_pi(d1)
+    assert (params.kp, params.Ti) == (pytest.approx(ROBUST_PI_D1.kp, rel=1e-3),
+                                      pytest.approx(ROBUST_PI_D1.Ti, rel=1e-3))
+    rig = loop_margins(d1, RIG_D1)
+    assert rig.stable and rig.gain_margin >= 1.99 and rig.extra_ticks_stable >= 2
+    d0 = loop_margins(paper_suite_config("random", "integrated"), COMFORT_D0)
+    assert d0.stable and d0.gain_margin >= 1.99 and d0.extra_ticks_stable >= 1

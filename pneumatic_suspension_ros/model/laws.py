@@ -11,7 +11,9 @@ output is saturated in the direction they push, as in controller.py):
   pi              u = kp (e + I_e / Ti + Td e'),  e = a_ref - a,  I_e = sum e dt
   pi_ride_height  u = pi + k_h (s + I_s / Ti_h),  I_s = sum s dt
   skyhook         u = k_f (-c_sky v - F_A) + k_r s' + k_h (s + I_s / Ti_h)
-                  v_k = exp(-dt / T_v) v_{k-1} + a_k dt  (leaky body velocity)
+                  v_k = exp(-dt / T_v) v_{k-1} + (a_k - b_k) dt  (leaky body velocity)
+                  b_k = m b_{k-1} + (1 - m) a_k, m = exp(-dt / T_b), b_0 = a_0
+                  (the accelerometer's bias, read at rest at start and tracked slowly)
 
 Why these: below its bandwidth the servo-valve actuator is a stiff velocity
 source (about 0.098 m/s of travel rate per volt with the paper's numbers), so
@@ -204,9 +206,11 @@ class SkyhookLaw(ControlLaw):
 
     def __init__(self, params: ControllerParams, dt: float) -> None:
         super().__init__(params, dt)
+        self.accel_bias: float | None = None
         self.reset()
 
     def reset(self) -> None:
+        """Forget the control states; the bias estimate is the sensor's, so it stays."""
         super().reset()
         self.body_velocity = 0.0
         self.travel_integral = 0.0
@@ -216,8 +220,14 @@ class SkyhookLaw(ControlLaw):
             if not math.isfinite(value):
                 raise ValueError(f"sensor reading: {reading!r} is not finite")
         p, dt = self.params, self.dt
+        a = reading.sprung_accel
+        if self.accel_bias is None:
+            self.accel_bias = a
+        else:
+            keep = math.exp(-dt / p.accel_bias_time)
+            self.accel_bias = keep * self.accel_bias + (1.0 - keep) * a
         leak = math.exp(-dt / p.velocity_leak)
-        v = leak * self.body_velocity + reading.sprung_accel * dt
+        v = leak * self.body_velocity + (a - self.accel_bias) * dt
         self.body_velocity = v
         s = reading.suspension_travel
         integral = self.travel_integral + s * dt
@@ -233,14 +243,16 @@ class SkyhookLaw(ControlLaw):
     def linear_model(self) -> LinearModel:
         p, dt = self.params, self.dt
         leak = math.exp(-dt / p.velocity_leak)
-        # x = (v, I_s)
+        # x = (v, I_s, b), from rest with the bias read (b_0 = a_0 = 0)
+        m = math.exp(-dt / p.accel_bias_time)
         kh = _inv(p.height_Ti)
-        a = np.array([[leak, 0.0], [0.0, 1.0]])
-        b = np.zeros((2, 4))
-        b[0, 0], b[1, 1] = dt, dt
-        c = np.array([[-p.force_gain * p.sky_damping * leak, p.height_gain * kh]])
-        d = np.array([[-p.force_gain * p.sky_damping * dt, p.height_gain * (1.0 + kh * dt),
-                       p.travel_rate_gain, -p.force_gain]])
+        a = np.array([[leak, 0.0, -dt * m], [0.0, 1.0, 0.0], [0.0, 0.0, m]])
+        b = np.zeros((3, 4))
+        b[0, 0], b[1, 1], b[2, 0] = dt * m, dt, 1.0 - m
+        kv = -p.force_gain * p.sky_damping
+        c = np.array([[kv * leak, p.height_gain * kh, -kv * dt * m]])
+        d = np.array([[kv * dt * m, p.height_gain * (1.0 + kh * dt), p.travel_rate_gain,
+                       -p.force_gain]])
         return a, b, c, d
 
 

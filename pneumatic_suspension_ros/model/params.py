@@ -190,6 +190,8 @@ class ControllerParams(ParamSet):
     sky_damping: float = spec(0.0, 0.0, 1e7, "N*s/m", "skyhook: force per m/s of body velocity")
     velocity_leak: float = positive(1.0, "s", "skyhook: leak time of the body-velocity estimate",
                                     1e4)
+    accel_bias_time: float = positive(10.0, "s", "skyhook: time constant of the accelerometer "
+                                      "bias estimate (read at rest at start)", math.inf)
     force_gain: float = spec(0.0, 0.0, 1.0, "V/N", "skyhook: actuator force loop gain")
     travel_rate_gain: float = spec(0.0, -1e4, 1e4, "V/(m/s)",
                                    "skyhook: volts per m/s of travel rate (feedforward)")
