@@ -19,19 +19,27 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 pytestmark = pytest.mark.timeout(150)
 
 #: short runs that still cover every configuration: the whole step case (1 s),
-#: and the first second of the random road (four road changes) for integrated
+#: and the first second of the random road (four road changes) for integrated;
+#: integrated also with one tick of actuation delay (d = 1, CONTRACT.md: tick k
+#: applies the answer to sample k-1, so plant and controller overlap)
 RUNS = [
-    ("case3_step_passive", 1.0),
-    ("case3_step_pneumatic", 1.0),
-    ("case3_step_integrated", 1.0),
-    ("case2_random_integrated", 1.0),
+    ("case3_step_passive", 1.0, 0),
+    ("case3_step_pneumatic", 1.0, 0),
+    ("case3_step_integrated", 1.0, 0),
+    ("case2_random_integrated", 1.0, 0),
+    ("case3_step_integrated", 1.0, 1),
+    ("case2_random_integrated", 1.0, 1),
 ]
 
 
-@pytest.mark.parametrize(("name", "duration"), RUNS, ids=[r[0] for r in RUNS])
-def test_lockstep_suite_equals_offline_reference(spawn, install_exe, tmp_path, name, duration):
+@pytest.mark.parametrize(("name", "duration", "delay"), RUNS,
+                         ids=[f"{r[0]}-d{r[2]}" for r in RUNS])
+def test_lockstep_suite_equals_offline_reference(spawn, install_exe, tmp_path, name, duration,
+                                                 delay):
     cfg = paper_config(name, duration=duration, mode="lockstep")
-    run = run_suite(spawn, install_exe, tmp_path, cfg, name)
+    cfg = cfg.replace(run=cfg.run.replace(actuation_delay_ticks=float(delay)))
+    assert cfg.run.delay_ticks == delay
+    run = run_suite(spawn, install_exe, tmp_path, cfg, f"{name}_d{delay}")
     assert run.codes == {"plant": 0, "rms_metrics": 0, "pi_controller": 0,
                          "road_profile": 0}, describe(run)
     doc = run.metrics
@@ -47,9 +55,22 @@ def test_lockstep_suite_equals_offline_reference(spawn, install_exe, tmp_path, n
         assert got["valve_voltage_rms"] > 0.0
     else:
         assert got["valve_voltage_rms"] == 0.0
-    # the plant's answer wait: every sample had its valve command (integrated)
-    assert run.stats["samples"] == cfg.n_steps + 1
-    assert run.stats["rejected_voltages"] == 0
+    # the plant's answer wait: every tick had its valve command (integrated)
+    st = run.stats
+    assert st["samples"] == cfg.n_steps + 1 and st["delay_ticks"] == delay
+    assert st["rejected_voltages"] == 0 and st["late_answers"] == 0
+    assert st["answers_missing"] == 0
+    if cfg.configuration.value == "integrated":  # sample N's answer too, not the last d
+        assert st["answers_on_time"] == cfg.n_steps + 1 - delay
+
+
+def test_one_tick_of_delay_changes_the_integrated_run():
+    """The d = 1 cases above are not the d = 0 run again."""
+    cfg = paper_config("case3_step_integrated", duration=1.0, mode="lockstep")
+    d0 = run_closed_loop(cfg, record=False).metrics
+    d1 = run_closed_loop(cfg.replace(run=cfg.run.replace(actuation_delay_ticks=1.0)),
+                         record=False).metrics
+    assert d1["sprung_accel_rms"] != pytest.approx(d0["sprung_accel_rms"], rel=1e-6)
 
 
 def test_lockstep_metrics_from_sprung_topics_only(spawn, install_exe, tmp_path):

@@ -2,8 +2,9 @@
 
 The timing is pneumatic_suspension_ros.loop's (ROS-free, tested with a fake
 clock): lockstep (the plant owns /clock, steps k -> k+1 when road sample k and
-the answer the tick needs are in, so a run equals model.simulate's to the bit)
-and realtime (ticks against the steady clock, catch-up, late answers held).
+the answer to sample k - d are in, d = actuation_delay_ticks, so a run equals
+model.simulate's to the bit) and realtime (ticks against the steady clock,
+catch-up, late answers held; d = 1 by default).
 This module is the rclpy plumbing: parameters, topics, waiting for peers,
 /diagnostics and the statistics file.
 
@@ -101,7 +102,7 @@ class PlantNode(SuspensionNode):
         self.active = cfg.configuration is Configuration.INTEGRATED
         self.lockstep = self.run_params.mode == "lockstep"
         self.N = cfg.n_steps
-        self.handshake = Handshake(self.N, 0, self.active)
+        self.handshake = Handshake(self.N, self.run_params.delay_ticks, self.active)
         self.inputs = PlantInputs(self.handshake, self.lockstep,
                                   self.param("max_abs_valve_voltage"),
                                   self.param("max_abs_road_height"))
@@ -130,7 +131,7 @@ class PlantNode(SuspensionNode):
         self.get_logger().info(
             f"{cfg.configuration.value} plant, {self.run_params.mode}, "
             f"{self.N + 1} samples of dt={self.run_params.dt:g} s, "
-            f"{self.plant.substeps} RK4 sub-steps")
+            f"{self.plant.substeps} RK4 sub-steps, actuation delay d={self.handshake.delay}")
 
     @property
     def k(self) -> int:
