@@ -1,61 +1,88 @@
 """Realtime (hardware-in-the-loop) mode: the loop closes against the steady clock.
 
-Road: the paper's sine (0.05 m) at 3 rad/s instead of 1 rad/s, 3 s. Why this
-road: with the integrated gains of the configs (kp 0.7665, Ti 0.1499 s) the
-actuator lowers the RMS sprung acceleration only at low frequency; offline,
-over 3 s, integrated/pneumatic is 0.84 at 3 rad/s but 1.0 on the 1 rad/s sine
-(whose transient dominates a short run), 1.15 on the random road and 1.12 on
-the step. The test checks that premise offline first.
+Road: the paper's sine (0.05 m) at 3 rad/s instead of 1 rad/s, 3 s, pneumatic
+and integrated. The default test checks behaviour only: every node exits 0,
+the plant ticks every sample, the metrics node gets every one, the
+controller's voltages reach the plant (integrated) and none is applied
+without a valve (pneumatic). How well the loop kept time (drift, the share of
+answers in time, closeness to the offline core) depends on this machine's
+load: that is the `realtime` test (`make test-realtime`, on a quiet machine).
+
+The offline counterpart of a realtime run is the core at the same actuation
+delay d = 1 (RunParams.delay_ticks: a realtime answer acts from the next
+tick): a run whose answers and road samples were all in time equals it; each
+late one holds the last value a tick longer.
 """
 
 from __future__ import annotations
 
 import pytest
 
-from nodes_support import describe, paper_config, run_suite
+from nodes_support import SuiteRun, describe, paper_config, run_suite
+from pneumatic_suspension_ros.model.params import SuiteConfig
 from pneumatic_suspension_ros.model.simulate import run_closed_loop
 
 pytestmark = pytest.mark.timeout(150)
 
 DURATION = 3.0
+CONFIGURATIONS = ("pneumatic", "integrated")
 #: realtime as on a rig: the loop's processes at SCHED_FIFO, so a busy CI
 #: neighbour cannot delay the controller's answers (refused without root: the
 #: nodes warn and run at normal priority)
 RT = ["-p", "sched_priority:=20"]
 
 
-def sine_config(configuration: str):
+def sine_config(configuration: str) -> SuiteConfig:
     cfg = paper_config(f"case1_sine_{configuration}", duration=DURATION, mode="realtime")
     return cfg.replace(road=cfg.road.replace(frequency=3.0))
 
 
-def test_realtime_loop_closes_and_the_actuator_helps(spawn, install_exe, tmp_path):
-    offline = {c: run_closed_loop(sine_config(c), record=False).metrics
-               for c in ("pneumatic", "integrated")}
-    assert offline["integrated"]["sprung_accel_rms"] < 0.9 * offline["pneumatic"]["sprung_accel_rms"]
-
+def run_realtime(spawn, install_exe, tmp_path) -> dict[str, SuiteRun]:
+    """Both configurations as four realtime processes each; checks they completed."""
     runs = {}
-    for configuration in ("pneumatic", "integrated"):
+    for configuration in CONFIGURATIONS:
         cfg = sine_config(configuration)
         run = run_suite(spawn, install_exe, tmp_path, cfg, f"rt_{configuration}",
                         extra={"plant": RT, "pi_controller": RT, "road_profile": RT})
         assert run.codes == {"plant": 0, "rms_metrics": 0, "pi_controller": 0,
                              "road_profile": 0}, describe(run)
+        # catch-up, never a skipped tick: every sample was stepped and reached the metrics
+        assert run.stats["samples"] == cfg.n_steps + 1, run.stats
         assert run.metrics["complete"] and run.metrics["missing"] == 0, describe(run)
+        assert run.metrics["samples"] == cfg.n_steps + 1, run.metrics
+        runs[configuration] = run
+    return runs
+
+
+def test_realtime_loop_closes(spawn, install_exe, tmp_path):
+    runs = run_realtime(spawn, install_exe, tmp_path)
+    integrated, pneumatic = runs["integrated"], runs["pneumatic"]
+    # the controller's voltages reached the plant: the plant timed answers to its
+    # samples and suspension_state carries the voltages it applied
+    assert integrated.stats["latency_samples"] > 0, integrated.stats
+    assert integrated.metrics["metrics"]["valve_voltage_rms"] > 0.0
+    assert integrated.metrics["metrics"]["actuator_force_rms"] > 0.0
+    # no valve in the pneumatic configuration: nothing applied, nothing refused as bad
+    assert pneumatic.metrics["metrics"]["valve_voltage_rms"] == 0.0
+    assert pneumatic.stats["rejected_voltages"] == 0, pneumatic.stats
+
+
+@pytest.mark.realtime
+def test_realtime_loop_keeps_time_and_tracks_the_offline_core(spawn, install_exe, tmp_path):
+    offline = {c: run_closed_loop(sine_config(c), record=False).metrics for c in CONFIGURATIONS}
+    runs = run_realtime(spawn, install_exe, tmp_path)
+    for configuration, run in runs.items():
         st = run.stats
-        assert st["samples"] == cfg.n_steps + 1
+        print(f"realtime {configuration}: drift {st['drift_ms']:.2f} ms, "
+              f"{st['latency_samples']}/{st['samples']} answers timed, late answers "
+              f"{st['late_answers']}, road held {st['road_held']}, overruns {st['overruns']}")
         # sim time kept up with the wall clock (catch-up, never stretched)
         assert abs(st["drift_ms"]) < 20.0, st
-        runs[configuration] = run
-
-    integrated, pneumatic = runs["integrated"], runs["pneumatic"]
-    # the controller's voltages reached the plant: suspension_state carries them
-    assert integrated.metrics["metrics"]["valve_voltage_rms"] > 0.0
-    assert integrated.stats["latency_samples"] > 0.9 * (sine_config("integrated").n_steps + 1)
-    assert pneumatic.metrics["metrics"]["valve_voltage_rms"] == 0.0
+    n = sine_config("integrated").n_steps + 1
+    assert runs["integrated"].stats["latency_samples"] > 0.9 * n
     rt = {c: r.metrics["metrics"]["sprung_accel_rms"] for c, r in runs.items()}
-    assert rt["integrated"] < rt["pneumatic"], rt
-    # an answer later than the plant's answer_window is replaced by the last one held,
-    # a sample of extra delay: close to offline, not equal
-    assert rt["integrated"] == pytest.approx(offline["integrated"]["sprung_accel_rms"], rel=0.15)
+    print("realtime / offline RMS sprung acceleration:",
+          {c: round(rt[c] / offline[c]["sprung_accel_rms"], 5) for c in rt})
+    # late answers and road samples hold the last value a tick longer: close, not equal
+    assert rt["integrated"] == pytest.approx(offline["integrated"]["sprung_accel_rms"], rel=0.05)
     assert rt["pneumatic"] == pytest.approx(offline["pneumatic"]["sprung_accel_rms"], rel=0.02)
