@@ -6,7 +6,8 @@
 - a diverging model stops the plant with an ERROR diagnostic and a clear log
   line, and the recorder still closes its bag;
 - road_profile refuses an implausible /clock jump and holds the last good time;
-- every node publishes a DiagnosticArray on /diagnostics at ~1 Hz.
+- every node publishes a DiagnosticArray on /diagnostics with its values (the
+  ~1 Hz rate and the controller's ~1 kHz are the `realtime` test).
 """
 
 from __future__ import annotations
@@ -154,7 +155,18 @@ def test_road_profile_refuses_an_implausible_clock_jump(spawn, install_exe, prob
     assert road.poll() is None
 
 
-def test_every_node_reports_health_at_about_1_hz(spawn, install_exe, probe, tmp_path) -> None:
+#: per node, the values its report must carry
+HEALTH_KEYS = {"plant": ["rate_hz", "overruns"],
+               "pi_controller": ["rate_hz", "rejected", "input_age_ms", "saturated_samples"],
+               "road_profile": ["rate_hz"], "rms_metrics": ["rate_hz", "missing_samples"],
+               "rig_adapter": ["accel_age_ms"], "bag_recorder": []}
+
+
+def start_rig_loop(spawn, install_exe, probe, tmp_path) -> float:
+    """The realtime loop of config/rig_default.yaml with a recorder and a rig adapter.
+
+    Returns the probe's receive time of the plant's first "running" report.
+    """
     cfg = REPO_ROOT / "config" / "rig_default.yaml"
     common = ["--ros-args", "--params-file", str(cfg), "-p", "mode:=realtime",
               "-p", "duration:=30.0"]
@@ -167,20 +179,34 @@ def test_every_node_reports_health_at_about_1_hz(spawn, install_exe, probe, tmp_
     spawn([install_exe("plant"), *common], name="plant")
     probe.spin_until(lambda: probe.statuses("plant") and probe.statuses("plant")[-1]
                      .message == "running", 30.0, "the loop running")
-    t0 = probe.statuses("plant")[-1].t
+    return probe.statuses("plant")[-1].t
+
+
+def test_every_node_reports_health(spawn, install_exe, probe, tmp_path) -> None:
+    t0 = start_rig_loop(spawn, install_exe, probe, tmp_path)
+    # three reports of each node after the loop started: the report timer keeps firing
+    probe.spin_until(lambda: all(len(probe.statuses(node, since=t0)) >= 3
+                                 for node in HEALTH_KEYS), 30.0,
+                     "three reports from each of " + ", ".join(HEALTH_KEYS))
+    for node, keys in HEALTH_KEYS.items():
+        last = probe.statuses(node, since=t0)[-1]
+        for key in keys:
+            assert key in last.values, (node, key, sorted(last.values))
+    # the loop is running: the controller's answer count grew from report to report
+    answered = [s.num("answered") for s in probe.statuses("pi_controller", since=t0)]
+    assert answered[-1] > answered[0] > 0, answered
+    assert probe.statuses("rig_adapter")[-1].level == WARN  # nothing on its inputs
+
+
+@pytest.mark.realtime
+def test_every_node_reports_health_at_about_1_hz(spawn, install_exe, probe, tmp_path) -> None:
+    t0 = start_rig_loop(spawn, install_exe, probe, tmp_path)
     probe.spin(4.5)
-    expected = {"plant": ["rate_hz", "overruns"], "pi_controller": ["rate_hz", "rejected",
-                                                                    "input_age_ms",
-                                                                    "saturated_samples"],
-                "road_profile": ["rate_hz"], "rms_metrics": ["rate_hz", "missing_samples"],
-                "rig_adapter": ["accel_age_ms"], "bag_recorder": []}
-    for node, keys in expected.items():
+    for node in HEALTH_KEYS:
         got = probe.statuses(node, since=t0)
         assert 3 <= len(got) <= 7, f"{node}: {len(got)} reports in 4.5 s"
-        for key in keys:
-            assert key in got[-1].values, (node, key, sorted(got[-1].values))
     # the median report: one second of a loaded 2-core machine can stall (seen: 0 Hz once)
     rates = sorted(s.num("rate_hz") for s in probe.statuses("pi_controller", since=t0)
                    if math.isfinite(s.num("rate_hz")))
+    print(f"pi_controller rate_hz reports: {rates}")
     assert rates and 500 < rates[len(rates) // 2] < 1500, rates
-    assert probe.statuses("rig_adapter")[-1].level == WARN  # nothing on its inputs
