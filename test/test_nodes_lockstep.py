@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil_support import probe_fixture  # noqa: F401
-from nodes_support import CONFIG_DIR, describe, paper_config, run_suite
+from hil_support import probe_fixture, stamp_ns  # noqa: F401
+from nodes_support import CONFIG_DIR, describe, paper_config, run_suite, write_params
 from pneumatic_suspension_ros.model.simulate import run_closed_loop
 
 from geometry_msgs.msg import PointStamped  # noqa: E402
@@ -127,3 +127,36 @@ def test_lockstep_inputs_are_subscribed_only_once_their_publisher_exists(
     probe.spin_until(lambda: probe.node.count_subscribers(topic) >= 1, 20.0,
                      f"{exe} subscribing {topic} once a publisher exists")
     assert spawn.stop(node) == 0, spawn.output(node)
+
+
+def test_plant_publishes_actuator_state_with_each_sample(spawn, install_exe, probe, tmp_path):
+    """actuator_state k (CONTRACT.md): travel z2-z1, its rate, the actuator force; stamp t_k.
+
+    The probe plays rms_metrics and a law that needs actuator_state: the plant
+    waits for its subscription on both (wait_actuator_subscribers) and sends it
+    every sample, equal to the offline core's.
+    """
+    cfg = paper_config("case3_step_integrated", duration=0.3, mode="lockstep")
+    cfg = cfg.replace(road=cfg.road.replace(start_time=0.01))
+    params = str(write_params(cfg, tmp_path / "actuator_state.yaml"))
+    actuator = probe.subscribe(JointState, "actuator_state")
+    accel = probe.subscribe(Imu, "sprung_accel")
+    for exe in ("pi_controller", "road_profile"):
+        spawn([install_exe(exe), "--ros-args", "--params-file", params], name=exe)
+    plant = spawn([install_exe("plant"), "--ros-args", "--params-file", params,
+                   "-p", "wait_state_subscribers:=0", "-p", "wait_accel_subscribers:=2",
+                   "-p", "wait_actuator_subscribers:=1"], name="plant")
+    n = cfg.n_steps + 1
+    probe.spin_until(lambda: plant.poll() is not None and len(actuator) >= n, 60.0,
+                     "the plant to finish and every actuator_state sample")
+    assert plant.returncode == 0, spawn.output(plant)[-2000:]
+    assert len(actuator) == n and len(accel) == n
+    ref = run_closed_loop(cfg).series
+    for k, (a, s) in enumerate(zip(actuator, accel)):
+        m = a.msg
+        assert list(m.name) == ["suspension_actuator"] and m.header.frame_id == "sprung_mass"
+        assert stamp_ns(m.header.stamp) == stamp_ns(s.msg.header.stamp) == k * 1_000_000
+        assert list(m.position) == [ref["suspension_travel"][k]], k
+        assert list(m.velocity) == [ref["unsprung_velocity"][k] - ref["sprung_velocity"][k]], k
+        assert list(m.effort) == [ref["actuator_force"][k]], k
+    assert max(abs(a.msg.effort[0]) for a in actuator) > 0.0  # the integrated actuator pushes

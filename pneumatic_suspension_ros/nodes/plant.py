@@ -75,6 +75,9 @@ class PlantNode(SuspensionNode):
         NodeParam("wait_sensor_subscribers", 0,
                   "start only when sprung_displacement and air_spring_pressure each have "
                   "this many subscribers (1 with a recorder)", 0, 100),
+        NodeParam("wait_actuator_subscribers", 0,
+                  "start only when actuator_state has this many subscribers (1 when the "
+                  "controller's law needs it, + 1 with a recorder)", 0, 100),
         NodeParam("wait_timeout", 30.0, "give up when the loop's peers do not appear",
                   0.0, 3600.0, "s"),
         NodeParam("stall_timeout", 10.0,
@@ -117,12 +120,15 @@ class PlantNode(SuspensionNode):
         self.pub_disp = pub(PointStamped, "sprung_displacement", QOS_SAMPLES)
         self.pub_pressure = pub(FluidPressure, "air_spring_pressure", QOS_SAMPLES)
         self.pub_state = pub(JointState, "suspension_state", QOS_SAMPLES)
+        self.pub_actuator = pub(JointState, "actuator_state", QOS_SAMPLES)
         self.pub_clock = pub(Clock, "/clock", QOS_CLOCK)
         # prebuilt messages, mutated per tick (no per-sample allocation but the stamp)
         frame = self.param("frame_id")
         self.msg_accel, self.msg_disp = Imu(), PointStamped()
         self.msg_pressure, self.msg_state, self.msg_clock = FluidPressure(), JointState(), Clock()
-        for m in (self.msg_accel, self.msg_disp, self.msg_pressure, self.msg_state):
+        self.msg_actuator = JointState(name=["suspension_actuator"])
+        for m in (self.msg_accel, self.msg_disp, self.msg_pressure, self.msg_state,
+                  self.msg_actuator):
             m.header.frame_id = frame
         self.msg_accel.orientation_covariance[0] = -1.0  # no orientation estimate
         self.msg_accel.angular_velocity_covariance[0] = -1.0
@@ -172,6 +178,12 @@ class PlantNode(SuspensionNode):
         m.linear_acceleration.z = s.sprung_accel
         self.pub_accel.publish(m)  # first: the controller's critical path
         self.inputs.published(k, time.monotonic_ns())
+        m = self.msg_actuator  # second: the laws that need it pair it with sprung_accel k
+        m.header.stamp = stamp
+        m.position = array("d", (s.suspension_travel,))                      # z2 - z1, m
+        m.velocity = array("d", (s.unsprung_velocity - s.sprung_velocity,))  # m/s
+        m.effort = array("d", (s.actuator_force,))                           # Sp*dP, N
+        self.pub_actuator.publish(m)
         m = self.msg_state
         m.header.stamp = stamp
         m.position = array("d", [getattr(s, name) for name in _FIELDS])
@@ -232,7 +244,8 @@ class PlantNode(SuspensionNode):
             self._fail(self.loop.stall_message)
             return
         self.state_text = "finished"  # (also when stopped: the samples sent are delivered)
-        for pub in (self.pub_accel, self.pub_state, self.pub_disp, self.pub_pressure):
+        for pub in (self.pub_accel, self.pub_actuator, self.pub_state, self.pub_disp,
+                    self.pub_pressure):
             pub.wait_for_all_acked(Duration(seconds=5.0))
         self._final_status()
 
@@ -252,6 +265,8 @@ class PlantNode(SuspensionNode):
         """Start only when the loop can close: subscribers matched, road sample 0 here."""
         accel, sensor = self.param("wait_accel_subscribers"), self.param("wait_sensor_subscribers")
         needs = [(self.pub_accel, accel if accel >= 0 else int(self.active), "pi_controller"),
+                 (self.pub_actuator, self.param("wait_actuator_subscribers"),
+                  "pi_controller's law, recorder"),
                  (self.pub_state, self.param("wait_state_subscribers"), "rms_metrics"),
                  (self.pub_disp, sensor, "recorder"), (self.pub_pressure, sensor, "recorder")]
         deadline = time.monotonic() + self.param("wait_timeout")
