@@ -129,12 +129,14 @@ def test_duplicates_and_out_of_order_stamps_are_ignored(spawn, install_exe, prob
     assert st.level in (OK, WARN)
 
 
-def test_stale_input_goes_to_zero_volts_with_error_and_resumes_reset(
-        spawn, install_exe, probe) -> None:
-    ticks = 5
-    ctrl = start_controller(spawn, install_exe, f"stale_ticks:={ticks}")
-    rig = Rig(probe)
-    rig.connect()
+STALE_TICKS = 5
+
+
+def wind_up_then_fall_silent(rig: Rig, probe) -> tuple[int, float, float]:
+    """300 samples (the integrator winds up), then none: (last k, its time, 0 V latency).
+
+    Waits up to 5 s for the 0 V fail-safe command stamped after the last sample.
+    """
     last_k = 0
     for k in range(300):                     # a running loop: the integrator winds up
         rig.ask(k, -2.0)
@@ -150,8 +152,16 @@ def test_stale_input_goes_to_zero_volts_with_error_and_resumes_reset(
         return None
     zero = probe.spin_until(failsafe, 5.0, "a 0 V failsafe command")
     latency = zero.t - t_last
-    print(f"stale -> 0 V latency: {latency * 1e3:.1f} ms (timeout {ticks} ms)")
-    assert latency < ticks * DT + 0.2, latency
+    print(f"stale -> 0 V latency: {latency * 1e3:.1f} ms (timeout {STALE_TICKS} ms)")
+    return last_k, t_last, latency
+
+
+def test_stale_input_goes_to_zero_volts_with_error_and_resumes_reset(
+        spawn, install_exe, probe) -> None:
+    ctrl = start_controller(spawn, install_exe, f"stale_ticks:={STALE_TICKS}")
+    rig = Rig(probe)
+    rig.connect()
+    last_k, t_last, _ = wind_up_then_fall_silent(rig, probe)
     err = probe.wait_status("pi_controller", lambda s: s.level == ERROR, timeout=2.0,
                             since=t_last, what="an ERROR diagnostic for the stale input")
     assert "stale" in err.message
@@ -171,6 +181,16 @@ def test_stale_input_goes_to_zero_volts_with_error_and_resumes_reset(
     probe.spin(0.1)
     fresh.reset()
     assert rig.ask(0, 1.0) == fresh.update(1.0)
+
+
+@pytest.mark.realtime
+def test_stale_input_reaches_zero_volts_within_200_ms_of_the_timeout(
+        spawn, install_exe, probe) -> None:
+    start_controller(spawn, install_exe, f"stale_ticks:={STALE_TICKS}")
+    rig = Rig(probe)
+    rig.connect()
+    _, _, latency = wind_up_then_fall_silent(rig, probe)
+    assert latency < STALE_TICKS * DT + 0.2, latency
 
 
 def test_saturation_with_anti_windup_is_reported(spawn, install_exe, probe) -> None:
