@@ -18,7 +18,7 @@ import subprocess
 
 import pytest
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, wait_until
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -78,7 +78,16 @@ def test_setup_is_idempotent_and_cleans_up(netns) -> None:
     subprocess.run(["ip", "netns", "exec", f"{netns}-plant", "ip", "link", "del",
                     f"{netns}-p"], check=True)
     subprocess.run(["bash", SCRIPT, "up", "--name", netns], check=True, capture_output=True)
-    assert veth_bytes(netns, "ctrl")[0] >= 0
+    status = subprocess.run(["bash", SCRIPT, "status", "--name", netns], capture_output=True,
+                            text=True, timeout=30).stdout
+    assert "10.200.0.1/24" in status and "10.200.0.2/24" in status, status
+    # the repaired link carries traffic: a datagram from the plant side (or the ARP
+    # request it needs first) arrives on the controller side
+    rx0, _ = veth_bytes(netns, "ctrl")
+    subprocess.run(["ip", "netns", "exec", f"{netns}-plant", "bash", "-c",
+                    "echo probe > /dev/udp/10.200.0.2/9"], check=True, timeout=10)
+    wait_until(lambda: veth_bytes(netns, "ctrl")[0] > rx0, 5.0,
+               "bytes arriving on the repaired veth's controller side")
     for _ in range(2):
         down = subprocess.run(["bash", SCRIPT, "down", "--name", netns], capture_output=True,
                               text=True, timeout=30)
@@ -90,6 +99,15 @@ def test_setup_is_idempotent_and_cleans_up(netns) -> None:
 @pytest.mark.parametrize("discovery", ["unicast", "multicast"])
 def test_realtime_loop_closes_across_the_veth_link(netns, discovery, spawn, install_exe,
                                                    ros_env, tmp_path) -> None:
+    run_across_the_link(netns, discovery, spawn, install_exe, ros_env, tmp_path)
+
+
+def run_across_the_link(netns: str, discovery: str, spawn, install_exe, ros_env,
+                        tmp_path) -> tuple[dict, int, int]:
+    """The realtime loop, controller in its namespace; checks it closed across the link.
+
+    Returns the plant's stats, the controller's answer count and the sample count.
+    """
     domain = ros_env["ROS_DOMAIN_ID"]
 
     def on(side: str, exe: str, *args: str, name: str):
@@ -112,14 +130,28 @@ def test_realtime_loop_closes_across_the_veth_link(netns, discovery, spawn, inst
     st = json.loads(stats_path.read_text())
     n = int(DURATION * 1000) + 1
     crossed = rx1 - rx0
+    log = spawn.output(ctrl)
+    answered = int(log.split("answered ")[1].split()[0])
     print(f"netns {discovery}: {st['latency_samples']}/{st['samples']} valve answers across "
           f"the link, latency p50/p99/p99.9 {st['latency_p50_ms']:.2f}/"
           f"{st['latency_p99_ms']:.2f}/{st['latency_p999_ms']:.2f} ms, overruns "
-          f"{st['overruns']}, {crossed / 1e6:.2f} MB into the controller's namespace")
+          f"{st['overruns']}, {crossed / 1e6:.2f} MB into the controller's namespace, "
+          f"controller answered {answered}")
     assert st["samples"] == n
-    assert st["latency_samples"] >= 0.9 * n, "the loop did not close across the link"
+    # the loop closed across the link: answers came back and were timed against samples
+    # (what share came in time is this machine's speed: test_realtime_loop_answers_...)
+    assert st["latency_samples"] > 0 and answered > 0, "the loop did not close across the link"
     assert st["rejected_voltages"] == 0
     assert crossed > 250 * n, "the samples did not cross the veth link"
-    log = spawn.output(ctrl)
-    answered = int(log.split("answered ")[1].split()[0])
+    return st, answered, n
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("discovery", ["unicast", "multicast"])
+def test_realtime_loop_answers_nine_in_ten_across_the_veth_link(netns, discovery, spawn,
+                                                               install_exe, ros_env,
+                                                               tmp_path) -> None:
+    st, answered, n = run_across_the_link(netns, discovery, spawn, install_exe, ros_env,
+                                          tmp_path)
+    assert st["latency_samples"] >= 0.9 * n
     assert answered >= 0.9 * n
