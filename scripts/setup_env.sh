@@ -7,7 +7,8 @@
 #                       pneumatic_suspension_ros/<executable>, ament index marker,
 #                       share/pneumatic_suspension_ros/{package.xml,config/}
 # Afterwards: `source scripts/env.sh` (or `source install/setup.bash` with
-# .venv/bin on PATH) and run the executables.
+# .venv/bin on PATH) and run the executables. The offline CLI alone
+# (.venv/bin/pneumatic-suspension) also runs after just `source .venv/bin/activate`.
 #
 # Idempotent and fast when nothing changed: pip runs only when requirements.txt
 # or the interpreter changed, colcon only when a packaged file changed.
@@ -141,9 +142,53 @@ else
     printf '%s\n' "$build_hash" > "$BUILD_STAMP"
 fi
 
-# The offline CLI on the venv's PATH (node executables stay in lib/$PKG, as in ROS).
+# The offline CLI on the venv's PATH (node executables stay in lib/$PKG, as in ROS),
+# usable after a bare `source .venv/bin/activate`. Not a link to lib/'s script: that
+# one finds its entry point through the install's metadata, which only
+# install/setup.bash puts on PYTHONPATH (PackageNotFoundError without it). Instead a
+# small launcher that puts the PYTHONPATH entries install/setup.bash would add
+# (asked from setup.bash itself, so copy and --symlink-install layouts both work)
+# in front of sys.path and runs lib/'s script. No pip install into the venv: that
+# would add a second copy of the package and put the seven node executables on PATH.
 cli="$ROOT/install/$PKG/lib/$PKG/pneumatic-suspension"
-if [ -e "$cli" ]; then ln -sfn "$cli" "$VENV/bin/pneumatic-suspension"; fi
+launcher="$VENV/bin/pneumatic-suspension"
+rm -f "$launcher"  # also an older link: writing through it would overwrite lib/'s script
+if [ -e "$cli" ]; then
+    install_pythonpath="$(env -u PYTHONPATH -u AMENT_PREFIX_PATH -u COLCON_PREFIX_PATH \
+        bash -c 'set +u; . "$1/install/setup.bash" >/dev/null && printf %s "${PYTHONPATH:-}"' \
+        _ "$ROOT")" || die "sourcing install/setup.bash failed"
+    [ -n "$install_pythonpath" ] || die "install/setup.bash sets no PYTHONPATH: cannot write $launcher"
+    "$VPY" - "$launcher" "$cli" "$install_pythonpath" <<'PY' || die "could not write $launcher"
+import os
+import sys
+
+launcher, cli, pythonpath = sys.argv[1:]
+paths = [p for p in pythonpath.split(os.pathsep) if p]
+text = f'''#!{sys.executable}
+"""pneumatic-suspension from the colcon install, with or without it sourced.
+
+Written by scripts/setup_env.sh: puts the PYTHONPATH entries of install/setup.bash
+first on sys.path, then runs {cli}.
+"""
+import os
+import runpy
+import sys
+
+CLI = {cli!r}
+PATHS = {paths!r}
+missing = [p for p in [CLI, *PATHS] if not os.path.exists(p)]
+if missing:
+    sys.exit(f"pneumatic-suspension: {{missing[0]}} is missing; run `make setup`")
+sys.path[:] = PATHS + [p for p in sys.path if p not in PATHS]
+runpy.run_path(CLI, run_name="__main__")
+'''
+tmp = f"{launcher}.tmp{os.getpid()}"
+with open(tmp, "w", encoding="utf-8") as f:
+    f.write(text)
+os.chmod(tmp, 0o755)
+os.replace(tmp, launcher)
+PY
+fi
 
 # ---- BEGIN HIL: iproute2 for the network-namespace tests (docs/HIL.md) ----------------
 # test/test_hil_netns.py needs `ip netns` (and root); without it those tests skip with

@@ -349,7 +349,8 @@ def test_cli_help_runs_from_lib_and_from_the_venv_path(tmp_path):
     cli = install_exe('pneumatic-suspension')
     env = install_environ()
     on_path = VENV_BIN / 'pneumatic-suspension'
-    assert on_path.resolve() == cli.resolve(), f'{on_path} should link to {cli}'
+    # A launcher that runs lib/'s script (test_venv_cli.py runs it without the install sourced).
+    assert repr(str(cli)) in on_path.read_text(), f'{on_path} should run {cli}'
     for command in ([str(cli), '--help'], ['pneumatic-suspension', '--help']):
         result = subprocess.run(command, env=env, cwd=tmp_path, capture_output=True, text=True,
                                 timeout=120)
