@@ -39,7 +39,7 @@ def wk_filter_sos(fs: float) -> np.ndarray:
     num_l, den_l = [w2**2], [1, w2 / qb, w2**2]
     # Ht: acceleration-velocity transition (unit gain at DC); Hs: upward step,
     # gain (f5/f6)^2 ~ 0.5 at DC rising to 1, which puts Wk(1 Hz) at the
-    # standard's 0.482 (Table 3; test_metrics.py checks the table)
+    # standard's 0.482 (Table 3; test/test_model_metrics.py checks the table)
     num_t, den_t = [w4**2 / w3, w4**2], [1, w4 / q4, w4**2]
     num_s, den_s = [1, w5 / q5, w5**2], [1, w6 / q6, w6**2]
     num = np.polymul(np.polymul(num_h, num_l), np.polymul(num_t, num_s))

@@ -48,7 +48,7 @@ def paper_value(case: str, configuration: str, metric: str) -> float:
 #: (model.tuning.tune_gains): kp = 0.45 k_th of the Ziegler-Nichols experiment
 #: on the sampled loop (k_th = 1.703 V/(m/s^2), T_th = 6.40 ms); the classic
 #: Ti = 0.83 T_th = 5.3 ms makes the loop diverge, so Ti = 2 x its stability
-#: limit (0.075 s). test_tuning.py checks these against a fresh tuning run.
+#: limit (0.075 s). test/test_model_tuning.py checks these against a fresh tuning run.
 DEFAULT_KP = 0.7665
 DEFAULT_TI = 0.1499
 

@@ -4,7 +4,7 @@ The valve voltage and the road height are held over each tick (zero-order
 hold, as a sampled controller and a sampled road deliver them). Inside the tick
 a classic RK4 takes a fixed number of sub-steps; the defaults below were chosen
 by measured convergence against scipy's Radau at rtol=1e-10
-(`pneumatic-suspension convergence`, test/test_plant_convergence.py).
+(`pneumatic-suspension convergence`, test/test_model_convergence.py).
 
 Scalar Python floats, not numpy, because a 1 ms step of 8 states is far too
 small for numpy's per-call overhead to pay off.
