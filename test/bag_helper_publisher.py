@@ -3,7 +3,8 @@
 Sample k carries k in its payload (Imu linear_acceleration.z, PointStamped
 point.z, JointState position) and header stamp k*period, so a recording can be
 checked message by message. Waits until every publisher has a subscriber (the
-recorder) before the first sample; writes the per-topic count to --progress
+recorder) before the first sample and, before it exits, until they acknowledged
+every sample (exit 4 if not within --ack-timeout); writes the per-topic count to --progress
 every 50 samples and prints a JSON summary at the end.
 
     python bag_helper_publisher.py --duration 2 --rate 1000 --progress p.txt
@@ -47,6 +48,8 @@ def main() -> int:
     ap.add_argument("--topics", type=int, default=3)
     ap.add_argument("--progress", default="")
     ap.add_argument("--wait-timeout", type=float, default=30.0)
+    ap.add_argument("--ack-timeout", type=float, default=10.0,
+                    help="seconds to wait for every acknowledgement (0: do not wait)")
     args = ap.parse_args()
     rclpy.init()
     node = Node("bag_test_publisher")
@@ -78,8 +81,13 @@ def main() -> int:
     if args.progress:
         with open(args.progress, "w") as f:
             f.write(str(n))
+    # every reader has every sample (a test stops its recorder right after this exits)
     for pub, _ in pubs:
-        pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
+        if args.ack_timeout > 0 and not pub.wait_for_all_acked(
+                rclpy.duration.Duration(seconds=args.ack_timeout)):
+            print(f"{pub.topic_name}: not every sample acknowledged within "
+                  f"{args.ack_timeout} s", file=sys.stderr)
+            return 4
     print(json.dumps({"published": {node.resolve_topic_name(name): n
                                     for name, _ in TOPICS[:args.topics]},
                       "seconds": time.monotonic() - start}), flush=True)

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -18,7 +18,9 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from conftest import exited, wait_until
 from pneumatic_suspension_ros.bag import BagReader
+from pneumatic_suspension_ros.bag.errors import BagFormatError
 from pneumatic_suspension_ros.bag.recover import recover_bag
 
 HERE = Path(__file__).resolve().parent
@@ -44,9 +46,12 @@ def start_recorder(spawn, install_exe, bag: Path, *params: str):
 
 
 def run_publisher(spawn, duration: float, progress: Path | None = None, wait: bool = True):
+    """Publish for `duration` s; with wait, until the recorder acknowledged every sample."""
     cmd = [sys.executable, PUBLISHER, "--duration", str(duration)]
     if progress is not None:
         cmd += ["--progress", str(progress)]
+    if not wait:  # the recorder may be killed meanwhile: acknowledgements never come
+        cmd += ["--ack-timeout", "0"]
     pub = spawn(cmd, name="publisher")
     if not wait:
         return pub
@@ -90,9 +95,10 @@ def test_records_every_message_and_finishes_on_sigint(spawn, install_exe, tmp_pa
     bag = tmp_path / "run"
     rec = start_recorder(spawn, install_exe, bag, "-p",
                          "topics:=['sprung_accel', 'road_height', '/suspension_state']")
+    # the publisher exits once the recorder acknowledged every sample (reliable QoS):
+    # all of them are in its queue, and its SIGINT finish drains the queue
     published = run_publisher(spawn, duration=2.0)
     assert published == dict.fromkeys(SUITE, 2000)
-    time.sleep(0.3)
     assert spawn.stop(rec) == 0  # SIGINT first
     assert "SIGINT: finishing the bag" in spawn.output(rec)
     check_bag(bag, published)
@@ -108,8 +114,7 @@ def test_all_topics_and_sigterm(spawn, install_exe, tmp_path):
     bag = tmp_path / "all"
     rec = start_recorder(spawn, install_exe, bag, "-p", "diagnostics_period:=0.2",
                          "-p", "custom_data:=['case=step', 'configuration=integrated']")
-    published = run_publisher(spawn, duration=1.0)
-    time.sleep(0.5)
+    published = run_publisher(spawn, duration=1.0)  # every sample acknowledged
     os.killpg(rec.pid, signal.SIGTERM)
     assert rec.wait(timeout=20) == 0
     assert "SIGTERM: finishing the bag" in spawn.output(rec)
@@ -126,18 +131,41 @@ def test_all_topics_and_sigterm(spawn, install_exe, tmp_path):
     assert "count /sprung_accel" in values and values["output"] == str(bag)
 
 
-@pytest.mark.timeout(90)
-def test_sigkill_then_recover_gives_a_prefix(spawn, install_exe, tmp_path):
+def on_disk(bag: Path, scratch: Path) -> dict[str, int]:
+    """Messages per topic in the complete chunks the recorder has written so far.
+
+    Recovers a copy of the live file (the writer only appends, so the copy is a
+    prefix of what the file will hold).
+    """
+    (live,) = bag.glob("*.mcap")
+    shutil.rmtree(scratch, ignore_errors=True)
+    scratch.mkdir()
+    (scratch / live.name).write_bytes(live.read_bytes())
+    try:
+        return recover_bag(scratch).files[0].topic_counts
+    except BagFormatError:  # not even a whole header on disk yet
+        return {}
+
+
+def record_then_sigkill(spawn, install_exe, tmp_path) -> tuple[dict, dict[str, int], int]:
+    """Record 4 s of a 1 kHz publisher, SIGKILL the recorder mid-run, recover the bag.
+
+    Returns the recovered values per topic, what was on disk just before the kill
+    and how many samples had been published by then. Checks the recovery is an
+    exact prefix of what was published and keeps all that was on disk.
+    """
     bag = tmp_path / "killed"
     progress = tmp_path / "progress.txt"
     rec = start_recorder(spawn, install_exe, bag, "-p", "flush_period:=0.25",
                          "-p", "topics:=['sprung_accel', 'road_height', 'suspension_state']")
     pub = run_publisher(spawn, duration=4.0, progress=progress, wait=False)
-    deadline = time.monotonic() + 40
-    while not (progress.exists() and int(progress.read_text() or 0) >= 2000):
-        assert time.monotonic() < deadline, "publisher made no progress"
-        assert pub.poll() is None, spawn.output(pub)
-        time.sleep(0.01)
+    alive = exited(pub, lambda: spawn.output(pub))
+    wait_until(lambda: progress.exists() and int(progress.read_text() or 0) >= 2000, 40,
+               "2000 samples published", abort=alive)
+    # the recorder flushes while it records (flush_period 0.25 s)
+    wait_until(lambda: min(on_disk(bag, tmp_path / "snap").get(t, 0) for t in SUITE) >= 500,
+               20, "500 samples of every topic flushed to the live bag file")
+    before = on_disk(bag, tmp_path / "snap")
     published_before_kill = int(progress.read_text())
     os.killpg(rec.pid, signal.SIGKILL)
     assert rec.wait(timeout=10) == -signal.SIGKILL
@@ -150,19 +178,36 @@ def test_sigkill_then_recover_gives_a_prefix(spawn, install_exe, tmp_path):
     assert (bag / "killed_0.mcap.orig").exists()
     reader = BagReader(bag)
     counts = reader.topic_counts()
+    recovered = {}
     for topic in SUITE:
         values = [value_of(topic, TS.deserialize_cdr(m.data, m.msgtype))
                   for m in reader.messages(topics=[topic])]
         # exactly the first n messages, none missing in between, none invented
         assert values == [float(k) for k in range(len(values))]
         assert counts[topic] == len(values)
+        # nothing that reached the file before the kill is lost
+        assert len(values) >= before[topic], (topic, len(values), before[topic])
+        print(f"{topic}: recovered {len(values)}, {before[topic]} on disk and "
+              f"{published_before_kill} published before the kill")
+        recovered[topic] = values
+    assert reader.metadata.message_count == sum(counts[t] for t in SUITE)
+    return recovered, before, published_before_kill
+
+
+@pytest.mark.timeout(90)
+def test_sigkill_then_recover_gives_a_prefix(spawn, install_exe, tmp_path):
+    record_then_sigkill(spawn, install_exe, tmp_path)
+
+
+@pytest.mark.realtime
+@pytest.mark.timeout(90)
+def test_sigkill_loses_at_most_0_6_s_of_samples(spawn, install_exe, tmp_path):
+    recovered, _, published_before_kill = record_then_sigkill(spawn, install_exe, tmp_path)
+    for topic, values in recovered.items():
         # flush_period 0.25 s: what was published > ~0.25 s (+ drain latency) before
-        # the kill is on disk; allow 0.6 s (600 samples) for a loaded machine
-        print(f"{topic}: recovered {len(values)}, {published_before_kill} published "
-              "before the kill")
+        # the kill is on disk; allow 0.6 s (600 samples)
         assert len(values) >= published_before_kill - 600, (topic, len(values),
                                                             published_before_kill)
-    assert reader.metadata.message_count == sum(counts[t] for t in SUITE)
 
 
 @pytest.mark.timeout(30)
