@@ -77,9 +77,9 @@ def finish(spawn, proc, out: Path) -> dict:
     return json.loads(out.read_text())
 
 
-@pytest.mark.timeout(60)
-def test_plays_recorded_payloads_in_order_with_rate_and_clock(spawn, install_exe, bag,
-                                                              tmp_path):
+def play_at_rate_2_with_clock(spawn, install_exe, bag: Path, tmp_path: Path) -> tuple[dict,
+                                                                                     float]:
+    """Play the bag at rate 2 with /clock; what the subscriber got and its arrival span."""
     out = tmp_path / "got.json"
     sub = subscribe(spawn, out, f"/sprung_accel:{IMU}:{N_ACCEL}",
                     f"/road_height:{POINT}:{N_ROAD}", clock=True)
@@ -89,19 +89,33 @@ def test_plays_recorded_payloads_in_order_with_rate_and_clock(spawn, install_exe
     assert player.wait(timeout=40) == 0, spawn.output(player)
     assert f"played {N_ACCEL + N_ROAD} messages" in spawn.output(player)
     got = finish(spawn, sub, out)
+    arrivals = [t for t, _ in got["topics"]["/sprung_accel"]]
+    return got, arrivals[-1] - arrivals[0]
 
+
+@pytest.mark.timeout(60)
+def test_plays_recorded_payloads_in_order_with_rate_and_clock(spawn, install_exe, bag,
+                                                              tmp_path):
+    got, span = play_at_rate_2_with_clock(spawn, install_exe, bag, tmp_path)
     for topic in ("/sprung_accel", "/road_height"):
         assert [hexdata for _, hexdata in got["topics"][topic]] == recorded_payloads(bag, topic)
-    arrivals = [t for t, _ in got["topics"]["/sprung_accel"]]
-    span = arrivals[-1] - arrivals[0]
-    # 0.999 s of recorded log time at rate 2 is ~0.5 s; loose bounds, no flakiness
-    assert 0.3 < span < 1.2, span
+    # 0.999 s of recorded log time at rate 2 is ~0.5 s: paced, not as fast as it can
+    # (how close to 0.5 s is this machine's speed: the realtime test below)
+    assert span > 0.3, span
 
     clock = got["clock"]
     assert len(clock) >= 5
     assert all(b >= a for a, b in zip(clock, clock[1:]))
     end = T0 + (N_ACCEL - 1) * 1_000_000
     assert T0 <= clock[0] and clock[-1] <= end + 200_000_000
+
+
+@pytest.mark.realtime
+@pytest.mark.timeout(60)
+def test_rate_2_plays_one_second_in_about_half_a_second(spawn, install_exe, bag, tmp_path):
+    _, span = play_at_rate_2_with_clock(spawn, install_exe, bag, tmp_path)
+    print(f"1 s of log time at rate 2 arrived over {span:.3f} s")
+    assert 0.3 < span < 1.2, span
 
 
 @pytest.mark.timeout(60)
