@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import json
 import signal
-import time
 
 import pytest
 
+from hil_support import probe_fixture  # noqa: F401
 from nodes_support import NODES, paper_config, write_params
 
 pytestmark = pytest.mark.timeout(120)
@@ -101,7 +101,8 @@ def test_unknown_parameter_and_integer_for_double(spawn, install_exe, tmp_path):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_signals_exit_zero_and_metrics_writes_partial_summary(spawn, install_exe, tmp_path, sig):
+def test_signals_exit_zero_and_metrics_writes_partial_summary(spawn, install_exe, probe,
+                                                              tmp_path, sig):
     params = write_params(paper_config("case3_step_integrated"), tmp_path / "p.yaml")
     summary = tmp_path / "summary.json"
     procs = {
@@ -109,9 +110,9 @@ def test_signals_exit_zero_and_metrics_writes_partial_summary(spawn, install_exe
                      *(["-p", f"summary_path:={summary}"] if node == "rms_metrics" else [])],
                     name=node)
         for node in NODES if node != "plant"}  # no plant: the run never starts
-    for node, proc in procs.items():
-        spawn.wait_for_output(proc, "[INFO]", timeout=20)
-    time.sleep(0.5)
+    # each node running its loop, waiting for the plant: its first 1 Hz report is out
+    for node in procs:
+        probe.wait_status(node, lambda s: True, timeout=30.0, what=f"a report from {node}")
     for node, proc in procs.items():
         proc.send_signal(sig)
     for node, proc in procs.items():
