@@ -30,5 +30,9 @@ def test_tuning_output_in_readme_is_current(capsys: pytest.CaptureFixture) -> No
 
 
 def test_readme_plots_exist() -> None:
-    for png in re.findall(r"\]\((docs/results/[^)]+\.png)\)", README.read_text()):
-        assert (README.parent / png).stat().st_size > 10_000
+    pngs = re.findall(r"\]\((docs/results/[^)]+\.png)\)", README.read_text())
+    assert pngs, "README.md links no docs/results/*.png (the pattern or the README changed)"
+    for png in pngs:
+        path = README.parent / png
+        assert path.is_file(), f"README.md links {png}, which does not exist"
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000, png
