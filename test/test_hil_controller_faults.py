@@ -126,7 +126,9 @@ def test_duplicates_and_out_of_order_stamps_are_ignored(spawn, install_exe, prob
         lambda s: s.values.get("rejected_duplicate") == "50"
         and s.values.get("rejected_out_of_order") == "6",
         timeout=5.0, what="50 duplicates and 6 out-of-order counted")
-    assert st.level in (OK, WARN)
+    # the first report to count the last of them has new rejections: WARN, not OK
+    # (was `level in (OK, WARN)`, which only an ERROR could fail)
+    assert st.level == WARN and "rejected" in st.message, (st.level, st.message)
 
 
 STALE_TICKS = 5
