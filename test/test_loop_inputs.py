@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from pneumatic_suspension_ros.loop.handshake import Handshake
 from pneumatic_suspension_ros.loop.inputs import PlantInputs
 from pneumatic_suspension_ros.model.safety import Verdict
@@ -69,3 +71,17 @@ def test_diagnostic_values_and_summary() -> None:
     doc = p.summary("integrated", "realtime", 101, 0.001, 0.2).as_dict()
     assert doc["samples_expected"] == 101 and doc["delay_ticks"] == 1
     assert doc["valve_refused"] == 0 and doc["latency_samples"] == 0
+
+
+def test_realtime_road_drops_samples_whose_ticks_are_gone() -> None:
+    p = inputs(lockstep=False)
+    road = p.road
+    for k in (0, 1, 2, 4):
+        road.offer(k, 0.1 * k)
+    assert road.take(0) == 0.0
+    assert road.take(3) == pytest.approx(0.0) and p.stats.road_held == 1  # 3 missing: held
+    assert road.take(4) == pytest.approx(0.4)   # 1 and 2, never taken, are dropped
+    road.offer(3, 9.9)                          # too late for its tick: not kept
+    road.offer(5, 0.5)
+    assert not road.has(1) and not road.has(2) and not road.has(3) and road.has(5)
+    assert road.take(5) == pytest.approx(0.5)

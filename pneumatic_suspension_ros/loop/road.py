@@ -11,10 +11,12 @@ class RoadInput:
     def __init__(self, stats: PlantStats) -> None:
         self.stats = stats
         self._heights: dict[int, float] = {}
+        self._floor = 0  # realtime: samples below this index are gone with their ticks
         self.last = 0.0
 
     def offer(self, index: int, height: float) -> None:
-        self._heights[index] = height
+        if index >= self._floor:  # a sample for a tick already taken is of no use
+            self._heights[index] = height
 
     def has(self, index: int) -> bool:
         return index in self._heights
@@ -35,6 +37,7 @@ class RoadInput:
             self.stats.road_held += 1
             return self.last
         self.last = h
-        for old in [i for i in heights if i < index]:
-            del heights[old]
+        for old in range(self._floor, index):  # each index once over the run: O(1) a tick
+            heights.pop(old, None)
+        self._floor = index + 1
         return h
