@@ -122,15 +122,8 @@ def install_env() -> dict[str, str]:
 
 # ------------------------------------------------------------------ domain IDs
 
-@pytest.fixture
-def ros_env(tmp_path):
-    """Environment for ROS processes of one test, isolated from every other test.
-
-    A unique ROS_DOMAIN_ID (held until teardown), discovery limited to this host
-    (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; the deprecated ROS_LOCALHOST_ONLY
-    and any static peers removed), RMW_IMPLEMENTATION=rmw_fastrtps_cpp, node
-    logs in the test's tmp_path, unbuffered Python output.
-    """
+def ros_environment(log_dir: Path) -> tuple[dict[str, str], int]:
+    """The env of :func:`ros_env` and the lock fd that holds its domain ID (close it after)."""
     env = install_environ()
     domain_id, lock_fd = acquire_domain_id()
     for key in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'FASTRTPS_DEFAULT_PROFILES_FILE',
@@ -140,9 +133,22 @@ def ros_env(tmp_path):
         ROS_DOMAIN_ID=str(domain_id),
         ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
         RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
-        ROS_LOG_DIR=str(tmp_path / 'ros_log'),
+        ROS_LOG_DIR=str(log_dir / 'ros_log'),
         PYTHONUNBUFFERED='1',
     )
+    return env, lock_fd
+
+
+@pytest.fixture
+def ros_env(tmp_path):
+    """Environment for ROS processes of one test, isolated from every other test.
+
+    A unique ROS_DOMAIN_ID (held until teardown), discovery limited to this host
+    (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; the deprecated ROS_LOCALHOST_ONLY
+    and any static peers removed), RMW_IMPLEMENTATION=rmw_fastrtps_cpp, node
+    logs in the test's tmp_path, unbuffered Python output.
+    """
+    env, lock_fd = ros_environment(tmp_path)
     try:
         yield env
     finally:
@@ -321,6 +327,23 @@ def spawn(request, tmp_path, ros_env):
         if report is not None and report.failed:
             groups.dump_logs()
         groups.stop_all()
+
+
+@pytest.fixture(scope='module')
+def module_spawn(tmp_path_factory):
+    """A :func:`spawn` for a module-scoped fixture (one run several tests read).
+
+    Its processes get their own domain ID, held until the module is done;
+    they are stopped at module teardown.
+    """
+    log_dir = tmp_path_factory.mktemp('module_spawn')
+    env, lock_fd = ros_environment(log_dir)
+    groups = ProcessGroups(log_dir, env)
+    try:
+        yield groups
+    finally:
+        groups.stop_all()
+        os.close(lock_fd)
 
 
 def pytest_report_header(config):

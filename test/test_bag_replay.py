@@ -1,8 +1,8 @@
 """Replays of a recorded live run into the suite's nodes reproduce the run.
 
-Each test records a short lockstep run of the real suite (road_profile, plant,
-pi_controller, rms_metrics; paper case 3, I-Pn) with bag_recorder, then plays
-parts of the bag into fresh nodes with bag_player:
+The module records one short lockstep run of the real suite (road_profile,
+plant, pi_controller, rms_metrics; paper case 3, I-Pn) with bag_recorder; each
+test plays parts of that bag into fresh nodes with bag_player:
 
 1. sprung_accel -> pi_controller: the same valve voltages, bit for bit;
 2. suspension_state -> rms_metrics: the same metrics as the live run (and the
@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import INSTALL_SHARE_DIR
+from conftest import INSTALL_SHARE_DIR, install_exe as installed_exe
 from rosbags.typesys import Stores, get_typestore
 
 from pneumatic_suspension_ros import report
@@ -72,6 +72,12 @@ def record_live_run(spawn, install_exe, tmp_path: Path) -> tuple[Path, dict]:
     return bag, json.loads(summary.read_text())
 
 
+@pytest.fixture(scope="module")
+def live_run(module_spawn, tmp_path_factory) -> tuple[Path, dict]:
+    """The recorded live run every test replays (read only): its bag and metrics."""
+    return record_live_run(module_spawn, installed_exe, tmp_path_factory.mktemp("live"))
+
+
 def by_stamp(bag: Path, topic: str, value) -> dict[int, object]:
     out = {}
     for m in BagReader(bag).messages(topics=[topic]):
@@ -88,8 +94,8 @@ def play(spawn, install_exe, bag: Path, topics, *params: str) -> None:
 
 
 @pytest.mark.timeout(120)
-def test_replayed_sprung_accel_gives_the_recorded_valve_voltages(spawn, install_exe, tmp_path):
-    live, _ = record_live_run(spawn, install_exe, tmp_path)
+def test_replayed_sprung_accel_gives_the_recorded_valve_voltages(spawn, install_exe, live_run, tmp_path):
+    live, _ = live_run
     out = tmp_path / "replayed_valve"
     rec = recorder(spawn, install_exe, out, ["valve_voltage"], "recorder-replay")
     pi = node(spawn, install_exe, "pi_controller", label="pi_controller-replay")
@@ -112,8 +118,8 @@ def test_replayed_sprung_accel_gives_the_recorded_valve_voltages(spawn, install_
 
 
 @pytest.mark.timeout(120)
-def test_replayed_state_gives_the_live_metrics(spawn, install_exe, tmp_path):
-    live, live_summary = record_live_run(spawn, install_exe, tmp_path)
+def test_replayed_state_gives_the_live_metrics(spawn, install_exe, live_run, tmp_path):
+    live, live_summary = live_run
     replay_summary = tmp_path / "replay_metrics.json"
     metrics = node(spawn, install_exe, "rms_metrics", "-p", f"summary_path:={replay_summary}",
                    label="rms_metrics-replay")
@@ -135,8 +141,8 @@ def test_replayed_state_gives_the_live_metrics(spawn, install_exe, tmp_path):
 
 
 @pytest.mark.timeout(120)
-def test_replayed_road_and_valve_drive_the_plant_like_live(spawn, install_exe, tmp_path):
-    live, _ = record_live_run(spawn, install_exe, tmp_path)
+def test_replayed_road_and_valve_drive_the_plant_like_live(spawn, install_exe, live_run, tmp_path):
+    live, _ = live_run
     out = tmp_path / "replayed_plant"
     rec = recorder(spawn, install_exe, out, ["suspension_state", "sprung_accel"],
                    "recorder-replay")
