@@ -73,17 +73,22 @@ def test_out_of_range_parameter_override_is_refused(spawn, install_exe, node):
 @pytest.mark.parametrize("node", NODES)
 def test_unreadable_params_file_and_unknown_arguments(spawn, install_exe, tmp_path, node):
     missing = tmp_path / "no_such.yaml"
-    code, out = _run(spawn, [install_exe(node), "--ros-args", "--params-file", str(missing)],
-                     f"{node}-missing")
-    assert code == 1, out
-    assert str(missing) in out and "cannot read" in out, out
     directory = tmp_path  # a directory is unreadable as a file, for root too
-    code, out = _run(spawn, [install_exe(node), "--ros-args", "--params-file", str(directory)],
-                     f"{node}-dir")
-    assert code == 1, out
-    code, out = _run(spawn, [install_exe(node), "--no-such-option"], f"{node}-usage")
-    assert code == 2, out
-    assert "usage:" in out, out
+    # three independent processes: started together, they share the start-up time
+    procs = {
+        "missing": spawn([install_exe(node), "--ros-args", "--params-file", str(missing)],
+                         name=f"{node}-missing"),
+        "dir": spawn([install_exe(node), "--ros-args", "--params-file", str(directory)],
+                     name=f"{node}-dir"),
+        "usage": spawn([install_exe(node), "--no-such-option"], name=f"{node}-usage"),
+    }
+    codes = {case: proc.wait(30.0) for case, proc in procs.items()}
+    out = {case: spawn.output(proc) for case, proc in procs.items()}
+    assert codes["missing"] == 1, out["missing"]
+    assert str(missing) in out["missing"] and "cannot read" in out["missing"], out["missing"]
+    assert codes["dir"] == 1, out["dir"]
+    assert codes["usage"] == 2, out["usage"]
+    assert "usage:" in out["usage"], out["usage"]
 
 
 def test_unknown_parameter_and_integer_for_double(spawn, install_exe, tmp_path):
