@@ -201,8 +201,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     laws = variant_runs()
     paper = paper_runs()
-    runs = run_batch({**paper, **laws}, workers=args.jobs,
+    runs = run_batch(paper, workers=args.jobs,
                      keep=() if args.no_plots else PLOTTED_SERIES, done=done)
+    runs.update(run_batch(laws, workers=args.jobs, keep=(), done=done))
     results = {key: runs[key].metrics for key in paper}
     series: dict[str, dict[str, dict]] = {}
     for (case, c) in paper:
@@ -242,7 +243,14 @@ def _margin_row(label: str, params: ControllerParams, m: LoopMargins) -> str:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from .model.tuning import MIN_EXTRA_TICKS, MIN_GAIN_MARGIN, loop_margins, robust_pi, tune_gains
+    from .model.tuning import (
+        MIN_EXTRA_TICKS,
+        MIN_GAIN_MARGIN,
+        loop_margins,
+        robust_pi,
+        substep_check,
+        tune_gains,
+    )
 
     cfg = load_suite_config(args.params) if args.params else paper_suite_config("random",
                                                                                "integrated")
@@ -258,10 +266,18 @@ def cmd_tune(args: argparse.Namespace) -> int:
           f"Nyquist {0.5 / cfg.run.dt:g} Hz)")
     print(f"  classic PI       kp = {zn.delta} k_th = {zn.kp:.4g}, "
           f"Ti = {zn.lam} T_th = {1e3 * zn.Ti:.4g} ms")
+    check = substep_check(cfg, zn.k_th)
+    print(f"  sub-step check   growth per window at k_th {check.coarse:.4f} with "
+          f"{check.substeps} sub-steps, {check.fine:.4f} with {SWEEP_FINER * check.substeps}: "
+          + ("converged" if check.change <= SWEEP_CONVERGENCE_TOL else
+             f"WARNING: {100 * check.change:.2g} % apart (> {100 * SWEEP_CONVERGENCE_TOL:g} %)"))
+    if check.change > SWEEP_CONVERGENCE_TOL:
+        print(f"warning: tune: k_th is not converged in the sub-steps ({100 * check.change:.3g} %)",
+              file=sys.stderr)
     robust, robust_m = robust_pi(cfg, zn)
     print(f"\nMargins on the linearized loop (gain margin: the factor on the whole law at "
-          f"which a pole leaves the unit circle; delay margin: phase margin / crossover, in "
-          f"ticks; extra ticks: whole ticks of delay beyond d it survives). Default laws need "
+          f"which a pole leaves the unit circle; delay margin: the extra delay in ticks the poles "
+          f"survive, whole ticks then a blend; extra ticks: its whole part). Default laws need "
           f"gain margin >= {MIN_GAIN_MARGIN:g} and >= {MIN_EXTRA_TICKS} extra tick.\n")
     print("| loop | law and gains | d | stable | gain margin | phase margin | delay margin "
           "[ticks] | extra ticks | largest pole |z| |")
@@ -288,16 +304,36 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep_one(job: tuple[float, float]) -> tuple[float, float, dict[str, dict[str, float]]]:
+#: a sweep's sub-steps count as converged when a 5x finer run moves no metric by more
+SWEEP_CONVERGENCE_TOL = 1e-3
+SWEEP_FINER = 5
+
+
+def _sweep_one(job: tuple[float, float]) -> tuple[float, float, dict[str, dict[str, float]],
+                                                 dict[str, float]]:
+    """Metrics per case, and each case's largest relative change of the four paper
+    metrics between the default sub-steps and 5x as many (the gains move the stiff
+    actuator's dynamics, so convergence at the default gains says nothing here).
+    Where they differ by more than the tolerance the finer run's metrics are kept."""
+    from .model.plant import DEFAULT_SUBSTEPS
+
     kp, ti = job
-    row = {}
+    row: dict[str, dict[str, float]] = {}
+    change: dict[str, float] = {}
     for case in CASES:
+        cfg = paper_suite_config(case, "integrated", kp=kp, Ti=ti)
+        finer = cfg.replace(run=cfg.run.replace(
+            substeps=SWEEP_FINER * DEFAULT_SUBSTEPS[cfg.configuration]))
         try:
-            row[case] = run_closed_loop(paper_suite_config(case, "integrated", kp=kp, Ti=ti),
-                                        record=False).metrics
+            row[case] = run_closed_loop(cfg, record=False).metrics
+            fine = run_closed_loop(finer, record=False).metrics
         except PlantDivergedError:
             row[case] = {}
-    return kp, ti, row
+            continue
+        change[case] = max(abs(row[case][m] / fine[m] - 1.0) for m in PAPER_METRICS)
+        if change[case] > SWEEP_CONVERGENCE_TOL:
+            row[case] = fine   # show the converged figures, flagged
+    return kp, ti, row, change
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -309,8 +345,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     lines = ["| kp | Ti [s] | loop |z|max | " + " | ".join(
         f"{c} RMS dis / acc (vs Pn)" for c in CASES) + " |", "|---|---|---|---|---|---|"]
     cfg = paper_suite_config("random", "integrated")
+    unconverged = 0
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for kp, ti, row in pool.map(_sweep_one, jobs):
+        for kp, ti, row, change in pool.map(_sweep_one, jobs):
             cells = []
             for case in CASES:
                 m = row[case]
@@ -319,11 +356,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                     continue
                 d = m["sprung_displacement_rms_mm"] / pn[case]["sprung_displacement_rms_mm"]
                 a = m["sprung_accel_rms"] / pn[case]["sprung_accel_rms"]
+                flag = ""
+                if change[case] > SWEEP_CONVERGENCE_TOL:
+                    unconverged += 1
+                    flag = f" ‡{100 * change[case]:.2g} %"
+                    print(f"warning: kp={kp:g}, Ti={ti:g}, {case}: {SWEEP_FINER}x the sub-steps "
+                          f"moves a metric by {100 * change[case]:.3g} % (> "
+                          f"{100 * SWEEP_CONVERGENCE_TOL:g} %)", file=sys.stderr)
                 cells.append(f"{m['sprung_displacement_rms_mm']:.3g} / "
-                             f"{m['sprung_accel_rms']:.3g} ({d:.2f} / {a:.2f})")
+                             f"{m['sprung_accel_rms']:.3g} ({d:.2f} / {a:.2f}){flag}")
             growth = loop_growth(cfg, kp, ti)
             lines.append(f"| {kp:g} | {ti:g} | {growth:.4f}{' ✗' if growth > 1 else ''} | "
                          + " | ".join(cells) + " |")
+    lines += ["", f"‡ x %: the default sub-steps are off by x % in one of the four metrics "
+              f"against {SWEEP_FINER}x as many ({unconverged} cells); those cells show the "
+              f"finer run."]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

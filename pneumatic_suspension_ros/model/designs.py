@@ -1,9 +1,10 @@
 """The laws this project ships, and the I-Pn variants `reproduce` puts beside the paper.
 
-The skyhook gains were found offline (Nelder-Mead on the three paper roads,
-scripts/design_laws.py) under the margins tuning.py demands: gain margin >= 2
-on the whole law and stability with extra ticks of delay (one for the d = 0
-law, two for the rig law). docs/CONTROL.md gives the equations, the sensors
+The skyhook gains were found offline (scripts/design_laws.py: Nelder-Mead on
+the three paper roads for d = 0, a grid on 60 s of the random road for the
+rig law) under the margins tuning.py demands: gain margin >= 2 on the whole
+law and stability with extra ticks of delay (one for the d = 0 law, two for
+the rig law). docs/CONTROL.md gives the equations, the sensors
 and what the actuator cannot do.
 """
 
@@ -27,8 +28,8 @@ COMFORT_D0 = ControllerParams(
 #: the rig law: d = 1 (a digital controller's answer acts the next tick), +-10 V,
 #: stable with two more ticks of delay
 RIG_D1 = ControllerParams(
-    law="skyhook", sky_damping=3536.4, velocity_leak=1.0005, force_gain=4.6636e-4,
-    travel_rate_gain=-6.3203, height_gain=0.43804, height_Ti=5.2915,
+    law="skyhook", sky_damping=1500.0, velocity_leak=1.0, force_gain=4.7e-4,
+    travel_rate_gain=-6.333, height_gain=15.0, height_Ti=3.0,
     u_min=-RIG_VALVE_LIMIT, u_max=RIG_VALVE_LIMIT)
 
 #: the PI that `tune --delay 1` chooses: the largest kp, then the shortest Ti,

@@ -96,6 +96,32 @@ def dominant_period(x: np.ndarray, dt: float) -> float:
     return float(1.0 / freq) if freq > 0 else math.nan
 
 
+@dataclass(frozen=True)
+class SubstepCheck:
+    """The ZN growth ratio at a gain with the default sub-steps and with `factor` x as many."""
+
+    substeps: int
+    coarse: float
+    fine: float
+
+    @property
+    def change(self) -> float:
+        return abs(self.coarse / self.fine - 1.0)
+
+
+def substep_check(cfg: SuiteConfig, kp: float, factor: int = 5) -> SubstepCheck:
+    """Is the experiment converged in the RK4 sub-steps at the gain it uses?
+
+    The gains move the valve, and a wide-open valve makes the actuator's flow
+    law stiff, so convergence at the paper's gains says nothing about others.
+    """
+    from .plant import DEFAULT_SUBSTEPS
+
+    n = int(cfg.run.substeps) or DEFAULT_SUBSTEPS[Configuration.INTEGRATED]
+    fine = cfg.replace(run=cfg.run.replace(substeps=factor * n))
+    return SubstepCheck(n, oscillation_growth(cfg, kp)[0], oscillation_growth(fine, kp)[0])
+
+
 def ziegler_nichols(cfg: SuiteConfig | None = None, k_lo: float = 0.01, k_hi: float = 100.0,
                     iterations: int = 40, delta: float = DELTA_PI,
                     lam: float = LAMBDA_PI) -> ZieglerNicholsResult:
@@ -229,24 +255,31 @@ class LoopModel:
     dc: np.ndarray
     dt: float
 
-    def closed_loop(self, delay: int, gain: float = 1.0) -> np.ndarray:
-        """x_{k+1} of (plant x_k, law x_{k-1}, u_{k-1} .. u_{k-d}) with the law scaled by gain.
+    def closed_loop(self, delay: int, gain: float = 1.0, frac: float = 0.0) -> np.ndarray:
+        """x_{k+1} of (plant x_k, law x_{k-1}, u_{k-1} .. u_{k-D}) with the law scaled by gain.
 
-        u_k = g (Cc xc_{k-1} + Dc Cy x_k); the plant holds u_{k-d} over tick k.
+        u_k = g (Cc xc_{k-1} + Dc Cy x_k); the plant holds over tick k the blend
+        (1 - frac) u_{k-d} + frac u_{k-d-1}: frac in [0, 1) is a fractional
+        tick of extra delay (linear interpolation between whole ticks).
         """
         n, nc = self.ad.shape[0], self.ac.shape[0]
-        size = n + nc + delay
+        depth = delay + (1 if frac > 0.0 else 0)
+        size = n + nc + depth
         m = np.zeros((size, size))
         u_row = np.zeros(size)
         u_row[:n] = gain * (self.dc @ self.cy)[0]
         u_row[n:n + nc] = gain * self.cc[0]
         m[:n, :n] = self.ad
-        if delay == 0:
-            m[:n] += np.outer(self.bd, u_row)
-        else:
-            m[:n, n + nc + delay - 1] += self.bd
+        for lag, weight in ((delay, 1.0 - frac), (delay + 1, frac)):
+            if weight == 0.0 or lag > depth:
+                continue
+            if lag == 0:
+                m[:n] += weight * np.outer(self.bd, u_row)
+            else:
+                m[:n, n + nc + lag - 1] += weight * self.bd
+        if depth:
             m[n + nc] = u_row
-            for i in range(1, delay):
+            for i in range(1, depth):
                 m[n + nc + i, n + nc + i - 1] = 1.0
         m[n:n + nc, :n] = self.bc @ self.cy
         m[n:n + nc, n:n + nc] = self.ac
@@ -291,9 +324,9 @@ class LoopMargins:
     dominant_poles: tuple[complex, ...]
     gain_margin: float           # factor on the whole law before the loop diverges
     gain_margin_db: float
-    phase_margin_deg: float      # at the lowest-margin gain crossover
+    phase_margin_deg: float      # at the gain crossover with the smallest |margin| (Bode)
     crossover_hz: float
-    delay_margin_ticks: float    # extra delay (in ticks) the phase margin allows
+    delay_margin_ticks: float    # extra delay the poles survive, fractional (up to 10)
     extra_ticks_stable: int      # whole extra ticks of delay the loop survives (up to 10)
 
     def as_dict(self) -> dict[str, object]:
@@ -339,10 +372,23 @@ def loop_margins(cfg: SuiteConfig, params: ControllerParams | None = None,
     extra = 0
     while stable and extra < 10 and spectral_growth(model.closed_loop(d + extra + 1)) < 1.0:
         extra += 1
+    # the fractional part of the delay margin, on the poles (blend of whole ticks)
+    dm = float(extra)
+    if stable and extra < 10:
+        lo, hi = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if spectral_growth(model.closed_loop(d + extra, frac=mid)) < 1.0:
+                lo = mid
+            else:
+                hi = mid
+        dm += lo
+    elif not stable:
+        dm = 0.0
     omega = np.logspace(-2, math.log10(math.pi / cfg.run.dt), 3000)
     L = model.loop_gain(omega, d)
     mag = np.abs(L)
-    pm, wc, dm = math.inf, math.nan, math.inf
+    pm, wc = math.inf, math.nan
     for i in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
         frac = (1.0 - mag[i]) / (mag[i + 1] - mag[i])
         w = omega[i] + frac * (omega[i + 1] - omega[i])
@@ -350,8 +396,6 @@ def loop_margins(cfg: SuiteConfig, params: ControllerParams | None = None,
         margin = math.degrees(float(np.angle(-li)))   # L = -e^{j PM} at |L| = 1
         if abs(margin) < abs(pm):
             pm, wc = margin, w
-        # the extra delay that turns this crossover's phase margin into zero
-        dm = min(dm, max(math.radians(margin), 0.0) / (w * cfg.run.dt))
     return LoopMargins(delay_ticks=d, stable=stable, largest_pole=growth,
                        dominant_poles=dominant, gain_margin=gm,
                        gain_margin_db=20 * math.log10(gm) if gm > 0 else -math.inf,
