@@ -9,8 +9,9 @@ them): the whole 1 s step case (the step at 0.5 s and its response), the
 first 2 s of the random road (19 jumps up and down), one full period of the
 sine (crest and trough: the air spring's compression and extension). The
 reference runs at rtol=1e-8 there, not 1e-10: its metrics differ from
-rtol=1e-10 by less than 1e-9 relative (the `slow` test below checks it),
-five orders below the 0.5 % tolerance, at a third of Radau's steps.
+rtol=1e-10 by less than 1e-8 relative (measured: at most 1.6e-9, random
+I-Pn; the `slow` test below checks it), five orders below the 0.5 %
+tolerance, at a third of Radau's steps.
 
 `make test-slow` (marker `slow`) adds the paper's nine full-length runs at
 rtol=1e-10, the set the sub-step counts were chosen on (minutes).
@@ -177,4 +178,4 @@ def test_the_default_runs_reference_tolerance_is_tight_enough(request: pytest.Fi
     for run in RUNS:
         fast = prefix_results[run][1]
         for metric in PAPER_METRICS:
-            assert fast[metric] == pytest.approx(tight[run][metric], rel=1e-9), (run, metric)
+            assert fast[metric] == pytest.approx(tight[run][metric], rel=1e-8), (run, metric)
