@@ -44,11 +44,12 @@ def paper_value(case: str, configuration: str, metric: str) -> float:
     return PAPER[(case, configuration)][PAPER_METRICS.index(metric)]
 
 
-#: The integrated configuration's gains, from `pneumatic-suspension tune`
-#: (model.tuning.tune_gains): kp = 0.45 k_th of the Ziegler-Nichols experiment
-#: on the sampled loop (k_th = 1.703 V/(m/s^2), T_th = 6.40 ms); the classic
-#: Ti = 0.83 T_th = 5.3 ms makes the loop diverge, so Ti = 2 x its stability
-#: limit (0.075 s). test/test_model_tuning.py checks these against a fresh tuning run.
+#: The paper configuration's PI: kp = 0.45 k_th of the Ziegler-Nichols
+#: experiment on the sampled loop at d = 0 (k_th = 1.703 V/(m/s^2), T_th =
+#: 6.40 ms); Ti = 0.1499 s, not the classic 0.83 T_th = 5.3 ms (stable but with
+#: gain margin 1.23). Kept fixed so the paper's tables do not move; its margins
+#: (gain 2.18, half a tick of delay) are in docs/CONTROL.md and
+#: test/test_model_tuning.py.
 DEFAULT_KP = 0.7665
 DEFAULT_TI = 0.1499
 
