@@ -85,3 +85,31 @@ def test_realtime_road_drops_samples_whose_ticks_are_gone() -> None:
     road.offer(5, 0.5)
     assert not road.has(1) and not road.has(2) and not road.has(3) and road.has(5)
     assert road.take(5) == pytest.approx(0.5)
+
+
+def test_refusals_are_logged_at_most_once_a_second_per_input() -> None:
+    p = inputs()
+    p.offer_valve(0, 2.0, 0)
+    p.answers.take(0)
+    v = p.offer_valve(1, math.nan, 0)
+    assert p.refusal_message("valve", 1, math.nan, v, 0) == (
+        "refused valve sample 1: nan (non finite); holding 2 (1 refused so far)")
+    v = p.offer_valve(2, 50.0, 500_000_000)
+    assert p.refusal_message("valve", 2, 50.0, v, 500_000_000) is None  # within the second
+    r = p.offer_road(3, 7.0, 600_000_000)
+    assert p.refusal_message("road", 3, 7.0, r, 600_000_000) == (  # another input: its own
+        "refused road sample 3: 7.0 (out of range); holding 0 (1 refused so far)")
+    assert p.refusal_message("valve", 2, 50.0, v, 1_000_000_000).startswith(
+        "refused valve sample 2: 50.0 (out of range)")
+    ok = p.offer_valve(4, 1.0, 0)
+    assert p.refusal_message("valve", 4, 1.0, ok, 5_000_000_000) is None  # accepted
+
+
+def test_health_warns_on_late_ticks_and_on_new_refusals_only() -> None:
+    p = inputs()
+    assert p.health("running") == (False, "running")
+    p.offer_road(0, math.inf, 0)
+    assert p.health("running") == (True, "running; 1 input sample(s) refused, last good held")
+    assert p.health("running") == (False, "running")  # reported: back to OK
+    p.stats.late_ticks = 1
+    assert p.health("running") == (True, "running")   # a realtime run that fell behind stays WARN

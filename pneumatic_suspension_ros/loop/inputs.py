@@ -18,6 +18,10 @@ from .road import RoadInput
 from .stats import PlantStats, RunSummary
 
 
+#: refused inputs: at most one log line a second per input
+WARN_EVERY_NS = 1_000_000_000
+
+
 class PlantInputs:
     """Valve answers and road samples of one plant run, judged, stored and counted."""
 
@@ -35,6 +39,7 @@ class PlantInputs:
         self.road_gate = SampleGate(GateLimits.symmetric(max_abs_road_height), ordered=False)
         self.road_good = 0.0  # the last good road height, held for a refused one
         self._reported_rejections = 0
+        self._warned_ns = {"valve": -WARN_EVERY_NS, "road": -WARN_EVERY_NS}
 
     def offer_road(self, k: int, height: float, now_ns: int) -> Verdict:
         """Road sample k; a refused height is replaced by the last good one."""
@@ -64,6 +69,25 @@ class PlantInputs:
         if arrival is Arrival.STALE and self.lockstep:
             st.rejected_voltages += 1  # an answer to a sample already stepped
         return verdict
+
+    def refusal_message(self, what: str, k: int, value: float, verdict: Verdict | None,
+                        now_ns: int) -> str | None:
+        """The log line for a refused `what` ("valve", "road") sample; None: accepted,
+        or a line for that input went out less than a second ago (counts are the gates')."""
+        if verdict is None or verdict.accepted or now_ns - self._warned_ns[what] < WARN_EVERY_NS:
+            return None
+        self._warned_ns[what] = now_ns
+        gate, held = ((self.valve_gate, self.answers.applied_voltage) if what == "valve"
+                      else (self.road_gate, self.road_good))
+        return (f"refused {what} sample {k}: {value!r} ({verdict.value.replace('_', ' ')}); "
+                f"holding {held:g} ({gate.rejected} refused so far)")
+
+    def health(self, text: str) -> tuple[bool, str]:
+        """(warn, text) for a report: WARN once ticks ran late, or while inputs are refused."""
+        new = self.new_refusals()
+        if new:
+            text = f"{text}; {new} input sample(s) refused, last good held"
+        return bool(self.stats.late_ticks or new), text
 
     def published(self, k: int, now_ns: int) -> None:
         """Sample k left (the latency of its answer is measured from here)."""

@@ -43,7 +43,6 @@ from .common import (
 )
 
 _FIELDS = PlantSample.field_names()  # suspension_state.name, set once
-_WARN_EVERY_NS = 1_000_000_000  # refused inputs: at most one warning line a second
 
 
 class _NodeIO:
@@ -110,7 +109,6 @@ class PlantNode(SuspensionNode):
                                   self.param("max_abs_valve_voltage"),
                                   self.param("max_abs_road_height"))
         self.loop: LockstepLoop | RealtimeLoop | None = None
-        self._warned_ns = {"valve": 0, "road": 0}
         self.wall = math.nan
         self.state_text = "waiting for peers"
         self.level = OK
@@ -145,30 +143,22 @@ class PlantNode(SuspensionNode):
         return self.loop.k if self.loop is not None else 0
 
     # -- inputs -------------------------------------------------------------
-    def _refused(self, what: str, k: int, value: float, verdict: Verdict | None,
-                 held: float) -> None:
-        """Count is the gate's; say so in the log, at most once a second per input."""
-        if verdict is None or verdict.accepted:
-            return
-        now = time.monotonic_ns()
-        if now - self._warned_ns[what] >= _WARN_EVERY_NS:
-            self._warned_ns[what] = now
-            gate = self.inputs.valve_gate if what == "valve" else self.inputs.road_gate
-            self.get_logger().warning(
-                f"refused {what} sample {k}: {value!r} ({verdict.value.replace('_', ' ')}); "
-                f"holding {held:g} ({gate.rejected} refused so far)")
+    def _refused(self, what: str, k: int, value: float, verdict: Verdict | None) -> None:
+        line = self.inputs.refusal_message(what, k, value, verdict, time.monotonic_ns())
+        if line is not None:
+            self.get_logger().warning(line)
 
     def _on_road(self, msg: PointStamped) -> None:
         k, h = index_of(msg.header.stamp, self.dt_ns), msg.point.z
         verdict = self.inputs.offer_road(k, h, time.monotonic_ns())
-        self._refused("road", k, h, verdict, self.inputs.road_good)
+        self._refused("road", k, h, verdict)
 
     def _on_valve(self, msg: JointState) -> None:
         now = time.monotonic_ns()
         k = index_of(msg.header.stamp, self.dt_ns)
         u = msg.effort[0] if len(msg.effort) else math.nan
         verdict = self.inputs.offer_valve(k, u, now)
-        self._refused("valve", k, u, verdict, self.inputs.answers.applied_voltage)
+        self._refused("valve", k, u, verdict)
 
     # -- outputs ------------------------------------------------------------
     def publish_sample(self, k: int, s: PlantSample) -> None:
@@ -302,15 +292,11 @@ class PlantNode(SuspensionNode):
 
     # -- reporting ------------------------------------------------------------
     def _status(self) -> tuple[int, str, dict[str, object]]:
-        level, text = self.level, self.state_text
-        new_refused = self.inputs.new_refusals()
-        if level == OK and (self.inputs.stats.late_ticks or new_refused):
-            level = WARN
-            if new_refused:
-                text = f"{text}; {new_refused} input sample(s) refused, last good held"
+        warn, text = self.inputs.health(self.state_text)
+        level = WARN if warn and self.level == OK else self.level
         values: dict[str, object] = {"sample": self.k, "sim_time": self.k * self.run_params.dt}
         values.update(self.inputs.values(time.monotonic_ns()))
-        return level, text, values
+        return level, text if self.level == OK else self.state_text, values
 
     def on_shutdown(self) -> None:
         summary = self.inputs.summary(self.cfg.configuration.value, self.run_params.mode,
