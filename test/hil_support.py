@@ -77,6 +77,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.inbox: dict[str, list[Received]] = {}
+        self.subscriptions: dict[str, Any] = {}
         self.diagnostics: list[Status] = []
         self.subscribe(DiagnosticArray, "/diagnostics", QOS_STATUS, self._on_diag)
 
@@ -92,7 +93,7 @@ class Probe:
             if callback is not None:
                 callback(msg)
 
-        self.node.create_subscription(msg_type, topic, on_msg, qos)
+        self.subscriptions[topic] = self.node.create_subscription(msg_type, topic, on_msg, qos)
         return box
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
@@ -125,6 +126,17 @@ class Probe:
     def wait_for_publishers(self, topic: str, count: int = 1, timeout: float = 20.0) -> None:
         self.spin_until(lambda: self.node.count_publishers(topic) >= count, timeout,
                         f"{count} publisher(s) of {topic}")
+
+    def wait_for_matched_publishers(self, topic: str, count: int = 1,
+                                    timeout: float = 20.0) -> None:
+        """Until the probe's subscription of topic has matched count publishers.
+
+        A publisher in the graph (wait_for_publishers) is not yet one that
+        delivers to this subscription: a sample it sends before the match is lost.
+        """
+        sub = self.subscriptions[topic]
+        self.spin_until(lambda: sub.get_publisher_count() >= count, timeout,
+                        f"{count} publisher(s) of {topic} matched by the probe")
 
     def statuses(self, node: str, since: float = -math.inf) -> list[Status]:
         return [s for s in self.diagnostics if s.node == node and s.t >= since]

@@ -47,8 +47,7 @@ class Rig:
 
     def connect(self) -> None:
         self.probe.wait_for_subscribers(self.pub)
-        self.probe.wait_for_publishers("valve_voltage")
-        self.probe.spin(0.3)  # let the reverse direction match too
+        self.probe.wait_for_matched_publishers("valve_voltage")  # the answers' direction
 
     def send(self, k: int, accel: float) -> None:
         set_stamp(self.msg, k * MS)
@@ -117,8 +116,9 @@ def test_duplicates_and_out_of_order_stamps_are_ignored(spawn, install_exe, prob
         rig.send(9, 100.0)
     for k in (3, 0, 8, 5, 7, 1):             # late deliveries of old samples
         rig.send(k, -100.0)
+    # one writer, reliable, in order: once the answer to 10 is in, an answer to any
+    # repeat sent before it would be in too
     assert rig.ask(10, 0.3) == ref.update(0.3)
-    probe.spin(0.2)
     assert sorted(rig.stamps()) == [k * MS for k in range(11)], "a repeat was answered"
     assert ctrl.poll() is None
     st = probe.wait_status(
@@ -222,7 +222,10 @@ def test_final_zero_volts_on_shutdown(spawn, install_exe, probe, sig) -> None:
     ctrl.send_signal(sig)
     probe.spin_until(lambda: ctrl.poll() is not None, 10.0, "pi_controller to exit")
     assert ctrl.returncode == 0
-    probe.spin(0.2)
+    probe.spin_until(lambda: any(r.msg.effort[0] == 0.0 and stamp_ns(r.msg.header.stamp)
+                                 > 49 * MS for r in rig.answers), 5.0,
+                     "the 0 V command sent on shutdown")
+    probe.spin(0.2)  # nothing may follow it: a window for a late one to show
     last = rig.answers[-1].msg
     assert last.effort[0] == 0.0, "the last command before exit was not 0 V"
     assert stamp_ns(last.header.stamp) > 49 * MS

@@ -143,15 +143,25 @@ def test_road_profile_refuses_an_implausible_clock_jump(spawn, install_exe, prob
     probe.wait_for_subscribers(clock_pub)
     probe.spin_until(lambda: len(heights) >= 11, 10.0, "the lookahead samples")
     c = Clock()
-    for t_ms in (10, 20, 500_000, 30):  # 500 s: a foreign /clock, refused
+
+    def publish_clock(t_ms: int) -> None:
         c.clock.sec, c.clock.nanosec = divmod(t_ms * MS, 1_000_000_000)
         clock_pub.publish(c)
-        probe.spin(0.2)
-    last = max(stamp_ns(r.msg.header.stamp) for r in heights)
-    assert last == 40 * MS, last  # the clock held at 30 ms (+10 ms lookahead)
+
+    def last_height() -> int:
+        return max(stamp_ns(r.msg.header.stamp) for r in heights)
+
+    for t_ms in (10, 20):  # each taken: the samples run 10 ms (the lookahead) ahead
+        publish_clock(t_ms)
+        probe.spin_until(lambda t_ms=t_ms: last_height() >= (t_ms + 10) * MS, 10.0,
+                         f"the road samples up to {t_ms + 10} ms")
+    publish_clock(500_000)  # 500 s: a foreign /clock, refused
     st = probe.wait_status("road_profile", lambda s: s.values.get("clock_rejected") == "1",
                            5.0, what="the refused /clock counted")
     assert st.level == WARN
+    publish_clock(30)
+    probe.spin_until(lambda: last_height() >= 40 * MS, 10.0, "the road samples up to 40 ms")
+    assert last_height() == 40 * MS, last_height()  # the clock held at 30 ms, not 500 s
     assert road.poll() is None
 
 

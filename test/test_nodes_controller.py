@@ -43,17 +43,19 @@ def test_answers_each_sample_and_changes_gains_in_flight(spawn, install_exe, pro
     client = probe.node.create_client(SetParameters, "/pi_controller/set_parameters")
     probe.spin_until(lambda: client.service_is_ready(), 20.0, "the parameter service")
     probe.wait_for_subscribers(pub)
-    probe.wait_for_publishers("valve_voltage")
-    probe.spin(0.3)
+    probe.wait_for_matched_publishers("valve_voltage")  # the answers' direction
 
     ref = PIDController(ControllerParams(kp=0.5, Ti=0.2), 1e-3)
     msg = Imu()
     expected = []
 
-    def send(k: int, a: float) -> None:
+    def publish(k: int, a: float) -> None:
         set_stamp(msg, k * MS)
         msg.linear_acceleration.z = a
         pub.publish(msg)
+
+    def send(k: int, a: float) -> None:
+        publish(k, a)
         expected.append((k * MS, ref.update(a)))
 
     for k in range(20):
@@ -72,13 +74,15 @@ def test_answers_each_sample_and_changes_gains_in_flight(spawn, install_exe, pro
 
     for k in range(20, 40):
         send(k, math.sin(k / 3.0))
-    send(39, 5.0)  # a repeat of stamp 39: never answered twice
-    expected.pop()
-    probe.spin_until(lambda: len(answers) >= 40, 10.0, "40 answers")
-    probe.spin(0.2)
+    publish(39, 5.0)  # a repeat of stamp 39: never answered twice, never used
+    # one writer, reliable, in order: once the answer to 40 is in, an answer to the
+    # repeat before it would be in too
+    send(40, math.sin(40 / 3.0))
+    probe.spin_until(lambda: any(stamp_ns(r.msg.header.stamp) == 40 * MS for r in answers),
+                     10.0, "the answer to sample 40")
     got = [(stamp_ns(r.msg.header.stamp), r.msg.effort[0]) for r in answers]
     assert [r.msg.name for r in answers[:1]] == [["servo_valve"]]
     assert got == expected
-    st = probe.wait_status("pi_controller", lambda s: s.num("answered") >= 40, timeout=5.0)
+    st = probe.wait_status("pi_controller", lambda s: s.num("answered") >= 41, timeout=5.0)
     assert st.num("kp") == 2.0 and st.num("rejected_samples") == 1 and "rate_hz" in st.values
     assert spawn.stop(ctrl) == 0
