@@ -65,6 +65,14 @@ def test_realtime_loop_closes(spawn, install_exe, tmp_path):
     # no valve in the pneumatic configuration: nothing applied, nothing refused as bad
     assert pneumatic.metrics["metrics"]["valve_voltage_rms"] == 0.0
     assert pneumatic.stats["rejected_voltages"] == 0, pneumatic.stats
+    # a run that held nothing (every answer and road sample in time; how often that
+    # happens is the machine's speed) is the offline core at d = 1, to rounding
+    for configuration, run in runs.items():
+        st = run.stats
+        if st["late_answers"] == 0 and st["road_held"] == 0:
+            offline = run_closed_loop(sine_config(configuration), record=False).metrics
+            assert run.metrics["metrics"]["sprung_accel_rms"] == pytest.approx(
+                offline["sprung_accel_rms"], rel=1e-9), (configuration, st)
 
 
 @pytest.mark.realtime
