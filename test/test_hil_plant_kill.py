@@ -6,20 +6,25 @@ no last message is sent); the controller must command 0 V within its stale
 timeout and say ERROR on /diagnostics, and the bag of the run must be
 readable: closed normally by SIGINT, or SIGKILLed as well and recovered.
 
-Transport: UDPv4, as between a controller and a rig on two hosts. With Fast
-DDS's default shared-memory transport on one host, a publish towards a
-SIGKILLed reader can block in the SHM port health check for its timeout
-(healthy_check_timeout_ms, 1 s by default): measured, the 0 V then leaves up
-to ~1 s late in about one run of ten. The `shm` case checks the fail-safe
-still happens within that bound (docs/HIL.md).
+Transports: `udp` puts every process on UDP (nodes/dds_transport.py: with
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps ignores
+FASTDDS_BUILTIN_TRANSPORTS=UDPv4 and uses shared memory anyway); `shm` leaves
+the others on rmw's shared memory. The controller keeps itself off shared
+memory in both: a publish towards a SIGKILLed reader blocked in the port
+health check (healthy_check_timeout_ms, 1 s) and the 0 V left ~1 s late.
+The trials test kills a plant stand-in ten times (scripts/bench_failsafe.py,
+which runs a hundred per transport).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import signal
+import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -28,6 +33,7 @@ from hil_support import ERROR, stamp_ns
 from hil_support import probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.bag import BagReader, Decoder
 from pneumatic_suspension_ros.bag.recover import recover_bag
+from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
 
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
@@ -36,14 +42,14 @@ pytestmark = pytest.mark.timeout(90)
 CONFIG = REPO_ROOT / "config" / "rig_default.yaml"
 STALE_TICKS = 5
 TOPICS = ["sprung_accel", "valve_voltage", "/diagnostics"]
-#: how late the 0 V may leave, after the stale timeout, per transport
-SLACK_MS = {"udp": 50.0, "shm": 1500.0}
+#: how late the 0 V may leave after the stale timeout, either transport (issue 9)
+SLACK_MS = 50.0
 
 
 def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     env = dict(ros_env)
     if transport == "udp":
-        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+        avoid_shared_memory(env)
     common = ["--ros-args", "--params-file", str(CONFIG), "-p", "mode:=realtime",
               "-p", "duration:=60.0"]
     bag = tmp_path / "bag"
@@ -93,8 +99,8 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     ticks = (stamp_ns(zero.msg.header.stamp) - last_k_ns) // 1_000_000
     print(f"controller: 0 V sent {detected_ms} ms after its last good sample, stamped "
           f"{ticks} ticks after it (stale timeout {STALE_TICKS} ms)")
-    assert STALE_TICKS <= detected_ms < STALE_TICKS + SLACK_MS[transport]
-    assert STALE_TICKS <= ticks <= STALE_TICKS + SLACK_MS[transport]
+    assert STALE_TICKS <= detected_ms < STALE_TICKS + SLACK_MS
+    assert STALE_TICKS <= ticks <= STALE_TICKS + SLACK_MS
     # nothing but 0 V after the failsafe: no answer to a sample that never came
     after = [r.msg.effort[0] for r in volts if r.t >= zero.t]
     assert after and all(u == 0.0 for u in after)
@@ -148,3 +154,60 @@ def test_plant_sigkill_then_recorder_sigkill_bag_recovers(spawn, install_exe, pr
     print(result.describe())
     assert result.messages > 3000, result.describe()
     _check_bag(bag, last_k_ns)
+
+
+def _bench():
+    """scripts/bench_failsafe.py as a module (its trials, not its command line)."""
+    path = REPO_ROOT / "scripts" / "bench_failsafe.py"
+    spec = importlib.util.spec_from_file_location("bench_failsafe", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.timeout(120)
+def test_plant_standin_sigkill_ten_times_zero_volts_within_stale(install_env,
+                                                                 tmp_path) -> None:
+    """Ten kills of a feeder playing the plant, the recorder, a road and a probe listening.
+
+    On the tests' default transports (the others on shared memory), where the
+    1 s block was. The controller runs at sched_priority 50 as on a rig (where
+    permitted), so what is measured is the middleware path, not the other
+    processes' load; the UDP figures are the benchmark's.
+    """
+    transport = "shm"
+    bench = _bench()
+    got = bench.run_trials(transport, 10, tmp_path / "trials", base_env=install_env,
+                           stale_ticks=STALE_TICKS, min_run_s=0.2, max_run_s=1.0,
+                           extra_params=("-p", "sched_priority:=50"))
+    sent = got.sent()
+    print(f"{transport}: last good sample -> 0 V sent {bench.describe(sent)}; probe "
+          f"{bench.describe([t.probe_ms for t in got.trials])}")
+    assert len(got.trials) == 10, got.controller_log[-2000:]
+    assert [t.error for t in got.trials if t.error] == [], got.controller_log[-2000:]
+    assert all(STALE_TICKS <= ms <= STALE_TICKS + SLACK_MS for ms in sent), sent
+
+
+@pytest.mark.parametrize("udp_env", [False, True], ids=["default", "builtin_udpv4"])
+def test_controller_participant_has_no_shared_memory_transport(spawn, install_exe, ros_env,
+                                                               udp_env) -> None:
+    """The root cause of the 1 s fail-safe: the controller must not be on shared memory.
+
+    The tests' ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST makes rmw_fastrtps add a
+    shared-memory transport whatever FASTDDS_BUILTIN_TRANSPORTS says (the
+    `builtin_udpv4` case: what this file's `udp` case used to rely on). Fast
+    DDS names its shared-memory threads dds.shm.<port> and dds.shm.wdog.
+    """
+    env = dict(ros_env)
+    if udp_env:
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    ctrl = spawn([install_exe("pi_controller"), "--ros-args", "--params-file", str(CONFIG),
+                  "-p", "mode:=realtime"], name="pi_controller", env=env)
+    spawn.wait_for_output(ctrl, "gains:", timeout=30)
+    threads = sorted(p.read_text().strip() for p in Path(f"/proc/{ctrl.pid}/task").glob("*/comm"))
+    dds = [t for t in threads if t.startswith("dds.")]
+    assert any(t.startswith("dds.udp.") for t in dds), dds  # the names are what we think
+    assert not [t for t in dds if t.startswith("dds.shm")], dds
+    assert "no shared memory" in spawn.output(ctrl)
+    assert spawn.stop(ctrl) == 0

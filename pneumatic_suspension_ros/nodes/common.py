@@ -350,11 +350,14 @@ class SuspensionNode(Node):
         return False
 
     def spin_hot_until_done(self, subscriptions: Sequence[Any] | None,
-                            service_period: float = 0.02, poll: float = 0.05,
+                            service_period: float = 0.02,
+                            poll: float | Callable[[], float] = 0.05,
                             between: Callable[[], None] | None = None) -> int:
         """run() for a node that reacts to 1 kHz samples: HotLoop until finished.
 
-        `between` runs after every wake-up (at least every `poll` seconds).
+        `between` runs after every wake-up (at least every `poll` seconds; a
+        callable `poll` is asked before each wait, so a watchdog can wake at
+        its own deadline).
         """
         if subscriptions is None:  # stopped (or gave up) while waiting for its inputs
             self.on_shutdown()
@@ -362,7 +365,7 @@ class SuspensionNode(Node):
         hot = HotLoop(self, subscriptions, service_period=service_period)
         try:
             while not self.done and not STOP:
-                hot.spin(poll)
+                hot.spin(poll() if callable(poll) else poll)
                 if between is not None:
                     between()
         finally:

@@ -8,7 +8,10 @@ Fail-safe (docs/HIL.md), judged by model.safety.SampleGate: a non-finite or
 impossible sample is answered with the held output and never reaches the
 integrator; a repeated or older stamp is not answered; no good sample for
 `stale_ticks` ticks means 0 V, a reset integrator and an ERROR until fresh
-data returns; SIGINT/SIGTERM send a last 0 V command.
+data returns; SIGINT/SIGTERM send a last 0 V command. The staleness decisions
+are loop.watchdog's; the loop wakes at the watchdog's deadline, and the node
+talks UDP only (nodes/dds_transport.py: a shared-memory publish to a dead
+reader blocked the fail-safe for 1 s).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..model.controller import PIDController
 from ..model.params import ControllerParams, ParameterError
+from ..loop.watchdog import Action, Feed, StalenessWatchdog
 from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
 from .common import (
     ERROR,
@@ -36,10 +40,15 @@ from .common import (
     sched_priority_param,
     stamp_of,
 )
+from .dds_transport import avoid_shared_memory
 
 
 #: lockstep: how long the first answer waits for the plant's valve reader
 _FIRST_ANSWER_WAIT = 5.0
+#: the longest the loop sleeps without looking at the watchdog and the stop flag
+_MAX_POLL = 0.05
+#: what main() did to the middleware's transports, logged by the node
+_TRANSPORT_NOTE = ""
 
 
 class PiControllerNode(SuspensionNode):
@@ -77,11 +86,15 @@ class PiControllerNode(SuspensionNode):
         # an integrated plant waits for this controller (otherwise it may run ahead of it)
         judged = self.realtime or self.run_params.configuration == "integrated"
         self.stale_ns = self.param("stale_ticks") * self.dt_ns
+        # the gate judges values and stamp order (any stamp after a gap: a restarted
+        # source); the 0 V decisions are the watchdog's, on the same timeout
         self.gate = SampleGate(GateLimits.symmetric(self.param("max_abs_accel")),
                                stale_after_ns=self.stale_ns if judged else None)
+        self.watchdog = StalenessWatchdog(
+            self.stale_ns, max(int(self.param("failsafe_period") * 1e9), 1),
+            self.dt_ns) if judged else None
         self.failsafe = False  # output forced to 0 V: the input is stale
-        self._failsafe_period_ns = int(self.param("failsafe_period") * 1e9)
-        self._next_failsafe_ns = 0
+        self.failsafe_sent_ms = float("nan")  # last trip: last good sample -> 0 V published
         self._reported = {"rejected": 0, "saturated": 0}
         self.pub = self.create_publisher(JointState, "valve_voltage", QOS_SAMPLES)
         need = self.param("wait_valve_subscribers")
@@ -101,6 +114,8 @@ class PiControllerNode(SuspensionNode):
         if self.run_params.configuration != "integrated":
             self.get_logger().info(
                 f"configuration {self.run_params.configuration}: the plant ignores valve_voltage")
+        if _TRANSPORT_NOTE:
+            self.get_logger().info(_TRANSPORT_NOTE)
         self._log_gains("gains")
 
     def _log_gains(self, what: str) -> None:
@@ -118,18 +133,21 @@ class PiControllerNode(SuspensionNode):
         t = stamp.sec * 1_000_000_000 + stamp.nanosec
         a = msg.linear_acceleration.z
         # lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock
-        verdict = self.gate.offer(a, t, time.monotonic_ns() if self.realtime else t)
+        now = time.monotonic_ns() if self.realtime else t
+        verdict = self.gate.offer(a, t, now)
         if verdict is Verdict.DUPLICATE or verdict is Verdict.OUT_OF_ORDER:
             return  # never answered twice, never out of order
         if verdict.accepted:
-            if verdict is Verdict.RESUMED:
+            wd = self.watchdog
+            resumed = (wd.feed(t, now) is Feed.RESUMED) if wd is not None \
+                else verdict is Verdict.RESUMED
+            if resumed:
                 self._resume()
             u = self.ctrl.update(a)
             if self.ctrl.saturated:
                 self.saturated += 1
-        else:  # a bad value: answered with the held output, never used
-            if self.gate.stale and not self.failsafe:
-                self._enter_failsafe(self._now_ns())
+        else:  # a bad value: answered with the held output, never used; feeds nothing
+            self._watch()
             self.held += 1
             u = self.ctrl.output
         out = self.msg
@@ -159,34 +177,50 @@ class PiControllerNode(SuspensionNode):
 
     # -- fail-safe -------------------------------------------------------------
     def _watch(self) -> None:
-        """Between samples: go to 0 V when the input went stale, and keep saying so."""
+        """Go to 0 V when the input went stale, and keep saying so (the watchdog decides)."""
+        if self.watchdog is None:
+            return
         now = self._now_ns()
-        self.gate.check(now)
-        if self.gate.stale and not self.failsafe:
+        action = self.watchdog.poll(now)
+        if action is Action.TRIP:
             self._enter_failsafe(now)
-        elif self.failsafe and now >= self._next_failsafe_ns:
+        elif action is Action.REPEAT:
             self._send_zero(now)
+
+    def _poll_timeout(self) -> float:
+        """Sleep until the watchdog's next deadline (at most _MAX_POLL): trips on time."""
+        wd = self.watchdog
+        deadline = None if wd is None or not self.realtime else wd.next_deadline_ns()
+        if deadline is None:
+            return _MAX_POLL
+        return min(_MAX_POLL, max(deadline - time.monotonic_ns(), 0) * 1e-9)
 
     def _enter_failsafe(self, now: int) -> None:
         self.failsafe = True
         self.ctrl.reset()
-        age = self.gate.age_ns(now) or 0
+        self._send_zero(now)  # first: logging and diagnostics may take their time
+        wd = self.watchdog
+        assert wd is not None
+        age = wd.age_ns(now) or 0
+        sent = wd.age_ns(self._now_ns()) or 0
+        self.failsafe_sent_ms = sent * 1e-6
         self.get_logger().error(
             f"sprung_accel stale: no good sample for {age * 1e-6:.1f} ms (limit "
             f"{self.stale_ns * 1e-6:g} ms): valve 0 V, integrator reset")
-        self._send_zero(now)
+        self.get_logger().info(
+            f"fail-safe: 0 V sent {sent * 1e-6:.3f} ms after the last good sample "
+            f"(stamp {wd.last_stamp_ns} ns, detected at {age * 1e-6:.3f} ms)")
         self.diagnostics.publish()  # the ERROR now, not at the next 1 Hz report
 
     def _send_zero(self, now: int) -> None:
-        last = self.gate.last_accept_ns
-        elapsed = 0 if last is None else now - last
+        wd = self.watchdog
+        elapsed = max((wd.age_ns(now) or 0) if wd is not None else 0, 0)
         t = failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns)
         out = self.msg
         out.effort[0] = 0.0
         out.header.stamp = stamp_of(t)
         self.pub.publish(out)
         self.zero_commands += 1
-        self._next_failsafe_ns = now + self._failsafe_period_ns
 
     def _resume(self) -> None:
         """First good sample after a gap (or ever): start again from a reset integrator."""
@@ -216,8 +250,8 @@ class PiControllerNode(SuspensionNode):
         return SetParametersResult(successful=True)
 
     def _status(self) -> tuple[int, str, dict[str, object]]:
-        p, g = self.ctrl.params, self.gate
-        age = g.age_ns(self._now_ns())
+        p, g, wd = self.ctrl.params, self.gate, self.watchdog
+        age = (wd if wd is not None else g).age_ns(self._now_ns())
         new_rejected = g.rejected - self._reported["rejected"]
         new_saturated = self.saturated - self._reported["saturated"]
         self._reported = {"rejected": g.rejected, "saturated": self.saturated}
@@ -236,6 +270,8 @@ class PiControllerNode(SuspensionNode):
         values: dict[str, object] = {
             "answered": self.answered, "held_answers": self.held,
             "rejected_samples": g.rejected, **g.summary(),
+            "stale_events": 0 if wd is None else wd.trips,
+            "failsafe_sent_ms": self.failsafe_sent_ms,
             "input_age_ms": -1.0 if age is None else age * 1e-6,
             "stale_timeout_ms": self.stale_ns * 1e-6, "failsafe": self.failsafe,
             "saturated_samples": self.saturated, "saturated_last_period": new_saturated,
@@ -246,11 +282,9 @@ class PiControllerNode(SuspensionNode):
         return level, text, values
 
     def run(self) -> int:
-        # wake often enough to notice a stale input within a quarter of its timeout
-        poll = min(0.05, max(self.stale_ns * 1e-9 / 4, 2e-4)) if self.realtime else 0.05
         return self.spin_hot_until_done(
             self.open_sample_inputs([(Imu, "sprung_accel", self._on_accel)]),
-            poll=poll, between=self._watch)
+            poll=self._poll_timeout, between=self._watch)
 
     def on_shutdown(self) -> None:
         """Leave the valve at 0 V: a last command, acknowledged before the process goes."""
@@ -264,12 +298,14 @@ class PiControllerNode(SuspensionNode):
             f"(non-finite {g.counts[Verdict.NON_FINITE]}, out of range "
             f"{g.counts[Verdict.OUT_OF_RANGE]}, duplicate {g.counts[Verdict.DUPLICATE]}, "
             f"out of order {g.counts[Verdict.OUT_OF_ORDER]}), held {self.held}, stale "
-            f"{g.stale_events} time(s), saturated {self.saturated}; published "
+            f"{0 if self.watchdog is None else self.watchdog.trips} time(s), saturated {self.saturated}; published "
             f"{self.answered + self.zero_commands} valve commands ({self.zero_commands} of "
             "them 0 V fail-safe/final)")
 
 
 def main(argv: list[str] | None = None) -> None:
+    global _TRANSPORT_NOTE
+    _TRANSPORT_NOTE = avoid_shared_memory()  # before rclpy.init creates the participant
     raise SystemExit(run_node(PiControllerNode, argv))
 
 

@@ -1,0 +1,110 @@
+"""Keep a node off Fast DDS's shared-memory transport (for the controller's fail-safe).
+
+Why: a publish towards a reader whose process died (SIGKILL, power loss)
+blocks in Fast DDS's shared-memory port health check for
+`healthy_check_timeout_ms`, 1 s by default, once that reader's port is full;
+rclpy holds the GIL during publish, so nothing else in the process runs
+meanwhile. Measured in the controller (scripts/bench_failsafe.py, plant
+stand-in SIGKILLed): an answer's publish blocked 1000.5 ms and 2000.1 ms
+(neither on CPU nor on the run queue), and the fail-safe 0 V left ~1 s late.
+UDP has no such wait.
+
+`FASTDDS_BUILTIN_TRANSPORTS=UDPv4` alone does not do it: with
+`ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` (the tests', run_suite's)
+rmw_fastrtps replaces the transports with its own shared memory + UDP pair
+and ignores that variable. So for LOCALHOST this installs a Fast DDS profile
+that does what rmw does for that range (UDP on 127.0.0.1 only, unicast
+discovery of the local participants, no multicast) minus shared memory, and
+asks rmw to leave the transports alone (SYSTEM_DEFAULT). Other participants
+keep their shared memory among themselves and talk UDP to this one.
+
+Must run before rclpy.init (the participant is created there). A user's own
+Fast DDS profile file, or a non-Fast DDS middleware, is left as it is.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import MutableMapping
+from pathlib import Path
+
+PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+#: rmw_fastrtps's LOCALHOST set-up (participant.cpp), without the shared-memory transport
+UDP_LOCALHOST_PROFILE = """\
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- written by pneumatic_suspension_ros.nodes.dds_transport: UDP on 127.0.0.1 only -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>udp_localhost</transport_id>
+        <type>UDPv4</type>
+        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+        <maxInitialPeersRange>32</maxInitialPeersRange>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="udp_localhost_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <metatrafficUnicastLocatorList><locator/></metatrafficUnicastLocatorList>
+          <initialPeersList>
+            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+          </initialPeersList>
+        </builtin>
+        <userTransports><transport_id>udp_localhost</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+
+
+def _profile_path() -> Path:
+    """The profile file, written once per content (atomically: nodes start in parallel)."""
+    path = Path(tempfile.gettempdir()) / f"pneumatic_suspension_ros-udp-localhost-{os.getuid()}.xml"
+    try:
+        if path.read_text() == UDP_LOCALHOST_PROFILE:
+            return path
+    except OSError:
+        pass
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(UDP_LOCALHOST_PROFILE)
+    os.replace(tmp, path)
+    return path
+
+
+def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
+    """Configure `env` (os.environ) so this process's participant uses UDP only.
+
+    Returns what was done, for the node's log.
+    """
+    env = os.environ if env is None else env
+    rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") or "rmw_fastrtps_cpp"
+    if not rmw.startswith("rmw_fastrtps"):
+        return f"transport: left to {rmw}"
+    for key in PROFILE_ENV:
+        if env.get(key):
+            return (f"transport: the Fast DDS profile {env[key]} ({key}) decides; a "
+                    "shared-memory transport there can delay the fail-safe by its health "
+                    "check")
+    range_ = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
+    if env.get("ROS_LOCALHOST_ONLY") == "1":  # deprecated, but rcl still honours it
+        env.pop("ROS_LOCALHOST_ONLY")
+        range_ = "LOCALHOST"
+    if range_ == "LOCALHOST":
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(_profile_path())
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+        return ("transport: UDP on 127.0.0.1 only, no shared memory (a publish to a dead "
+                "reader's shared-memory port can block for 1 s)")
+    builtin = env.get("FASTDDS_BUILTIN_TRANSPORTS", "")
+    if builtin and builtin != "UDPv4":
+        return (f"transport: FASTDDS_BUILTIN_TRANSPORTS={builtin} as set; with shared memory "
+                "a publish to a dead reader can block the fail-safe for 1 s")
+    env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    return "transport: UDPv4 only, no shared memory"
+
+
+__all__ = ["UDP_LOCALHOST_PROFILE", "avoid_shared_memory"]
