@@ -1,0 +1,130 @@
+"""Take a message together with its publisher's GID (rmw_message_info_t.publisher_gid).
+
+Why this module: the plant must tell its commander's valve commands from a
+second publisher's (loop/commander.py), and the GID of the sending publisher
+is the identity DDS gives each message. Jazzy's rclpy does not expose it:
+`take_message` returns source/received timestamps and sequence numbers only
+(`publisher_gid` was added to rclpy's MessageInfo in rolling, ros2/rclpy#1466,
+June 2025). So the message is taken serialized with `rcl_take_serialized_message` through ctypes (which
+fills the whole rmw_message_info_t) and deserialized by rclpy.
+
+The GID bytes are the same as a graph query's `endpoint_gid`
+(`get_publishers_info_by_topic`), so a GID resolves to a node name there.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+from typing import Any
+
+from rclpy.serialization import deserialize_message
+
+from ..loop.commander import gid_hex
+
+__all__ = ["GidTaker", "gid_hex", "publisher_names"]
+
+#: rmw/types.h, Jazzy (it was 24 before Iron)
+RMW_GID_STORAGE_SIZE = 16
+#: rcl/types.h
+RCL_RET_OK = 0
+RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
+#: first buffer size; rmw grows it when a message is larger
+_INITIAL_CAPACITY = 256
+
+
+class _Allocator(ctypes.Structure):
+    _fields_ = [("allocate", ctypes.c_void_p), ("deallocate", ctypes.c_void_p),
+                ("reallocate", ctypes.c_void_p), ("zero_allocate", ctypes.c_void_p),
+                ("state", ctypes.c_void_p)]
+
+
+class _Uint8Array(ctypes.Structure):  # rcutils_uint8_array_t == rcl_serialized_message_t
+    _fields_ = [("buffer", ctypes.POINTER(ctypes.c_uint8)), ("buffer_length", ctypes.c_size_t),
+                ("buffer_capacity", ctypes.c_size_t), ("allocator", _Allocator)]
+
+
+class _Gid(ctypes.Structure):
+    _fields_ = [("implementation_identifier", ctypes.c_char_p),
+                ("data", ctypes.c_uint8 * RMW_GID_STORAGE_SIZE)]
+
+
+class _MessageInfo(ctypes.Structure):
+    _fields_ = [("source_timestamp", ctypes.c_int64), ("received_timestamp", ctypes.c_int64),
+                ("publication_sequence_number", ctypes.c_uint64),
+                ("reception_sequence_number", ctypes.c_uint64),
+                ("publisher_gid", _Gid), ("from_intra_process", ctypes.c_bool)]
+
+
+_LIBS: tuple[Any, Any] | None = None
+
+
+def _libs() -> tuple[Any, Any]:
+    """(librcl, librcutils), loaded once; OSError when they cannot be found."""
+    global _LIBS
+    if _LIBS is None:
+        names = [ctypes.util.find_library(n) or f"lib{n}.so" for n in ("rcl", "rcutils")]
+        rcl, rcutils = (ctypes.CDLL(name) for name in names)
+        rcl.rcl_take_serialized_message.argtypes = [
+            ctypes.c_void_p, ctypes.POINTER(_Uint8Array), ctypes.POINTER(_MessageInfo),
+            ctypes.c_void_p]
+        rcl.rcl_take_serialized_message.restype = ctypes.c_int
+        rcutils.rcutils_get_default_allocator.restype = _Allocator
+        rcutils.rcutils_uint8_array_init.argtypes = [
+            ctypes.POINTER(_Uint8Array), ctypes.c_size_t, ctypes.POINTER(_Allocator)]
+        rcutils.rcutils_uint8_array_init.restype = ctypes.c_int
+        rcutils.rcutils_uint8_array_fini.argtypes = [ctypes.POINTER(_Uint8Array)]
+        rcutils.rcutils_uint8_array_fini.restype = ctypes.c_int
+        rcutils.rcutils_reset_error.restype = None
+        _LIBS = (rcl, rcutils)
+    return _LIBS
+
+
+class GidTaker:
+    """Takes the messages of one subscription with the GID of their publisher.
+
+    Use it only while the subscription's handle is held (HotLoop holds it for
+    the run). `take()` returns (message, gid bytes) or None when nothing is
+    waiting. OSError (no librcl) or RuntimeError at construction: the caller
+    falls back to rclpy's take, without GIDs.
+    """
+
+    def __init__(self, subscription: Any) -> None:
+        self.sub = subscription
+        self.msg_type = subscription.msg_type
+        self._rcl, self._rcutils = _libs()
+        self._msg = _Uint8Array()
+        allocator = self._rcutils.rcutils_get_default_allocator()
+        ret = self._rcutils.rcutils_uint8_array_init(ctypes.byref(self._msg), _INITIAL_CAPACITY,
+                                                     ctypes.byref(allocator))
+        if ret != RCL_RET_OK:
+            raise RuntimeError(f"rcutils_uint8_array_init failed ({ret})")
+        self._info = _MessageInfo()
+        self._pointer = subscription.handle.pointer
+
+    def take(self) -> tuple[Any, bytes] | None:
+        """The next message and its publisher's GID; None: none waiting."""
+        ret = self._rcl.rcl_take_serialized_message(
+            self._pointer, ctypes.byref(self._msg), ctypes.byref(self._info), None)
+        if ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED:
+            self._rcutils.rcutils_reset_error()
+            return None
+        if ret != RCL_RET_OK:
+            self._rcutils.rcutils_reset_error()
+            raise RuntimeError(f"rcl_take_serialized_message on "
+                               f"{self.sub.topic_name} failed ({ret})")
+        data = ctypes.string_at(self._msg.buffer, self._msg.buffer_length)
+        return deserialize_message(data, self.msg_type), bytes(self._info.publisher_gid.data)
+
+    def close(self) -> None:
+        if self._msg.buffer:
+            self._rcutils.rcutils_uint8_array_fini(ctypes.byref(self._msg))
+
+
+def publisher_names(node: Any, topic: str) -> dict[bytes, str]:
+    """GID -> "namespace/node" of every publisher the graph knows on `topic`."""
+    out: dict[bytes, str] = {}
+    for info in node.get_publishers_info_by_topic(topic):
+        ns = info.node_namespace.rstrip("/")
+        out[bytes(info.endpoint_gid)[:RMW_GID_STORAGE_SIZE]] = f"{ns}/{info.node_name}"
+    return out

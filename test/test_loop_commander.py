@@ -1,0 +1,143 @@
+"""loop.commander: one publisher commands the valve; the others are refused, counted, named.
+
+Fake GIDs, fake graph, fake clock: no DDS.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from pneumatic_suspension_ros.loop.commander import (
+    ACTIVE_NS, GRACE_NS, CommanderRule, gid_hex, name_matches,
+)
+
+CTRL = bytes(range(16))
+STRAY = bytes(range(100, 116))
+OTHER = bytes(range(200, 216))
+MS = 1_000_000
+
+
+def graph(**names: str) -> dict[bytes, str]:
+    by = {"ctrl": CTRL, "stray": STRAY, "other": OTHER}
+    return {by[k]: v for k, v in names.items()}
+
+
+def test_first_publisher_heard_commands_and_a_second_is_refused_and_counted() -> None:
+    names = graph(ctrl="/pi_controller", stray="/ns/stray")
+    rule = CommanderRule(name_of=names.get)
+    assert rule.offer(CTRL, 0)
+    decisions = [rule.offer(g, k * MS) for k in range(1, 11) for g in (CTRL, STRAY)]
+    assert decisions == [True, False] * 10
+    assert rule.commander is not None and rule.commander.gid == CTRL
+    assert rule.commander.commands == 11
+    assert rule.refused == 10
+    assert rule.intruders[STRAY].commands == 10
+    assert rule.intruders[STRAY].name == "/ns/stray"
+    v = rule.values()
+    assert v["commander"] == "/pi_controller"
+    assert v["commander_refused"] == 10 and v["commander_intruders"] == 1
+    assert v["commander_intruder"] == "/ns/stray"
+
+
+def test_report_is_error_naming_the_intruder_then_clears_once_it_is_quiet() -> None:
+    rule = CommanderRule(name_of=graph(ctrl="/pi_controller", stray="/ns/stray").get)
+    rule.offer(CTRL, 0)
+    assert rule.report(1 * MS) == (False, None)
+    rule.offer(STRAY, 2 * MS)
+    error, text = rule.report(3 * MS)
+    assert error and text is not None
+    assert "/ns/stray (1 refused)" in text and "commander /pi_controller" in text
+    error, _ = rule.report(2 * MS + ACTIVE_NS)  # no new refusal, still within ACTIVE_NS
+    assert error
+    assert rule.report(2 * MS + ACTIVE_NS + 1) == (False, None)
+    assert rule.values()["commander_refused"] == 1  # the count stays
+
+
+def test_an_unresolved_intruder_is_named_by_its_gid_until_the_graph_names_it() -> None:
+    rule = CommanderRule()
+    rule.offer(CTRL, 0)
+    rule.offer(STRAY, 1)
+    _, text = rule.report(2)
+    assert text is not None and f"GID {gid_hex(STRAY)}" in text
+    assert gid_hex(STRAY).startswith("64.65.66")
+    rule.graph(graph(ctrl="/pi_controller", stray="/bag_player"), 3)
+    _, text = rule.report(4)
+    assert text is not None and "/bag_player (1 refused)" in text
+
+
+def test_newly_heard_lists_each_intruder_once() -> None:
+    rule = CommanderRule()
+    rule.offer(CTRL, 0)
+    for k in range(5):
+        rule.offer(STRAY, k)
+        rule.offer(OTHER, k)
+    assert [s.gid for s in rule.newly_heard()] == [STRAY, OTHER]
+    rule.offer(STRAY, 9)
+    assert rule.newly_heard() == []
+
+
+def test_commander_node_waits_for_that_node_whoever_speaks_first() -> None:
+    names = graph(ctrl="/pi_controller", stray="/bag_player")
+    rule = CommanderRule("pi_controller", name_of=names.get)
+    assert not rule.offer(STRAY, 0)  # a replayed bag started first does not take over
+    assert rule.commander is None
+    assert rule.offer(CTRL, 1)
+    assert not rule.offer(STRAY, 2)
+    assert rule.commander is not None and rule.commander.name == "/pi_controller"
+    assert rule.intruders[STRAY].commands == 2
+
+
+def test_commander_node_unresolved_is_refused_until_the_graph_knows_it() -> None:
+    names: dict[bytes, str] = {}
+    rule = CommanderRule("/car/pi_controller", name_of=names.get)
+    assert not rule.offer(CTRL, 0)
+    names[CTRL] = "/car/pi_controller"
+    assert rule.offer(CTRL, 1)
+    assert rule.refused == 1
+    assert CTRL not in rule.intruders  # it is the commander now, not an intruder
+
+
+@pytest.mark.parametrize(("name", "wanted", "match"), [
+    ("/pi_controller", "pi_controller", True),
+    ("/car/pi_controller", "pi_controller", True),
+    ("/car/pi_controller", "/car/pi_controller", True),
+    ("/pi_controller", "/car/pi_controller", False),
+    ("/pi_controller2", "pi_controller", False),
+    (None, "pi_controller", False),
+])
+def test_name_matches(name: str | None, wanted: str, match: bool) -> None:
+    assert name_matches(name, wanted) is match
+
+
+def test_bad_commander_node_is_refused_with_its_value() -> None:
+    with pytest.raises(ValueError, match="'/car/'"):
+        CommanderRule("/car/")
+
+
+def test_a_commander_that_left_the_graph_hands_over_to_the_next_publisher() -> None:
+    rule = CommanderRule()
+    rule.offer(CTRL, 0)
+    assert not rule.offer(OTHER, 1)
+    # just after claiming, absence from the graph proves nothing (discovery lags)
+    assert not rule.graph(graph(other="/pi_controller"), GRACE_NS - 1)
+    assert rule.commander is not None
+    assert rule.graph(graph(other="/pi_controller"), GRACE_NS)
+    assert rule.commander is None and rule.handovers == 1
+    assert rule.offer(OTHER, GRACE_NS + 1)  # the restarted controller
+    assert not rule.offer(CTRL, GRACE_NS + 2)
+    assert rule.values()["commander"] == "/pi_controller"
+
+
+def test_a_commander_still_in_the_graph_is_kept() -> None:
+    rule = CommanderRule()
+    rule.offer(CTRL, 0)
+    assert not rule.graph(graph(ctrl="/pi_controller", stray="/x"), 10 * GRACE_NS)
+    assert rule.commander is not None and rule.commander.name == "/pi_controller"
+
+
+def test_commands_without_a_gid_are_obeyed_and_counted() -> None:
+    rule = CommanderRule()
+    assert rule.offer(None, 0) and rule.offer(None, 1)
+    assert rule.commander is None
+    assert rule.values()["commands_without_gid"] == 2
+    assert rule.report(2) == (False, None)
