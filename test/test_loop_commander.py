@@ -5,11 +5,15 @@ Fake GIDs, fake graph, fake clock: no DDS.
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from pneumatic_suspension_ros.loop.commander import (
     ACTIVE_NS, GRACE_NS, CommanderRule, gid_hex, name_matches,
 )
+from pneumatic_suspension_ros.loop.handshake import Handshake
+from pneumatic_suspension_ros.loop.inputs import PlantInputs
 
 CTRL = bytes(range(16))
 STRAY = bytes(range(100, 116))
@@ -141,3 +145,47 @@ def test_commands_without_a_gid_are_obeyed_and_counted() -> None:
     assert rule.commander is None
     assert rule.values()["commands_without_gid"] == 2
     assert rule.report(2) == (False, None)
+
+
+# -- in the plant's inputs (loop.inputs.PlantInputs) ---------------------------------
+def plant_inputs(commander_node: str = "") -> PlantInputs:
+    return PlantInputs(Handshake(100, 0, True), True, max_abs_valve_voltage=10.0,
+                       max_abs_road_height=0.5, commander_node=commander_node,
+                       name_of=graph(ctrl="/pi_controller", stray="/stray").get)
+
+
+def test_an_intruders_voltage_never_reaches_the_answers_nor_the_gate() -> None:
+    p = plant_inputs()
+    assert p.offer_valve(0, 1.0, 0, CTRL) is not None
+    assert p.offer_valve(1, 9.0, 1, STRAY) is None  # the intruder answers sample 1 first
+    assert not p.answers.has(1)                     # ... and is not an answer
+    assert p.offer_valve(1, 2.0, 2, CTRL) is not None
+    assert p.offer_valve(2, math.nan, 3, STRAY) is None  # not even judged by the gate
+    assert [p.answers.take(k).voltage for k in (0, 1)] == [1.0, 2.0]
+    assert p.stats.intruder_voltages == 2
+    assert p.valve_gate.rejected == 0 and p.stats.rejected_voltages == 0
+    assert p.stats.answers_duplicate == 0  # the commander's answer to 1 was its first
+    v = p.values(4)
+    assert v["intruder_voltages"] == 2 and v["commander_refused"] == 2
+    assert v["commander"] == "/pi_controller" and v["commander_intruder"] == "/stray"
+
+
+def test_the_plant_logs_each_intruder_once_and_reports_error_naming_it() -> None:
+    p = plant_inputs()
+    p.offer_valve(0, 1.0, 0, CTRL)
+    assert p.commander_error(1) is None
+    for k in range(1, 4):
+        p.offer_valve(k, 5.0, k, STRAY)
+    lines = p.intruder_lines()
+    assert lines == ["refused valve commands from /stray: not the commander "
+                     "(/pi_controller); counted, never applied"]
+    assert p.intruder_lines() == []
+    text = p.commander_error(5)
+    assert text is not None and "/stray (3 refused)" in text
+
+
+def test_a_passive_plant_ignores_every_publisher_without_a_commander() -> None:
+    p = PlantInputs(Handshake(100, 0, False), True, 10.0, 0.5)
+    assert p.offer_valve(0, 1.0, 0, CTRL) is None and p.offer_valve(0, 1.0, 0, STRAY) is None
+    assert p.stats.ignored_voltages == 2 and p.stats.intruder_voltages == 0
+    assert "commander" not in p.values(0)

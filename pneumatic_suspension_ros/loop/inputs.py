@@ -3,7 +3,9 @@
 Why here and not in the node: what happens to a refused, ignored or stale
 valve answer or road sample decides what the plant steps with, so it is
 tested without DDS like the rest of the loop. The node hands every message
-over with its index and arrival time and only logs what comes back.
+over with its index, arrival time and (valve) publisher GID, and only logs
+what comes back. Valve commands pass loop.commander's rule first: only the
+one commander's reach the gate and the answers.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import math
 from ..model.health import LatencyHistogram
 from ..model.safety import GateLimits, SampleGate, Verdict
 from .answers import AnswerStore, Arrival, LatencyTracker
+from .commander import CommanderRule, NameOf
 from .handshake import Handshake
 from .road import RoadInput
 from .stats import PlantStats, RunSummary
@@ -26,7 +29,8 @@ class PlantInputs:
     """Valve answers and road samples of one plant run, judged, stored and counted."""
 
     def __init__(self, handshake: Handshake, lockstep: bool, max_abs_valve_voltage: float,
-                 max_abs_road_height: float) -> None:
+                 max_abs_road_height: float, commander_node: str = "",
+                 name_of: NameOf | None = None) -> None:
         self.handshake = handshake
         self.lockstep = lockstep
         self.stats = PlantStats()
@@ -38,6 +42,7 @@ class PlantInputs:
         self.valve_gate = SampleGate(GateLimits.symmetric(max_abs_valve_voltage), ordered=False)
         self.road_gate = SampleGate(GateLimits.symmetric(max_abs_road_height), ordered=False)
         self.road_good = 0.0  # the last good road height, held for a refused one
+        self.commander = CommanderRule(commander_node, name_of)
         self._reported_rejections = 0
         self._warned_ns = {"valve": -WARN_EVERY_NS, "road": -WARN_EVERY_NS}
 
@@ -49,15 +54,21 @@ class PlantInputs:
         self.road.offer(k, self.road_good)
         return verdict
 
-    def offer_valve(self, k: int, voltage: float, now_ns: int) -> Verdict | None:
-        """The answer to sample k (None: there is no valve, ignored).
+    def offer_valve(self, k: int, voltage: float, now_ns: int,
+                    sender: bytes | None = None) -> Verdict | None:
+        """The answer to sample k from publisher `sender` (a GID; None: unknown).
 
-        A refused voltage still answers sample k: its tick holds the voltage
-        applied before it (lockstep does not stall on it).
+        None: not taken (there is no valve, or the sender is not the
+        commander: counted, and the report names it). A refused voltage still
+        answers sample k: its tick holds the voltage applied before it
+        (lockstep does not stall on it).
         """
         st = self.stats
         if not self.handshake.active:
             st.ignored_voltages += 1
+            return None
+        if not self.commander.offer(sender, now_ns):
+            st.intruder_voltages += 1
             return None
         verdict = self.valve_gate.offer(voltage, None, now_ns)
         if verdict.accepted:
@@ -89,6 +100,19 @@ class PlantInputs:
             text = f"{text}; {new} input sample(s) refused, last good held"
         return bool(self.stats.late_ticks or new), text
 
+    def intruder_lines(self) -> list[str]:
+        """One log line per publisher refused for the first time (ERROR: a second
+        commander on the valve)."""
+        mine = self.commander.commander
+        return [f"refused valve commands from {s.label()}: not the commander "
+                f"({mine.label() if mine else 'none yet'}); counted, never applied"
+                for s in self.commander.newly_heard()]
+
+    def commander_error(self, now_ns: int) -> str | None:
+        """The report's ERROR text while another publisher's commands are refused."""
+        error, text = self.commander.report(now_ns)
+        return text if error else None
+
     def published(self, k: int, now_ns: int) -> None:
         """Sample k left (the latency of its answer is measured from here)."""
         self.answer_latency.published(k, now_ns)
@@ -105,6 +129,8 @@ class PlantInputs:
         out: dict[str, object] = {"delay_ticks": self.handshake.delay}
         out.update(self.stats.counters())
         out.update(self.valve_gate.summary("valve_"))
+        if self.handshake.active:
+            out.update(self.commander.values())
         out.update(self.road_gate.summary("road_"))
         out["valve_latency_samples"] = len(self.latency)
         if len(self.latency):

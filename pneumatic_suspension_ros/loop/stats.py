@@ -30,6 +30,7 @@ class PlantStats:
     road_held: int = 0           # realtime ticks without their road sample (last one held)
     rejected_voltages: int = 0   # refused by the input gate, or (lockstep) for a stepped sample
     ignored_voltages: int = 0    # passive/pneumatic: no valve to drive
+    intruder_voltages: int = 0   # from a publisher other than the commander (loop.commander)
     # answers (loop.answers)
     late_answers: int = 0        # ticks whose answer had not come by their deadline
     answers_on_time: int = 0     # ticks that applied the answer to their own sample k - d
