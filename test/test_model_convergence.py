@@ -27,6 +27,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import multiprocessing
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -83,11 +84,6 @@ def reference_key(cfg: SuiteConfig, tol: tuple[float, float]) -> str:
     return f"pneumatic_suspension_ros/radau/{h.hexdigest()}"
 
 
-def _reference(job: tuple[SuiteConfig, tuple[float, float]]) -> dict[str, float]:
-    cfg, (rtol, atol) = job
-    return run_reference(cfg, rtol=rtol, atol=atol)
-
-
 def cached_references(cache: pytest.Cache | None,
                       jobs: list[tuple[SuiteConfig, tuple[float, float]]]) -> list[dict]:
     """run_reference for each (cfg, tolerances), from the cache or both cores."""
@@ -99,8 +95,13 @@ def cached_references(cache: pytest.Cache | None,
                                                       == "integrated" else 1))
     if missing:
         workers = min(len(missing), os.cpu_count() or 1)
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for i, value in zip(missing, pool.map(_reference, [jobs[i] for i in missing])):
+        # spawned, not forked: earlier tests of the session may have left DDS threads
+        # in this process, and a fork copies their locks in whatever state they are
+        with ProcessPoolExecutor(max_workers=workers,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            results = pool.map(run_reference, [jobs[i][0] for i in missing],
+                               [jobs[i][1][0] for i in missing], [jobs[i][1][1] for i in missing])
+            for i, value in zip(missing, results):
                 found[i] = value
                 if cache is not None:
                     cache.set(keys[i], value)
