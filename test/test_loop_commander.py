@@ -10,7 +10,7 @@ import math
 import pytest
 
 from pneumatic_suspension_ros.loop.commander import (
-    ACTIVE_NS, GRACE_NS, CommanderRule, gid_hex, name_matches,
+    ACTIVE_NS, GRACE_NS, CommanderRule, gid_hex, is_command_topic, name_matches,
 )
 from pneumatic_suspension_ros.loop.handshake import Handshake
 from pneumatic_suspension_ros.loop.inputs import PlantInputs
@@ -189,3 +189,11 @@ def test_a_passive_plant_ignores_every_publisher_without_a_commander() -> None:
     assert p.offer_valve(0, 1.0, 0, CTRL) is None and p.offer_valve(0, 1.0, 0, STRAY) is None
     assert p.stats.ignored_voltages == 2 and p.stats.intruder_voltages == 0
     assert "commander" not in p.values(0)
+
+
+@pytest.mark.parametrize(("topic", "command"), [
+    ("/valve_voltage", True), ("valve_voltage", True), ("/rig/valve_cmd", True),
+    ("/sprung_accel", False), ("/valve_voltage_rms", False), ("/diagnostics", False),
+])
+def test_command_topics_are_one_constant_matched_by_last_name(topic: str, command: bool) -> None:
+    assert is_command_topic(topic) is command

@@ -182,3 +182,14 @@ class CommanderRule:
         if self.without_gid:
             out["commands_without_gid"] = self.without_gid
         return out
+
+
+#: the topics that command an actuator, by their last name component (the
+#: controller's output, and the rig's input it is remapped to): a player or
+#: a stray node must not drive them beside a controller (bag_player refuses)
+COMMAND_TOPICS = frozenset({"valve_voltage", "valve_cmd"})
+
+
+def is_command_topic(topic: str) -> bool:
+    """`topic` ("/ns/valve_voltage", "valve_voltage") commands an actuator."""
+    return topic.rstrip("/").rsplit("/", 1)[-1] in COMMAND_TOPICS

@@ -13,6 +13,12 @@ durability and KEEP_LAST `queue_depth`. With `clock` the node publishes
 /clock (bag time) at `clock_frequency`, as `ros2 bag play --clock` does, so
 nodes with use_sim_time follow the replay. The process exits with status 0
 once the bag (or, with `loop`, a stop signal) ends.
+
+Command topics (loop.commander.COMMAND_TOPICS: valve_voltage, valve_cmd) are
+not played while another node publishes them (a controller driving the
+valve): the player checks the graph before it plays (up to
+`command_check_time`, discovery) and again while it plays, and exits 1 with an
+error naming the topic and the publisher, unless `allow_command_topics`.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from rosgraph_msgs.msg import Clock
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
+from ..loop.commander import is_command_topic
 from .bag_ros import ParamSpec, declare_all, describe, message_class, offer_qos
 from .common import StopFlag
 
@@ -49,6 +56,10 @@ def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
         old = old.strip()
         out[old if old.startswith("/") else "/" + old] = new.strip()
     return out
+
+
+#: while playing a command topic, how often the graph is asked for another publisher
+COMMAND_RECHECK_S = 0.5
 
 
 class BagPlayer(Node):
@@ -75,6 +86,9 @@ class BagPlayer(Node):
         self.topics = [name for name in self.reader.topics if not wanted or name in wanted]
         self.start_ns = self.reader.start_ns + int(round(p["start_offset"] * 1e9))
         self.publishers_by_topic: dict[str, Publisher] = {}
+        self.allow_commands: bool = p["allow_command_topics"]
+        self.command_check_s: float = p["command_check_time"]
+        self.command_topics: dict[str, str] = {}  # recorded name -> published name
         for name in self.topics:
             meta = self.reader.topics[name]
             try:
@@ -83,6 +97,8 @@ class BagPlayer(Node):
                 self.get_logger().warning(f"skipping {name}: {exc}")
                 continue
             out_name = remaps.get(name, name)
+            if is_command_topic(out_name):
+                self.command_topics[name] = self.resolve_topic_name(out_name)
             self.publishers_by_topic[name] = self.create_publisher(
                 cls, out_name, offer_qos(meta.offered_qos_profiles, p["queue_depth"]))
         self.clock_pub = None
@@ -91,6 +107,7 @@ class BagPlayer(Node):
             self.clock_pub = self.create_publisher(
                 Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self.played = 0
+        self.refused: str | None = None
         self.get_logger().info(
             f"playing {self.reader.path}: {len(self.publishers_by_topic)} topics, "
             f"rate {self.rate:g}" + (f", /clock at {p['clock_frequency']:g} Hz"
@@ -125,8 +142,46 @@ class BagPlayer(Node):
                                             lo=0.0, hi=3600.0, read_only=True)),
             ("queue_depth", 1000, describe("publisher KEEP_LAST depth", lo=1, hi=1_000_000,
                                            integer=True, read_only=True)),
+            ("allow_command_topics", False, describe(
+                "play command topics (valve_voltage, valve_cmd) even while another node "
+                "publishes them (a controller): two commanders on an actuator",
+                read_only=True)),
+            ("command_check_time", 1.0, describe(
+                "before playing a command topic, look this long for another publisher "
+                "of it (discovery)", lo=0.0, hi=60.0, read_only=True)),
         ]
         return declare_all(self, specs)
+
+    # -- command topics ------------------------------------------------------------
+    def command_conflict(self) -> str | None:
+        """The error when another node publishes a command topic this bag would play."""
+        if self.allow_commands:
+            return None
+        me = f"{self.get_namespace().rstrip('/')}/{self.get_name()}"
+        for recorded, topic in self.command_topics.items():
+            others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                      for i in self.get_publishers_info_by_topic(topic)]
+            if me in others:
+                others.remove(me)  # our own publisher (once: another bag_player counts)
+            if others:
+                return (f"refusing to play {recorded} on {topic}: {', '.join(sorted(others))} "
+                        f"publish{'es' if len(others) == 1 else ''} it (a controller "
+                        "commanding the actuator); a second commander would drive it too. "
+                        "Stop it, leave the topic out (-p topics:=[...]) or remap it, or pass "
+                        "-p allow_command_topics:=true")
+        return None
+
+    def _check_commands(self, executor: SingleThreadedExecutor, stop: StopFlag) -> str | None:
+        """Look for another publisher of a command topic for up to command_check_time."""
+        if not self.command_topics or self.allow_commands:
+            return None
+        end = time.monotonic() + self.command_check_s
+        while not stop:
+            conflict = self.command_conflict()
+            if conflict is not None or time.monotonic() >= end:
+                return conflict
+            executor.spin_once(timeout_sec=0.05)
+        return None
 
     # -- playback ------------------------------------------------------------------
     def _wait(self, executor: SingleThreadedExecutor, stop: StopFlag, seconds: float) -> None:
@@ -155,10 +210,16 @@ class BagPlayer(Node):
         self.clock_pub.publish(msg)
 
     def play(self, executor: SingleThreadedExecutor, stop: StopFlag) -> int:
-        """Play once (or until stopped when looping); returns the messages published."""
+        """Play once (or until stopped when looping); returns the messages published.
+
+        Sets `refused` (and plays nothing more) when a command topic has
+        another publisher."""
+        self.refused = self._check_commands(executor, stop)
+        if self.refused is not None:
+            return self.played
         self._wait_for_subscribers(executor, stop)
         self._wait(executor, stop, self.delay)
-        while not stop:
+        while not stop and self.refused is None:
             self._play_once(executor, stop)
             if not self.loop:
                 break
@@ -173,6 +234,8 @@ class BagPlayer(Node):
         wall_start = time.monotonic()
         next_clock = wall_start
         pubs = self.publishers_by_topic
+        check_commands = bool(self.command_topics) and not self.allow_commands
+        next_check = wall_start + COMMAND_RECHECK_S
 
         def bag_now(now: float) -> int:
             return bag_start + int((now - wall_start) * self.rate * 1e9)
@@ -193,6 +256,11 @@ class BagPlayer(Node):
                 executor.spin_once(timeout_sec=max(0.0, min(wake - now, 0.05)))
             if stop:
                 return
+            if check_commands and now >= next_check:  # a controller started meanwhile?
+                next_check = now + COMMAND_RECHECK_S
+                self.refused = self.command_conflict()
+                if self.refused is not None:
+                    return
             pubs[msg.topic].publish(msg.data)
             self.played += 1
         if self.clock_pub is not None:
@@ -216,6 +284,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         executor.add_node(node)
         t0 = time.monotonic()
         played = node.play(executor, stop)
+        if node.refused is not None:
+            node.get_logger().error(node.refused
+                                    + (f" (stopped after {played} messages)" if played else ""))
+            return 1
         node.get_logger().info(f"played {played} messages in {time.monotonic() - t0:.2f} s"
                                + (f" (stopped by {stop.signal_name})" if stop else ""))
         return 0
