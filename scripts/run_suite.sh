@@ -4,7 +4,7 @@
 #
 #   scripts/run_suite.sh [--case sine|random|step|1|2|3] [--config passive|pneumatic|integrated]
 #                        [--mode lockstep|realtime] [--duration S] [--params FILE]
-#                        [--out DIR] [--no-record] [--sched-priority N]
+#                        [--out DIR] [--no-record] [--sched-priority N] [--network]
 #
 # Defaults: case 2 (random), integrated, lockstep, the case's paper duration,
 # config/case<N>_<case>_<config>.yaml, out dir runs/. Each run gets a folder
@@ -22,6 +22,7 @@
 # --- rig mode (docs/HIL.md) -------------------------------------------------------
 #   scripts/run_suite.sh --rig [--rig-ns NS] [--rig-adapter FILE | --no-adapter]
 #                        [--rig-rebase] [--duration S] [--params FILE] [--out DIR] [--no-record]
+#                        [--rig-start-timeout S] [--rig-idle-timeout S]
 # No plant and no road: the rig is the plant. rig_adapter converts the rig's
 # NS/imu, NS/pressure, NS/displacement (default NS /rig; maps from the adapter
 # params FILE) to the suite's topics, pi_controller drives NS/valve_cmd,
@@ -29,18 +30,23 @@
 # --no-adapter the rig publishes NS/sprung_accel and NS/sprung_displacement
 # itself and controller and metrics are remapped to them. Realtime,
 # config/rig_default.yaml unless --params; ends after --duration (the final
-# sample) or on Ctrl-C.
+# sample) or on Ctrl-C, and whatever the rig does: controller, metrics and
+# adapter end by themselves when no rig sample came within --rig-start-timeout
+# (default 60 s) of their start, none for --rig-idle-timeout (default 5 s), or
+# that long after the duration has passed; the script stops them all after
+# start + duration + both timeouts + 20 s at the latest (exit 1 if incomplete).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PKG=pneumatic_suspension_ros
 
-usage() { sed -n '2,32p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,38p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_suite: error: $*" >&2; exit 2; }
 
 case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
-config_set=0 mode_set=0 prio=0
+config_set=0 mode_set=0 prio=0 network=0
 rig=0 rig_ns=/rig rig_adapter_params="" rig_adapter=1 rig_rebase=0   # --rig mode (docs/HIL.md)
+rig_start_timeout=60 rig_idle_timeout=5
 while [ $# -gt 0 ]; do
     case "$1" in
         --rig) rig=1; shift ;;
@@ -48,6 +54,8 @@ while [ $# -gt 0 ]; do
         --rig-adapter) rig_adapter_params="${2:?--rig-adapter needs a file}"; shift 2 ;;
         --no-adapter) rig_adapter=0; shift ;;
         --rig-rebase) rig_rebase=1; shift ;;
+        --rig-start-timeout) rig_start_timeout="${2:?--rig-start-timeout needs a value}"; shift 2 ;;
+        --rig-idle-timeout) rig_idle_timeout="${2:?--rig-idle-timeout needs a value}"; shift 2 ;;
         --case) case_arg="${2:?--case needs a value}"; shift 2 ;;
         --config) config="${2:?--config needs a value}"; config_set=1; shift 2 ;;
         --mode) mode="${2:?--mode needs a value}"; mode_set=1; shift 2 ;;
@@ -56,6 +64,7 @@ while [ $# -gt 0 ]; do
         --out) out="${2:?--out needs a value}"; shift 2 ;;
         --no-record) record=0; shift ;;
         --sched-priority) prio="${2:?--sched-priority needs a value}"; shift 2 ;;
+        --network) network=1; shift ;;   # discovery beyond this host (docs/HIL.md)
         -h|--help) usage; exit 0 ;;
         *) usage >&2; die "unknown argument: $1" ;;
     esac
@@ -76,6 +85,11 @@ fi
 if [ -n "$duration" ] && ! [[ "$duration" =~ ^[0-9]+([.][0-9]*)?$ ]]; then
     die "--duration must be a number of seconds, not '$duration'"
 fi
+for t in "$rig_start_timeout" "$rig_idle_timeout"; do
+    if ! [[ "$t" =~ ^[0-9]+([.][0-9]*)?$ ]] || [[ "$t" =~ ^0*([.]0*)?$ ]]; then
+        die "--rig-start-timeout/--rig-idle-timeout must be a positive number of seconds, not '$t'"
+    fi
+done
 if [ "$rig" = 1 ]; then   # --rig mode (docs/HIL.md): a rig runs in real time, with its actuator
     if [ "$mode" = lockstep ] && [ "$mode_set" = 1 ]; then die "--rig runs in realtime mode only"; fi
     mode=realtime config=integrated case_name=rig mode_set=1 config_set=1
@@ -99,6 +113,14 @@ elif [ -z "${AMENT_PREFIX_PATH:-}" ] && [ -f "$ROOT/install/setup.bash" ]; then
     set -u
 fi
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+# Discovery stays on this host unless --network (a controller or rig on another
+# host: docs/HIL.md): a stray node elsewhere on the subnet must not join the loop
+# (a second publisher on valve_voltage). --network keeps the caller's settings
+# (ROS default SUBNET; or LOCALHOST + ROS_STATIC_PEERS for unicast).
+if [ "$network" = 0 ]; then
+    export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+    unset ROS_STATIC_PEERS
+fi
 if [ -z "${ROS_DOMAIN_ID:-}" ]; then
     export ROS_DOMAIN_ID=$(( 102 + $$ % 130 ))   # clear of the tests' 1..101
 fi
@@ -245,6 +267,9 @@ if [ "$rig" = 1 ]; then
     echo "run_suite: rig mode, no plant: sensors from $rig_ns, valve command to $rig_ns/valve_cmd"
     echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir, params $params"
     ctrl_remaps=(-r "valve_voltage:=$rig_ns/valve_cmd")
+    ends() {  # ends NODE -> the end conditions that do not depend on the rig
+        echo "-p $1:start_timeout:=$rig_start_timeout -p $1:idle_timeout:=$rig_idle_timeout"
+    }
     metrics_remaps=()
     sensed=(sprung_accel sprung_displacement air_spring_pressure)
     if [ "$rig_adapter" = 1 ]; then
@@ -253,6 +278,9 @@ if [ "$rig" = 1 ]; then
         # rms_metrics pairs accel with displacement (source sprung_topics)
         adapter_args+=(-p rig_adapter:displacement_enabled:=true)
         if [ "$rig_rebase" = 1 ]; then adapter_args+=(-p rig_adapter:rebase_stamps:=true); fi
+        # shellcheck disable=SC2207
+        adapter_args+=($(ends rig_adapter) -p rig_adapter:mode:=realtime)
+        if [ -n "$duration" ]; then adapter_args+=(-p "rig_adapter:duration:=$duration"); fi
         adapter_args+=(-r "rig/imu:=$rig_ns/imu" -r "rig/pressure:=$rig_ns/pressure"
                        -r "rig/displacement:=$rig_ns/displacement")
         start rig_adapter rig_adapter "${adapter_args[@]}"
@@ -266,12 +294,12 @@ if [ "$rig" = 1 ]; then
     fi
     # shellcheck disable=SC2046
     start rms_metrics rms_metrics --ros-args --params-file "$params" $(overrides rms_metrics) \
-        -p rms_metrics:source:=sprung_topics -p "rms_metrics:summary_path:=$run_dir/metrics.json" \
+        $(ends rms_metrics) -p rms_metrics:source:=sprung_topics -p "rms_metrics:summary_path:=$run_dir/metrics.json" \
         -p rms_metrics:label:=rig "${metrics_remaps[@]}"
     metrics_pid=${pids[${#pids[@]}-1]}
     # shellcheck disable=SC2046
     start pi_controller pi_controller --ros-args --params-file "$params" \
-        $(overrides pi_controller) "${ctrl_remaps[@]}"
+        $(overrides pi_controller) $(ends pi_controller) "${ctrl_remaps[@]}"
     if [ "$record" = 1 ]; then
         topics=""
         for t in "${rig_topics[@]}" "${sensed[@]}" "$rig_ns/valve_cmd" suspension_metrics /diagnostics; do
@@ -281,8 +309,22 @@ if [ "$rig" = 1 ]; then
             -p "custom_data:=['label=rig','configuration=integrated','mode=realtime']"
     fi
     status=0
-    wait "$metrics_pid" || status=$?   # rms_metrics exits after the final sample
-    if [ "$status" != 0 ]; then echo "run_suite: rms_metrics exited with $status" >&2; fi
+    # rms_metrics exits after the final sample, or by its own end conditions; the bound
+    # here holds even if it cannot (a node wedged in the middleware)
+    run_s="${duration:-$(file_setting duration)}"
+    limit=$("$py" -c 'import sys; print(int(sum(map(float, sys.argv[1:]))) + 20)' \
+        "$run_s" "$rig_start_timeout" "$rig_idle_timeout")
+    deadline=$((SECONDS + limit))
+    while alive "$metrics_pid" && [ $SECONDS -lt $deadline ]; do sleep 0.2; done
+    if alive "$metrics_pid"; then
+        echo "run_suite: rms_metrics still running after $limit s: stopping the rig run" >&2
+        kill -INT -- "-$metrics_pid" 2>/dev/null || true
+        for _ in $(seq 100); do alive "$metrics_pid" || break; sleep 0.1; done
+        status=1
+    fi
+    rc=0
+    wait "$metrics_pid" || rc=$?
+    if [ "$rc" != 0 ]; then echo "run_suite: rms_metrics exited with $rc" >&2; status=1; fi
     stop_others "$metrics_pid"
     cleanup
     print_summary

@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
+import subprocess
+import time
 
 import pytest
 
@@ -29,6 +33,7 @@ from sensor_msgs.msg import FluidPressure, Imu  # noqa: E402
 pytestmark = pytest.mark.timeout(90)
 
 STANDIN = REPO_ROOT / "test" / "hil_standin_rig.py"
+FEEDER = REPO_ROOT / "test" / "hil_rig_feeder.py"
 BIAS_G = 1.0 / 64.0  # as in hil_standin_rig.py
 #: the adapter's parameters for the stand-in rig, derived from its description
 ADAPTER_PARAMS = [
@@ -211,3 +216,64 @@ def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
     assert st["latency_samples"] >= 0.5 * st["samples"]
     run = next((tmp_path / "runs").iterdir())
     assert (run / "bag" / "metadata.yaml").exists()
+
+
+# -- rig mode ends whatever the rig does ----------------------------------------------
+START_TIMEOUT = 4.0
+IDLE_TIMEOUT = 1.5
+
+
+def _rig_suite(spawn, tmp_path, start_timeout: float = 60.0):
+    return spawn(["bash", REPO_ROOT / "scripts" / "run_suite.sh", "--rig", "--duration", "2.0",
+                  "--no-record", "--rig-start-timeout", str(start_timeout),
+                  "--rig-idle-timeout", str(IDLE_TIMEOUT), "--out", tmp_path / "runs"],
+                 name="run_suite")
+
+
+def _ended(spawn, suite, tmp_path, t0: float, limit: float, why: str) -> str:
+    """run_suite ended by itself within `limit` s, as incomplete (exit 1), for `why`."""
+    try:
+        rc = suite.wait(limit)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"run_suite --rig still running after {limit} s:\n"
+                    + spawn.output(suite)[-3000:], pytrace=False)
+    took = time.monotonic() - t0
+    out = spawn.output(suite)
+    print(f"run_suite --rig ended after {took:.1f} s (exit {rc})")
+    assert rc == 1, out[-3000:]
+    assert "complete False" in out or "no metrics JSON" in out, out[-3000:]
+    run = next((tmp_path / "runs").iterdir())
+    logs = {name: (run / f"{name}.log").read_text()
+            for name in ("rms_metrics", "pi_controller", "rig_adapter")}
+    assert f"ending before the final sample: {why}" in logs["rms_metrics"], logs["rms_metrics"]
+    assert f"ending: {why}" in logs["pi_controller"], logs["pi_controller"][-2000:]
+    assert f"ending: {why}" in logs["rig_adapter"], logs["rig_adapter"][-2000:]
+    return out
+
+
+def test_rig_mode_ends_when_the_rig_never_starts(spawn, tmp_path) -> None:
+    suite = _rig_suite(spawn, tmp_path, START_TIMEOUT)
+    t0 = time.monotonic()
+    # the nodes' start timeout, plus their start-up on a loaded machine
+    _ended(spawn, suite, tmp_path, t0, START_TIMEOUT + 40.0, "no sample arrived")
+
+
+def _feed(spawn, samples: int):
+    feeder = spawn([VENV_BIN / "python", FEEDER, "--samples", str(samples)], name="rig_feeder")
+    spawn.wait_for_output(feeder, f"rig: published {samples}", timeout=60)
+    return feeder
+
+
+def test_rig_mode_ends_when_the_rig_stops_publishing(spawn, tmp_path) -> None:
+    suite = _rig_suite(spawn, tmp_path)
+    _feed(spawn, 300)  # 0.3 s of a 2 s run, then silence (the rig stays up)
+    t0 = time.monotonic()
+    _ended(spawn, suite, tmp_path, t0, IDLE_TIMEOUT + 30.0, "samples stopped arriving")
+
+
+def test_rig_mode_ends_when_the_rig_disappears(spawn, tmp_path) -> None:
+    suite = _rig_suite(spawn, tmp_path)
+    feeder = _feed(spawn, 300)
+    os.killpg(feeder.pid, signal.SIGKILL)  # no goodbye: its readers and writers just vanish
+    t0 = time.monotonic()
+    _ended(spawn, suite, tmp_path, t0, IDLE_TIMEOUT + 30.0, "samples stopped arriving")

@@ -41,6 +41,7 @@ from .common import (
     stamp_of,
 )
 from .dds_transport import avoid_shared_memory
+from .rig_end import end_params, make_run_end
 
 
 #: lockstep: how long the first answer waits for the plant's valve reader
@@ -70,6 +71,7 @@ class PiControllerNode(SuspensionNode):
         NodeParam("wait_valve_subscribers", -1,
                   "lockstep: hold the first answer until valve_voltage has this many "
                   "subscribers (-1: 1 if integrated, else 0; +1 with a recorder)", -1, 100),
+        *end_params(),
     )
 
     def __init__(self) -> None:
@@ -96,6 +98,7 @@ class PiControllerNode(SuspensionNode):
         self.failsafe = False  # output forced to 0 V: the input is stale
         self.failsafe_sent_ms = float("nan")  # last trip: last good sample -> 0 V published
         self._reported = {"rejected": 0, "saturated": 0}
+        self.run_end = make_run_end(self)
         self.pub = self.create_publisher(JointState, "valve_voltage", QOS_SAMPLES)
         need = self.param("wait_valve_subscribers")
         if need < 0:
@@ -134,6 +137,7 @@ class PiControllerNode(SuspensionNode):
         a = msg.linear_acceleration.z
         # lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock
         now = time.monotonic_ns() if self.realtime else t
+        self.run_end.sample(now)
         verdict = self.gate.offer(a, t, now)
         if verdict is Verdict.DUPLICATE or verdict is Verdict.OUT_OF_ORDER:
             return  # never answered twice, never out of order
@@ -186,6 +190,16 @@ class PiControllerNode(SuspensionNode):
             self._enter_failsafe(now)
         elif action is Action.REPEAT:
             self._send_zero(now)
+
+    def _between(self) -> None:
+        """After every wake-up: the watchdog first, then the rig mode's end conditions."""
+        self._watch()
+        if self.run_end.enabled:
+            now = time.monotonic_ns()
+            reason = self.run_end.check(now)
+            if reason is not None:
+                self.get_logger().info(f"ending: {self.run_end.describe(reason, now)}")
+                self.finish()
 
     def _poll_timeout(self) -> float:
         """Sleep until the watchdog's next deadline (at most _MAX_POLL): trips on time."""
@@ -284,7 +298,7 @@ class PiControllerNode(SuspensionNode):
     def run(self) -> int:
         return self.spin_hot_until_done(
             self.open_sample_inputs([(Imu, "sprung_accel", self._on_accel)]),
-            poll=self._poll_timeout, between=self._watch)
+            poll=self._poll_timeout, between=self._between)
 
     def on_shutdown(self) -> None:
         """Leave the valve at 0 V: a last command, acknowledged before the process goes."""

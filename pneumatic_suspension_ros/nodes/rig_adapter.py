@@ -39,6 +39,7 @@ from .common import (
     run_node,
     stamp_of,
 )
+from .rig_end import end_params, make_run_end
 
 CHANNELS = ("accel", "pressure", "displacement")
 
@@ -74,6 +75,7 @@ class RigAdapterNode(SuspensionNode):
         NodeParam("stale_timeout", 0.05, "report an input as stale (WARN) after this long",
                   0.001, 3600.0, "s"),
         NodeParam("frame_id", "sprung_mass", "header.frame_id of the converted samples"),
+        *end_params(),
     )
 
     def __init__(self) -> None:
@@ -115,6 +117,7 @@ class RigAdapterNode(SuspensionNode):
             self.inputs.append((PointStamped, "rig/displacement", self._on_disp))
         self.diagnostics = Diagnostics(self, self._status,
                                        counter=lambda: self.forwarded["accel"])
+        self.run_end = make_run_end(self)
         m = self.mapping
         self.get_logger().info(
             f"sprung_accel = {m.accel.describe('m/s^2')}; air_spring_pressure = "
@@ -146,6 +149,7 @@ class RigAdapterNode(SuspensionNode):
         return out
 
     def _on_imu(self, msg: Imu) -> None:
+        self.run_end.sample(time.monotonic_ns())
         m: RigSignalMap = self.mapping.accel
         a = msg.linear_acceleration
         value = m.apply_vector((a.x, a.y, a.z))
@@ -210,8 +214,18 @@ class RigAdapterNode(SuspensionNode):
                 problems.append(f"{channel}: stale {age * 1e-6:.0f} ms")
         return (WARN if problems else OK), ("; ".join(problems) or "converting"), values
 
+    def _check_end(self) -> None:
+        """Realtime rig mode: end when the rig's accelerometer never starts, stops or overruns."""
+        now = time.monotonic_ns()
+        reason = self.run_end.check(now)
+        if reason is not None:
+            self.get_logger().info(f"ending: {self.run_end.describe(reason, now)}")
+            self.finish()
+
     def run(self) -> int:
-        return self.spin_hot_until_done(self.open_sample_inputs(self.inputs))
+        return self.spin_hot_until_done(
+            self.open_sample_inputs(self.inputs),
+            between=self._check_end if self.run_end.enabled else None)
 
     def on_shutdown(self) -> None:
         parts = [f"{c} {self.forwarded[c]} forwarded, {g.rejected} non-finite dropped"

@@ -2,13 +2,16 @@
 
 Feeds RunningMetrics exactly the plant's samples in order, so the summary of
 a lockstep run equals the offline one bit for bit. Writes the JSON summary
-when the final sample arrived or on shutdown.
+when the final sample arrived or on shutdown. In realtime, `start_timeout`
+and `idle_timeout` end the run on this node's steady clock when the samples
+never come, stop, or outlast the duration (loop/run_end.py; rig mode).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import time
 from array import array
 from pathlib import Path
 
@@ -18,6 +21,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..model.metrics import TRACKED, RunningMetrics, format_table
 from .common import (
+    EXIT_ERROR,
     OK,
     QOS_STATUS,
     SampleInput,
@@ -28,6 +32,7 @@ from .common import (
     index_of,
     run_node,
 )
+from .rig_end import end_params, make_run_end
 
 SOURCES = ("suspension_state", "sprung_topics")
 #: what sprung_topics (a rig with only an accelerometer and a displacement sensor) measures
@@ -46,6 +51,7 @@ class RmsMetricsNode(SuspensionNode):
         NodeParam("label", "", "run label in the summary table ('' : configuration name)"),
         NodeParam("publish_period", 1.0, "suspension_metrics period", 0.01, 3600.0, "s"),
         NodeParam("exit_on_complete", True, "exit 0 after the final sample (k = N)"),
+        *end_params(),
     )
 
     def __init__(self) -> None:
@@ -72,6 +78,7 @@ class RmsMetricsNode(SuspensionNode):
                                        counter=lambda: self.metrics.count)
         self.create_timer(self.param("publish_period"), self._publish_summary,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.run_end = make_run_end(self)
         self.get_logger().info(f"expecting {self.N + 1} samples from {self.source}")
 
     # -- samples ------------------------------------------------------------
@@ -88,6 +95,7 @@ class RmsMetricsNode(SuspensionNode):
         return True
 
     def _on_state(self, msg: JointState) -> None:
+        self.run_end.sample(time.monotonic_ns())
         k = index_of(msg.header.stamp, self.dt_ns)
         if self._names is None or len(msg.name) != len(self._names):
             self._names = list(msg.name)  # set once per publisher; values are positional
@@ -97,15 +105,24 @@ class RmsMetricsNode(SuspensionNode):
         self._check_complete(k)
 
     def _on_accel(self, msg: Imu) -> None:
+        self.run_end.sample(time.monotonic_ns())
         self._pending_accel[index_of(msg.header.stamp, self.dt_ns)] = msg.linear_acceleration.z
         self._pair()
 
     def _on_disp(self, msg: PointStamped) -> None:
+        self.run_end.sample(time.monotonic_ns())
         self._pending_disp[index_of(msg.header.stamp, self.dt_ns)] = msg.point.z
         self._pair()
 
     def _pair(self) -> None:
-        """Feed samples whose accel and displacement have both arrived, in index order."""
+        """Feed samples whose accel and displacement have both arrived, in index order.
+
+        Each topic arrives in order, so a sample of one topic older than the
+        other's oldest pending one will never find its partner: it is dropped
+        and counted (keeping it blocked every later sample: a run that lost
+        one displacement never completed). The gap is counted as missing when
+        the next pair is accepted.
+        """
         acc, disp = self._pending_accel, self._pending_disp
         while acc and disp:
             k = min(acc)
@@ -113,9 +130,9 @@ class RmsMetricsNode(SuspensionNode):
                 kd = min(disp)
                 if kd < k:
                     disp.pop(kd)  # its accel never came
-                    self.missing += 1
-                    continue
-                return
+                else:
+                    acc.pop(k)  # its displacement never came
+                continue
             a, z = acc.pop(k), disp.pop(k)
             if self._accept(k):
                 sample = dict.fromkeys(TRACKED.values(), 0.0)
@@ -187,9 +204,22 @@ class RmsMetricsNode(SuspensionNode):
             values[key] = s.get(key, math.nan)
         return level, "complete" if self.complete else "collecting", values
 
+    def _check_end(self) -> None:
+        """Realtime: give up on samples that do not come (the rig stopped, or never ran)."""
+        now = time.monotonic_ns()
+        reason = self.run_end.check(now)
+        if reason is None:
+            return
+        self.get_logger().error(
+            f"ending before the final sample: {self.run_end.describe(reason, now)}; "
+            f"{self.metrics.count}/{self.N + 1} samples")
+        self.finish(EXIT_ERROR)
+
     def run(self) -> int:
         return self.spin_hot_until_done(self.open_sample_inputs(self.inputs),
-                                        service_period=0.05)
+                                        service_period=0.05,
+                                        between=self._check_end if self.run_end.enabled
+                                        else None)
 
     def on_shutdown(self) -> None:
         if not self.written:
