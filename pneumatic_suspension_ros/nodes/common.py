@@ -9,12 +9,13 @@ SIGINT/SIGTERM, 1 on a bad parameter or file, 2 on CLI misuse).
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from contextlib import ExitStack
 from types import FrameType
 from typing import Any
@@ -306,7 +307,8 @@ class SuspensionNode(Node):
         return self.exit_code
 
     def open_sample_inputs(self, inputs: Sequence[SampleInput],
-                           timeout: float | None = None) -> list[Any] | None:
+                           timeout: float | None = None,
+                           raw: Collection[str] = ()) -> list[Any] | None:
         """Subscribe the 1 kHz inputs; in lockstep only once each topic has a publisher.
 
         Why: a publisher that matched our reader before our reader matched it
@@ -316,12 +318,15 @@ class SuspensionNode(Node):
         after its writer was discovered is matched at creation, so the writer,
         which waits for its subscriber count, can only send to a listening
         reader. None when stopped, or (after an ERROR) when `timeout` ran out.
+        Topics named in `raw` are subscribed raw: the callback gets the CDR
+        bytes (decode them with pneumatic_suspension_ros.wire).
         """
         if self.run_params.mode == "lockstep":
             topics = [self.resolve_topic_name(topic) for _, topic, _ in inputs]
             if not self._wait_for_publishers(topics, timeout):
                 return None
-        return [self.create_subscription(msg_type, topic, callback, QOS_SAMPLES)
+        return [self.create_subscription(msg_type, topic, callback, QOS_SAMPLES,
+                                         raw=topic in raw)
                 for msg_type, topic, callback in inputs]
 
     def _wait_for_publishers(self, topics: Sequence[str], timeout: float | None) -> bool:
@@ -446,14 +451,33 @@ class HotLoop:
 
     Why: SingleThreadedExecutor.spin_once rebuilds its wait set (and a timeout
     timer) over every entity of the node on each call, which costs about as
-    much as the whole 1 ms tick; measured here a ping-pong runs 1400/s through
-    spin_once and 2600/s through this. Everything else of the node (parameter
+    much as the whole 1 ms tick. Measured (scripts/bench_hotloop.py, two
+    processes ping-ponging Imu/JointState through HotLoop, this 2-core machine
+    under a load of 4-8 from other work): the private wait set makes about
+    1.3-1.8x the round trips/s of the spin_once path (figures in
+    docs/NODES.md, "Hot path"). Everything else of the node (parameter
     services, diagnostics timers, the use_sim_time /clock subscription) is
     serviced by a regular executor every `service_period` seconds.
+
+    A subscription created with raw=True is taken raw: its callback gets the
+    CDR bytes. Where rclpy's private wait set API is missing (another rclpy),
+    or with `private=False`, the executor's spin_once is used instead, and
+    that is logged once (`fallback` says why).
+
+    The garbage collector is kept out of the tick (`quiet_gc`, on by
+    default): at start everything alive is collected and frozen (gc.freeze),
+    then automatic collection is off while the loop runs; a young-generation
+    collection runs from service() only when allocations pile up
+    (GC_YOUNG_LIMIT, an escape hatch for long realtime runs), and close()
+    collects fully and restores the collector (between runs).
     """
 
+    #: gen-0 allocations after which service() collects the young generation
+    GC_YOUNG_LIMIT = 100_000
+
     def __init__(self, node: Node, subscriptions: Sequence[Any],
-                 service_period: float = 0.02) -> None:
+                 service_period: float = 0.02, private: bool = True,
+                 quiet_gc: bool = True) -> None:
         self.node = node
         self.subs = list(subscriptions)
         self.executor = SingleThreadedExecutor(context=node.context)
@@ -462,18 +486,29 @@ class HotLoop:
         self._next_service = 0
         self._stack = ExitStack()
         self._ws = None
-        try:
-            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-            for sub in self.subs:
-                self._stack.enter_context(sub.handle)
-            self._stack.enter_context(node.context.handle)
-            self._ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
-            self._pointers = [sub.handle.pointer for sub in self.subs]
-            for sub in self.subs:  # the executor must never take a hot sample itself
-                sub.callback_group = _HOT_GROUP
-        except (ImportError, AttributeError, TypeError):  # another rclpy: the slow path
-            self._stack.close()
-            self._ws = None
+        self.fallback = "" if private else "private=False"
+        self.gc_collections = 0  # young collections run by service()
+        if private:
+            try:
+                from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+                for sub in self.subs:
+                    self._stack.enter_context(sub.handle)
+                self._stack.enter_context(node.context.handle)
+                self._ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
+                self._takes = [(sub.handle.pointer, sub.handle, sub.msg_type,
+                                bool(getattr(sub, "raw", False)), sub.callback)
+                               for sub in self.subs]
+                for sub in self.subs:  # the executor must never take a hot sample itself
+                    sub.callback_group = _HOT_GROUP
+            except (ImportError, AttributeError, TypeError) as exc:  # another rclpy
+                self._stack.close()
+                self._ws = None
+                self.fallback = f"{type(exc).__name__}: {exc}"
+        if self._ws is None:
+            node.get_logger().info(
+                f"HotLoop: rclpy's private wait set is not used ({self.fallback}); "
+                "waiting through SingleThreadedExecutor.spin_once (slower)")
+        self._gc = GcQuiet() if quiet_gc else None
 
     def spin(self, timeout: float) -> None:
         """Dispatch whatever hot samples arrive within `timeout` s (0: poll)."""
@@ -493,17 +528,19 @@ class HotLoop:
         ready = ws.get_ready_entities("subscription")
         if not ready:
             return
-        for sub, pointer in zip(self.subs, self._pointers):
+        for pointer, handle, msg_type, raw, callback in self._takes:
             if pointer in ready:
-                handle, msg_type, callback = sub.handle, sub.msg_type, sub.callback
                 while True:
-                    taken = handle.take_message(msg_type, False)
+                    taken = handle.take_message(msg_type, raw)
                     if taken is None:
                         break
                     callback(taken[0])
 
     def service(self, budget: int = 8) -> None:
         """Run up to `budget` ready non-hot callbacks (services, timers, /clock)."""
+        if self._gc is not None and gc.get_count()[0] > self.GC_YOUNG_LIMIT:
+            gc.collect(0)
+            self.gc_collections += 1
         for _ in range(budget):
             try:
                 handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
@@ -516,6 +553,96 @@ class HotLoop:
         self._ws = None
         self._stack.close()
         self.executor.remove_node(self.node)
+        if self._gc is not None:
+            self._gc.close()
+            self._gc = None
+
+
+class GcQuiet:
+    """The garbage collector off for a run: collect + freeze now, restore on close().
+
+    Why: a generation-2 collection of a node's heap takes milliseconds, longer
+    than a tick, and it comes at a moment set by allocation counts, not by
+    the loop. Objects alive at start-up (modules, messages, the model) are
+    frozen out of every later collection; what the run allocates is freed by
+    reference counting (the loop builds no cycles per tick). Nested uses
+    (a node with two hot loops in turn) restore only at the outermost close.
+    """
+
+    _depth = 0
+    _was_enabled = True
+
+    def __init__(self) -> None:
+        if GcQuiet._depth == 0:
+            GcQuiet._was_enabled = gc.isenabled()
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        GcQuiet._depth += 1
+        self._open = True
+
+    def close(self) -> None:
+        """Between runs: unfreeze, collect everything, collector back as it was."""
+        if not self._open:
+            return
+        self._open = False
+        GcQuiet._depth -= 1
+        if GcQuiet._depth == 0:
+            gc.unfreeze()
+            gc.collect()
+            if GcQuiet._was_enabled:
+                gc.enable()
+
+
+# -- CPU affinity ---------------------------------------------------------------
+#: which of the allowed CPUs each loop role takes (index into the sorted allowed set)
+AFFINITY_ROLES = {"plant": 0, "controller": 1}
+
+
+def cpu_affinity_param() -> NodeParam:
+    return NodeParam("cpu_affinity", "auto",
+                     "pin every thread of the process to one CPU (plant and controller on "
+                     "different ones): auto = on in realtime when the machine has >= 2 "
+                     "CPUs, off in lockstep", choices=("auto", "on", "off"))
+
+
+def affinity_cpu(role: str, setting: str, mode: str,
+                 allowed: Collection[int] | None = None) -> int | None:
+    """The CPU `role` is pinned to under `setting` in `mode`, or None (not pinned).
+
+    Why roles and not numbers: plant and controller must land on different
+    CPUs so that the one answering does not wait for the other to be
+    descheduled; on one CPU pinning cannot help and is skipped.
+    """
+    if role not in AFFINITY_ROLES:
+        raise ValueError(f"cpu_affinity role {role!r}: expected one of "
+                         f"{', '.join(AFFINITY_ROLES)}")
+    if setting not in ("auto", "on", "off"):
+        raise ValueError(f"cpu_affinity {setting!r}: expected auto, on or off")
+    cpus = sorted(os.sched_getaffinity(0) if allowed is None else allowed)
+    if setting == "off" or len(cpus) < 2 or (setting == "auto" and mode != "realtime"):
+        return None
+    return cpus[AFFINITY_ROLES[role] % len(cpus)]
+
+
+def pin_process(role: str, setting: str, mode: str, logger: Any) -> int | None:
+    """Pin every thread of this process (the middleware's too) to affinity_cpu(); the CPU.
+
+    Why every thread: the DDS receive thread that wakes the node's wait set
+    should run on the node's CPU, next to the data it hands over.
+    """
+    cpu = affinity_cpu(role, setting, mode)
+    if cpu is None:
+        return None
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setaffinity(int(tid), {cpu})
+    except (OSError, AttributeError) as exc:
+        logger.warning(f"cpu_affinity {setting}: pinning {role} to CPU {cpu} refused ({exc}); "
+                       "running unpinned")
+        return None
+    logger.info(f"cpu_affinity {setting}: {role} pinned to CPU {cpu}")
+    return cpu
 
 
 # -- main ---------------------------------------------------------------------
@@ -626,7 +753,8 @@ def node_param_names(node_cls: type[SuspensionNode]) -> list[str]:
 
 
 __all__ = [
-    "Diagnostics", "ERROR", "EXIT_ERROR", "EXIT_OK", "EXIT_USAGE", "NodeParam", "OK",
+    "Diagnostics", "ERROR", "EXIT_ERROR", "EXIT_OK", "EXIT_USAGE", "GcQuiet", "HotLoop",
+    "NodeParam", "OK", "affinity_cpu", "cpu_affinity_param", "pin_process",
     "ParameterType", "QOS_CLOCK", "QOS_SAMPLES", "QOS_STATUS", "STOP", "SampleInput", "StopFlag",
     "SuspensionNode",
     "WARN", "index_of", "run_node", "stamp_of",

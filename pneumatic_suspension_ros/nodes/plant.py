@@ -8,6 +8,17 @@ catch-up, late answers held; d = 1 by default).
 This module is the rclpy plumbing: parameters, topics, waiting for peers,
 /diagnostics and the statistics file.
 
+Hot path (docs/NODES.md, "Hot path"): the per-tick samples go out
+pre-serialized (pneumatic_suspension_ros.wire / wire_state patch a template's
+stamp and values; no message object per tick), and only to topics someone
+reads: the subscriber counts are cached and refreshed every
+LISTENERS_REFRESH_S, and a topic whose subscribers the plant waited for
+(wait_*_subscribers > 0) is always sent, so a lockstep run stays complete for
+the readers it waited for. road_height is taken raw and decoded by
+wire.decode_point_stamped (stamp and height only); bytes that do not decode
+are a refused road sample. The hot loop (nodes/common.py HotLoop) keeps the
+garbage collector out of the run; `cpu_affinity` pins the process.
+
 Inputs are judged by model.safety.SampleGate (docs/HIL.md): a valve voltage
 or road height that is not finite or beyond its bound is refused, counted,
 and the last good value is held (in lockstep the sample is stepped with it
@@ -19,9 +30,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from array import array
 from pathlib import Path
-from typing import Any
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
@@ -37,12 +46,41 @@ from ..model.params import Configuration, SuiteConfig
 from ..model.plant import PlantDivergedError, PlantSample
 from ..model.safety import Verdict
 from ..model.simulate import build_plant
+from ..wire import ImuEncoder, PointStampedEncoder, decode_point_stamped
+from ..wire_state import FluidPressureEncoder, JointStateArrayEncoder
 from .common import (
     ERROR, EXIT_ERROR, OK, QOS_CLOCK, QOS_SAMPLES, STOP, WARN, Diagnostics, HotLoop, NodeParam,
-    SampleInput, SuspensionNode, index_of, run_node, sched_priority_param, stamp_of,
+    SampleInput, SuspensionNode, cpu_affinity_param, index_of, pin_process, run_node,
+    sched_priority_param, stamp_of,
 )
 
 _FIELDS = PlantSample.field_names()  # suspension_state.name, set once
+#: how often the per-tick topics' subscriber counts are looked at again
+LISTENERS_REFRESH_S = 0.05
+
+
+class SampleEncoders:
+    """The plant's per-tick messages as CDR bytes, from one PlantSample (no ROS).
+
+    Each gives what the node published as message objects before (same
+    fields, frame_id and names); test_plant_wire.py checks that rclpy
+    deserializes them to exactly those messages.
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        self.accel = ImuEncoder(frame_id)
+        self.displacement = PointStampedEncoder(frame_id)
+        self.pressure = FluidPressureEncoder(frame_id)
+        self.state = JointStateArrayEncoder(frame_id, _FIELDS, len(_FIELDS))
+        self.actuator = JointStateArrayEncoder(frame_id, ("suspension_actuator",), 1, 1, 1)
+
+    def actuator_bytes(self, sec: int, nanosec: int, s: PlantSample) -> bytes:
+        """position z2 - z1 (m), velocity of that (m/s), effort Sp*dP (N)."""
+        return self.actuator.encode(sec, nanosec, (
+            s.suspension_travel, s.unsprung_velocity - s.sprung_velocity, s.actuator_force))
+
+    def state_bytes(self, sec: int, nanosec: int, s: PlantSample) -> bytes:
+        return self.state.encode(sec, nanosec, s.values())
 
 
 class _NodeIO:
@@ -94,6 +132,7 @@ class PlantNode(SuspensionNode):
         NodeParam("max_abs_road_height", 2.0,
                   "road_height beyond this is refused (last good held)", 1e-3, 1e3, "m"),
         sched_priority_param(),
+        cpu_affinity_param(),
     )
 
     def __init__(self) -> None:
@@ -120,17 +159,15 @@ class PlantNode(SuspensionNode):
         self.pub_state = pub(JointState, "suspension_state", QOS_SAMPLES)
         self.pub_actuator = pub(JointState, "actuator_state", QOS_SAMPLES)
         self.pub_clock = pub(Clock, "/clock", QOS_CLOCK)
-        # prebuilt messages, mutated per tick (no per-sample allocation but the stamp)
-        frame = self.param("frame_id")
-        self.msg_accel, self.msg_disp = Imu(), PointStamped()
-        self.msg_pressure, self.msg_state, self.msg_clock = FluidPressure(), JointState(), Clock()
-        self.msg_actuator = JointState(name=["suspension_actuator"])
-        for m in (self.msg_accel, self.msg_disp, self.msg_pressure, self.msg_state,
-                  self.msg_actuator):
-            m.header.frame_id = frame
-        self.msg_accel.orientation_covariance[0] = -1.0  # no orientation estimate
-        self.msg_accel.angular_velocity_covariance[0] = -1.0
-        self.msg_state.name = list(_FIELDS)
+        self.msg_clock = Clock()
+        self.enc = SampleEncoders(self.param("frame_id"))
+        # which per-tick topics are sent (cached; _refresh_listeners)
+        self.send_accel = self.send_actuator = self.send_state = True
+        self.send_disp = self.send_pressure = True
+        self._listeners_next_ns = 0
+        self._listeners_every_ns = int(LISTENERS_REFRESH_S * 1e9)
+        self._clock_every = self.param("clock_every")
+        self._road_undecodable = 0  # road_height messages that were not a PointStamped
         self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.k)
         self.get_logger().info(
             f"{cfg.configuration.value} plant, {self.run_params.mode}, "
@@ -148,9 +185,20 @@ class PlantNode(SuspensionNode):
         if line is not None:
             self.get_logger().warning(line)
 
-    def _on_road(self, msg: PointStamped) -> None:
-        k, h = index_of(msg.header.stamp, self.dt_ns), msg.point.z
-        verdict = self.inputs.offer_road(k, h, time.monotonic_ns())
+    def _on_road(self, data: bytes) -> None:
+        """road_height sample k (raw: only its stamp and point.z are read)."""
+        now = time.monotonic_ns()
+        try:
+            sec, nanosec, h = decode_point_stamped(data)
+        except ValueError as exc:  # not a PointStamped we can read: a refused road sample
+            verdict = self.inputs.road_gate.offer(math.nan, None, now)
+            self._refused("road", -1, math.nan, verdict)
+            if self._road_undecodable == 0:
+                self.get_logger().warning(f"road_height: undecodable sample refused ({exc})")
+            self._road_undecodable += 1
+            return
+        k = (sec * 1_000_000_000 + nanosec + self.dt_ns // 2) // self.dt_ns
+        verdict = self.inputs.offer_road(k, h, now)
         self._refused("road", k, h, verdict)
 
     def _on_valve(self, msg: JointState) -> None:
@@ -161,33 +209,46 @@ class PlantNode(SuspensionNode):
         self._refused("valve", k, u, verdict)
 
     # -- outputs ------------------------------------------------------------
+    def _refresh_listeners(self, now_ns: int) -> None:
+        """Which per-tick topics go out: waited-for ones always, others if subscribed.
+
+        Why cached: get_subscription_count() takes a lock and walks the
+        matched readers; once every LISTENERS_REFRESH_S is enough for a reader
+        that joins late (it misses at most that much), never per tick.
+        """
+        self._listeners_next_ns = now_ns + self._listeners_every_ns
+        accel, sensor = self._wait_accel(), self.param("wait_sensor_subscribers")
+        self.send_accel = accel > 0 or self.pub_accel.get_subscription_count() > 0
+        self.send_actuator = (self.param("wait_actuator_subscribers") > 0
+                              or self.pub_actuator.get_subscription_count() > 0)
+        self.send_state = (self.param("wait_state_subscribers") > 0
+                           or self.pub_state.get_subscription_count() > 0)
+        self.send_disp = sensor > 0 or self.pub_disp.get_subscription_count() > 0
+        self.send_pressure = sensor > 0 or self.pub_pressure.get_subscription_count() > 0
+
+    def _wait_accel(self) -> int:
+        accel = self.param("wait_accel_subscribers")
+        return accel if accel >= 0 else int(self.active)
+
     def publish_sample(self, k: int, s: PlantSample) -> None:
-        stamp = stamp_of(k * self.dt_ns, Time())
-        m: Any = self.msg_accel
-        m.header.stamp = stamp
-        m.linear_acceleration.z = s.sprung_accel
-        self.pub_accel.publish(m)  # first: the controller's critical path
-        self.inputs.published(k, time.monotonic_ns())
-        m = self.msg_actuator  # second: the laws that need it pair it with sprung_accel k
-        m.header.stamp = stamp
-        m.position = array("d", (s.suspension_travel,))                      # z2 - z1, m
-        m.velocity = array("d", (s.unsprung_velocity - s.sprung_velocity,))  # m/s
-        m.effort = array("d", (s.actuator_force,))                           # Sp*dP, N
-        self.pub_actuator.publish(m)
-        m = self.msg_state
-        m.header.stamp = stamp
-        m.position = array("d", [getattr(s, name) for name in _FIELDS])
-        self.pub_state.publish(m)
-        m = self.msg_disp
-        m.header.stamp = stamp
-        m.point.z = s.sprung_displacement
-        self.pub_disp.publish(m)
-        m = self.msg_pressure
-        m.header.stamp = stamp
-        m.fluid_pressure = s.air_spring_pressure
-        self.pub_pressure.publish(m)
-        if k % self.param("clock_every") == 0 or k == self.N:
-            self.msg_clock.clock = stamp
+        sec, nanosec = divmod(k * self.dt_ns, 1_000_000_000)
+        enc = self.enc
+        if self.send_accel:  # first: the controller's critical path
+            self.pub_accel.publish(enc.accel.encode(sec, nanosec, s.sprung_accel))
+        now = time.monotonic_ns()
+        self.inputs.published(k, now)
+        if now >= self._listeners_next_ns:
+            self._refresh_listeners(now)
+        if self.send_actuator:  # second: the laws that need it pair it with sprung_accel k
+            self.pub_actuator.publish(enc.actuator_bytes(sec, nanosec, s))
+        if self.send_state:
+            self.pub_state.publish(enc.state_bytes(sec, nanosec, s))
+        if self.send_disp:
+            self.pub_disp.publish(enc.displacement.encode(sec, nanosec, s.sprung_displacement))
+        if self.send_pressure:
+            self.pub_pressure.publish(enc.pressure.encode(sec, nanosec, s.air_spring_pressure))
+        if k % self._clock_every == 0 or k == self.N:
+            self.msg_clock.clock = stamp_of(k * self.dt_ns, Time())
             self.pub_clock.publish(self.msg_clock)
 
     # -- the run --------------------------------------------------------------
@@ -196,14 +257,15 @@ class PlantNode(SuspensionNode):
         valve: SampleInput = (JointState, "valve_voltage", self._on_valve)
         if self.active:  # waited for; otherwise heard only to count what is ignored
             inputs.append(valve)
-        subs = self.open_sample_inputs(inputs, self.param("wait_timeout"))
+        subs = self.open_sample_inputs(inputs, self.param("wait_timeout"), raw={"road_height"})
         if subs is None:
             self.on_shutdown()
             return self.exit_code
         if not self.active:
             subs.append(self.create_subscription(*valve, QOS_SAMPLES))
         self.sub_road, self.sub_valve = subs
-        hot = HotLoop(self, [self.sub_valve, self.sub_road])
+        pin_process("plant", self.param("cpu_affinity"), self.run_params.mode, self.get_logger())
+        hot = HotLoop(self, [self.sub_valve, self.sub_road])  # also: gc off until close()
         try:
             if self._wait_peers(hot):
                 self._run_loop(hot)
@@ -253,8 +315,8 @@ class PlantNode(SuspensionNode):
 
     def _wait_peers(self, hot: HotLoop) -> bool:
         """Start only when the loop can close: subscribers matched, road sample 0 here."""
-        accel, sensor = self.param("wait_accel_subscribers"), self.param("wait_sensor_subscribers")
-        needs = [(self.pub_accel, accel if accel >= 0 else int(self.active), "pi_controller"),
+        accel, sensor = self._wait_accel(), self.param("wait_sensor_subscribers")
+        needs = [(self.pub_accel, accel, "pi_controller"),
                  (self.pub_actuator, self.param("wait_actuator_subscribers"),
                   "pi_controller's law, recorder"),
                  (self.pub_state, self.param("wait_state_subscribers"), "rms_metrics"),

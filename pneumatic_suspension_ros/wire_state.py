@@ -1,0 +1,90 @@
+"""CDR bytes of the plant's other per-tick messages: many-valued JointState, FluidPressure.
+
+Why: pneumatic_suspension_ros.wire covers the loop's one-value messages. The
+plant also sends suspension_state (a JointState naming every PlantSample
+field: rclpy converts 18 name strings and the position array on every
+publish), actuator_state (a JointState with one position, velocity and
+effort) and air_spring_pressure (FluidPressure). As in wire.py, each
+encoder builds the message once as a template (names and frame_id fixed)
+and encode() patches header.stamp and the float64 values in place with
+struct.pack_into; the result is what rclpy's serialize_message gives for
+the same message, but with zero padding bytes. Plain Python, no ROS.
+
+    JointStateArrayEncoder(frame_id, names, n_position, n_velocity, n_effort)
+        .encode(sec, nanosec, values)   values: position + velocity + effort
+    FluidPressureEncoder(frame_id).encode(sec, nanosec, pressure)   variance 0
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+
+from .wire import _STAMP, _CdrWriter, _Encoder
+
+__all__ = ["FluidPressureEncoder", "JointStateArrayEncoder"]
+
+
+class JointStateArrayEncoder:
+    """sensor_msgs/JointState with fixed names and fixed-length position/velocity/effort."""
+
+    def __init__(self, frame_id: str, names: Sequence[str], n_position: int,
+                 n_velocity: int = 0, n_effort: int = 0) -> None:
+        counts = (n_position, n_velocity, n_effort)
+        for what, n in zip(("position", "velocity", "effort"), counts):
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                raise ValueError(f"JointStateArrayEncoder: {what} count {n!r} is not an "
+                                 f"integer >= 0")
+        w = _CdrWriter()
+        self._stamp_at = w.header(frame_id)
+        w.u32(len(names))
+        for i, name in enumerate(names):
+            w.string(name, f"joint name[{i}]")
+        self._arrays: list[tuple[struct.Struct, int, int, int]] = []
+        start = 0
+        for n in counts:
+            w.u32(n)
+            if n:
+                at = w.f64(0.0)
+                for _ in range(n - 1):
+                    w.f64(0.0)
+                self._arrays.append((struct.Struct(f"<{n}d"), at, start, start + n))
+            start += n
+        self.size = start  # how many values encode() takes
+        self.template = w.buf
+        self.padding = tuple(w.padding)
+        self._single = self._arrays[0] if len(self._arrays) == 1 else None
+
+    def encode(self, sec: int, nanosec: int, values: Sequence[float]) -> bytes:
+        """The message stamped sec.nanosec: values = position + velocity + effort, in order."""
+        buf = self.template
+        if len(values) != self.size:
+            raise ValueError(f"JointStateArrayEncoder.encode: {len(values)} values, "
+                             f"expected {self.size} (position + velocity + effort)")
+        try:
+            _STAMP.pack_into(buf, self._stamp_at, sec, nanosec)
+            single = self._single
+            if single is not None:
+                single[0].pack_into(buf, single[1], *values)
+            else:
+                for packer, at, lo, hi in self._arrays:
+                    packer.pack_into(buf, at, *values[lo:hi])
+        except struct.error as exc:
+            raise ValueError(f"JointStateArrayEncoder.encode(sec={sec!r}, nanosec={nanosec!r}): "
+                             f"sec must be an int32, nanosec a uint32 and the values floats "
+                             f"({exc})") from None
+        return bytes(buf)
+
+    def __len__(self) -> int:
+        return len(self.template)
+
+
+class FluidPressureEncoder(_Encoder):
+    """sensor_msgs/FluidPressure: header.stamp and fluid_pressure per tick, variance 0."""
+
+    def __init__(self, frame_id: str) -> None:
+        w = _CdrWriter()
+        stamp_at = w.header(frame_id)
+        value_at = w.f64(0.0)   # fluid_pressure, Pa
+        w.f64(0.0)              # variance (unknown)
+        self._finish(w, stamp_at, value_at)

@@ -1,0 +1,207 @@
+"""nodes/common.py HotLoop (private wait set and its fallback), GcQuiet, CPU affinity.
+
+HotLoop runs in-process here on a context of its own: one node publishes the
+loop's bytes to itself and the hot loop must hand them over, raw where the
+subscription is raw, as message objects otherwise, with either wait path.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+from typing import Any
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from sensor_msgs.msg import Imu  # noqa: E402
+
+from pneumatic_suspension_ros.nodes.common import (  # noqa: E402
+    QOS_SAMPLES,
+    GcQuiet,
+    HotLoop,
+    affinity_cpu,
+    pin_process,
+)
+from pneumatic_suspension_ros.wire import ImuEncoder, decode_imu  # noqa: E402
+
+
+class _Log:
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def info(self, text: str) -> None:
+        self.lines.append(("info", text))
+
+    def warning(self, text: str) -> None:
+        self.lines.append(("warning", text))
+
+
+@pytest.fixture
+def node(monkeypatch: pytest.MonkeyPatch) -> Any:
+    from pneumatic_suspension_ros.domain_ids import reserve_domain_id
+
+    domain, fd = reserve_domain_id()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    n = rclpy.create_node("hotloop_test", context=context)
+    log = _Log()
+    monkeypatch.setattr(n, "get_logger", lambda: log)
+    n.test_log = log
+    try:
+        yield n
+    finally:
+        n.destroy_node()
+        context.try_shutdown()
+        os.close(fd)
+
+
+def _pump(hot: HotLoop, got: list[Any], n: int, timeout: float = 10.0) -> None:
+    end = time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < end:
+        hot.spin(0.05)
+
+
+def _roundtrip(node: Any, private: bool, raw: bool) -> tuple[HotLoop, list[Any]]:
+    pub = node.create_publisher(Imu, "hot_in", QOS_SAMPLES)
+    got: list[Any] = []
+    sub = node.create_subscription(Imu, "hot_in", got.append, QOS_SAMPLES, raw=raw)
+    hot = HotLoop(node, [sub], private=private, quiet_gc=False)
+    end = time.monotonic() + 10.0
+    while pub.get_subscription_count() < 1 and time.monotonic() < end:
+        time.sleep(0.01)
+    enc = ImuEncoder("sprung_mass")
+    for k in range(5):
+        pub.publish(enc.encode(0, k * 1_000_000, 0.5 * k))
+    _pump(hot, got, 5)
+    return hot, got
+
+
+@pytest.mark.parametrize("private", [True, False])
+@pytest.mark.parametrize("raw", [True, False])
+def test_samples_arrive_by_either_path(node: Any, private: bool, raw: bool) -> None:
+    hot, got = _roundtrip(node, private, raw)
+    try:
+        assert len(got) == 5
+        if raw:
+            assert all(isinstance(m, bytes) for m in got)
+            assert [decode_imu(m) for m in got] == [(0, k * 1_000_000, 0.5 * k)
+                                                  for k in range(5)]
+        else:
+            assert [m.linear_acceleration.z for m in got] == [0.5 * k for k in range(5)]
+        assert (hot._ws is None) is (not private)
+    finally:
+        hot.close()
+
+
+def test_fallback_is_logged_once_and_says_why(node: Any) -> None:
+    hot, got = _roundtrip(node, False, True)
+    try:
+        for _ in range(20):
+            hot.spin(0.0)
+        lines = [text for _, text in node.test_log.lines if "HotLoop" in text]
+        assert len(lines) == 1, node.test_log.lines
+        assert "private=False" in lines[0] and "spin_once" in lines[0]
+        assert hot.fallback == "private=False"
+    finally:
+        hot.close()
+
+
+def test_fallback_when_the_private_api_is_missing(node: Any) -> None:
+    """Another rclpy without rclpy_implementation.WaitSet: the public path, logged."""
+    from rclpy.impl import implementation_singleton
+
+    class _NoWaitSet:
+        def __getattr__(self, name: str) -> Any:
+            raise AttributeError(f"module has no attribute {name!r}")
+
+    with pytest.MonkeyPatch.context() as patch:  # undone before the context shuts down
+        patch.setattr(implementation_singleton, "rclpy_implementation", _NoWaitSet())
+        hot, got = _roundtrip(node, True, True)
+    try:
+        assert len(got) == 5 and hot._ws is None
+        assert "AttributeError" in hot.fallback and "WaitSet" in hot.fallback
+        assert sum("HotLoop" in text for _, text in node.test_log.lines) == 1
+    finally:
+        hot.close()
+
+
+def test_private_path_logs_nothing(node: Any) -> None:
+    hot, _ = _roundtrip(node, True, True)
+    hot.close()
+    assert not [t for _, t in node.test_log.lines if "HotLoop" in t]
+
+
+def test_gc_quiet_freezes_disables_and_restores() -> None:
+    assert gc.isenabled()
+    outer = GcQuiet()
+    try:
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+        inner = GcQuiet()
+        inner.close()
+        assert not gc.isenabled()  # the outer run is still on
+        inner.close()  # twice: no effect
+        assert not gc.isenabled()
+    finally:
+        outer.close()
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_gc_quiet_leaves_a_disabled_collector_disabled() -> None:
+    gc.disable()
+    try:
+        GcQuiet().close()
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+
+
+def test_hot_loop_keeps_gc_off_until_close(node: Any) -> None:
+    sub = node.create_subscription(Imu, "hot_gc", lambda m: None, QOS_SAMPLES, raw=True)
+    hot = HotLoop(node, [sub])
+    try:
+        assert not gc.isenabled()
+    finally:
+        hot.close()
+    assert gc.isenabled()
+
+
+@pytest.mark.parametrize("setting, mode, cpus, plant, controller", [
+    ("auto", "realtime", {0, 1}, 0, 1),
+    ("auto", "realtime", {2, 5, 7}, 2, 5),
+    ("auto", "lockstep", {0, 1}, None, None),
+    ("on", "lockstep", {0, 1}, 0, 1),
+    ("off", "realtime", {0, 1}, None, None),
+    ("on", "realtime", {3}, None, None),   # one CPU: pinning cannot separate them
+])
+def test_affinity_cpu(setting: str, mode: str, cpus: set[int], plant: int | None,
+                      controller: int | None) -> None:
+    assert affinity_cpu("plant", setting, mode, cpus) == plant
+    assert affinity_cpu("controller", setting, mode, cpus) == controller
+
+
+def test_affinity_bad_arguments_name_the_value() -> None:
+    with pytest.raises(ValueError, match="'sometimes'"):
+        affinity_cpu("plant", "sometimes", "realtime", {0, 1})
+    with pytest.raises(ValueError, match="'road'"):
+        affinity_cpu("road", "on", "realtime", {0, 1})
+
+
+def test_pin_process_pins_every_thread_and_logs() -> None:
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("needs 2 CPUs")
+    before = os.sched_getaffinity(0)
+    log = _Log()
+    try:
+        cpu = pin_process("controller", "on", "lockstep", log)
+        assert cpu == sorted(before)[1]
+        for tid in os.listdir("/proc/self/task"):
+            assert os.sched_getaffinity(int(tid)) == {cpu}
+        assert log.lines == [("info", f"cpu_affinity on: controller pinned to CPU {cpu}")]
+        assert pin_process("plant", "off", "realtime", log) is None
+    finally:
+        for tid in os.listdir("/proc/self/task"):
+            os.sched_setaffinity(int(tid), before)

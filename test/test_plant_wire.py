@@ -1,0 +1,139 @@
+"""The plant's pre-serialized samples are the messages it used to build, to the bit.
+
+Why: nodes/plant.py now publishes CDR bytes (SampleEncoders) instead of
+message objects; every reader (controller, metrics, recorder, replay) must
+see exactly the same messages. The reference below is the message-object
+code the plant ran before the change.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from array import array
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from geometry_msgs.msg import PointStamped  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from sensor_msgs.msg import FluidPressure, Imu, JointState  # noqa: E402
+
+from pneumatic_suspension_ros.model.plant import PlantSample  # noqa: E402
+from pneumatic_suspension_ros.nodes.plant import SampleEncoders  # noqa: E402
+from pneumatic_suspension_ros.wire import decode_point_stamped  # noqa: E402
+from pneumatic_suspension_ros.wire_state import (  # noqa: E402
+    FluidPressureEncoder,
+    JointStateArrayEncoder,
+)
+
+FIELDS = PlantSample.field_names()
+
+
+def _sample(seed: float) -> PlantSample:
+    # distinct, non-round values (and a negative zero, a subnormal) in every field
+    values = [seed * (i + 1) * 1.000000119 - 0.37 * i for i in range(len(FIELDS))]
+    values[3] = -0.0
+    values[5] = 5e-324
+    return PlantSample(*values)
+
+
+def _old_messages(frame: str, k: int, dt_ns: int, s: PlantSample) -> dict[str, object]:
+    """What PlantNode.publish_sample published before it sent bytes."""
+    stamp = Time()
+    stamp.sec, stamp.nanosec = divmod(k * dt_ns, 1_000_000_000)
+    accel, disp, pressure = Imu(), PointStamped(), FluidPressure()
+    state, actuator = JointState(), JointState(name=["suspension_actuator"])
+    for m in (accel, disp, pressure, state, actuator):
+        m.header.frame_id = frame
+        m.header.stamp = stamp
+    accel.orientation_covariance[0] = -1.0
+    accel.angular_velocity_covariance[0] = -1.0
+    accel.linear_acceleration.z = s.sprung_accel
+    actuator.position = array("d", (s.suspension_travel,))
+    actuator.velocity = array("d", (s.unsprung_velocity - s.sprung_velocity,))
+    actuator.effort = array("d", (s.actuator_force,))
+    state.name = list(FIELDS)
+    state.position = array("d", [getattr(s, name) for name in FIELDS])
+    disp.point.z = s.sprung_displacement
+    pressure.fluid_pressure = s.air_spring_pressure
+    return {"accel": accel, "actuator": actuator, "state": state, "disp": disp,
+            "pressure": pressure}
+
+
+def _new_bytes(enc: SampleEncoders, k: int, dt_ns: int, s: PlantSample) -> dict[str, bytes]:
+    sec, nanosec = divmod(k * dt_ns, 1_000_000_000)
+    return {"accel": enc.accel.encode(sec, nanosec, s.sprung_accel),
+            "actuator": enc.actuator_bytes(sec, nanosec, s),
+            "state": enc.state_bytes(sec, nanosec, s),
+            "disp": enc.displacement.encode(sec, nanosec, s.sprung_displacement),
+            "pressure": enc.pressure.encode(sec, nanosec, s.air_spring_pressure)}
+
+
+def _same_bits(a: float, b: float) -> bool:
+    return struct.pack("<d", a) == struct.pack("<d", b)
+
+
+@pytest.mark.parametrize("frame", ["sprung_mass", "", "a_frame_of_odd_length"])
+@pytest.mark.parametrize("k", [0, 1, 999, 1000, 20_001, 2_147_483])
+def test_bytes_deserialize_to_the_old_messages(frame: str, k: int) -> None:
+    dt_ns = 1_000_000
+    enc = SampleEncoders(frame)
+    for seed in (0.125, -3.3, 7e5):  # one encoder, reused: nothing of a tick leaks into the next
+        s = _sample(seed)
+        old, new = _old_messages(frame, k, dt_ns, s), _new_bytes(enc, k, dt_ns, s)
+        for name, msg in old.items():
+            got = deserialize_message(new[name], type(msg))
+            assert got == msg, name
+            # the length of rclpy's own serialization (which appends 8 bytes to a
+            # JointState, see wire.py)
+            ref = serialize_message(msg)
+            assert len(ref) - len(new[name]) in (0, 8), name
+        state = deserialize_message(new["state"], JointState)
+        assert all(_same_bits(a, getattr(s, f)) for a, f in zip(state.position, FIELDS))
+
+
+def test_nonfinite_values_survive() -> None:
+    enc = SampleEncoders("sprung_mass")
+    values = [math.nan, math.inf, -math.inf] + [1.0] * (len(FIELDS) - 3)
+    s = PlantSample(*values)
+    got = deserialize_message(enc.state_bytes(0, 0, s), JointState)
+    assert math.isnan(got.position[0]) and got.position[1] == math.inf
+    assert got.position[2] == -math.inf
+
+
+def test_padding_is_zero_and_templates_hold_no_tick() -> None:
+    enc = JointStateArrayEncoder("f", ("a", "bc"), 2, 1, 3)
+    data = enc.encode(5, 7, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    assert all(data[i] == 0 for i in enc.padding)
+    msg = deserialize_message(data, JointState)
+    assert list(msg.name) == ["a", "bc"] and msg.header.stamp.sec == 5
+    assert list(msg.position) == [1.0, 2.0] and list(msg.velocity) == [3.0]
+    assert list(msg.effort) == [4.0, 5.0, 6.0]
+    empty = deserialize_message(JointStateArrayEncoder("", (), 0).encode(1, 2, []), JointState)
+    assert list(empty.name) == [] and list(empty.position) == []
+    p = deserialize_message(FluidPressureEncoder("x").encode(3, 4, 101325.0), FluidPressure)
+    assert (p.fluid_pressure, p.variance, p.header.frame_id) == (101325.0, 0.0, "x")
+
+
+def test_bad_arguments_name_the_value() -> None:
+    enc = JointStateArrayEncoder("f", ("a",), 1)
+    with pytest.raises(ValueError, match="2 values, expected 1"):
+        enc.encode(0, 0, [1.0, 2.0])
+    with pytest.raises(ValueError, match="sec=2147483648"):
+        enc.encode(2**31, 0, [1.0])
+    with pytest.raises(ValueError, match="position count -1"):
+        JointStateArrayEncoder("f", (), -1)
+    with pytest.raises(ValueError, match="joint name\\[1\\]"):
+        JointStateArrayEncoder("f", ("a", "b\x00"), 0)
+
+
+def test_road_height_raw_decodes_like_the_message() -> None:
+    """The plant's raw road_height input reads what the message object held."""
+    msg = PointStamped()
+    msg.header.frame_id = "road"
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345_000_000
+    msg.point.x, msg.point.y, msg.point.z = 1.0, 2.0, -0.0123
+    assert decode_point_stamped(serialize_message(msg)) == (12, 345_000_000, -0.0123)
