@@ -62,14 +62,16 @@ NODE_PARAMETERS: dict[str, set[str]] = {
               "cpu_affinity"},
     # the input guards (docs/HIL.md)
     "pi_controller": {"sched_priority", "stale_ticks", "max_abs_accel", "failsafe_period",
-                      "wait_valve_subscribers"},
-    "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete"},
+                      "wait_valve_subscribers", "start_timeout", "idle_timeout"},
+    "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete",
+                    "start_timeout", "idle_timeout"},
     "bag_recorder": set(),
     "bag_player": set(),
     # nodes/rig_adapter.py: si = sign * scale * raw[axis] + offset per signal
     "rig_adapter": {f"{signal}_{key}" for signal in ("accel", "pressure", "displacement")
                     for key in ("scale", "offset", "sign", "axis")} - {"pressure_axis"}
-    | {"displacement_enabled", "rebase_stamps", "stale_timeout", "frame_id"},
+    | {"displacement_enabled", "rebase_stamps", "stale_timeout", "frame_id", "start_timeout",
+       "idle_timeout"},
 }
 
 
