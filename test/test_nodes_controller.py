@@ -86,3 +86,34 @@ def test_answers_each_sample_and_changes_gains_in_flight(spawn, install_exe, pro
     st = probe.wait_status("pi_controller", lambda s: s.num("answered") >= 41, timeout=5.0)
     assert st.num("kp") == 2.0 and st.num("rejected_samples") == 1 and "rate_hz" in st.values
     assert spawn.stop(ctrl) == 0
+
+
+def test_ride_height_law_in_lockstep_equals_the_offline_core(spawn, install_exe, tmp_path):
+    """controller.law pi_ride_height reads actuator_state: paired by stamp with sprung_accel.
+
+    The plant waits for the controller's actuator_state reader; every answer
+    needs both samples of its stamp, so the run equals run_closed_loop to 1e-9.
+    """
+    from nodes_support import describe, paper_config, run_suite
+    from pneumatic_suspension_ros.model.simulate import run_closed_loop
+
+    cfg = paper_config("case2_random_integrated", duration=0.5, mode="lockstep")
+    cfg = cfg.replace(controller=cfg.controller.replace(law="pi_ride_height", height_gain=10.0,
+                                                        height_Ti=10.0))
+    run = run_suite(spawn, install_exe, tmp_path, cfg, "ride_height",
+                    extra={"plant": ["-p", "wait_actuator_subscribers:=1"]})
+    assert run.codes == {"plant": 0, "rms_metrics": 0, "pi_controller": 0,
+                         "road_profile": 0}, describe(run)
+    doc = run.metrics
+    assert doc["complete"] and doc["missing"] == 0, describe(run)
+    ref = run_closed_loop(cfg, record=False).metrics
+    pi_only = run_closed_loop(cfg.replace(controller=cfg.controller.replace(law="pi")),
+                              record=False).metrics
+    assert ref["sprung_displacement_rms"] != pi_only["sprung_displacement_rms"]  # it matters
+    for key in ("sprung_accel_rms", "sprung_displacement_rms", "suspension_travel_max",
+                "actuator_force_rms", "valve_voltage_rms"):
+        assert doc["metrics"][key] == pytest.approx(ref[key], rel=1e-9, abs=1e-300), key
+    log = run.logs["pi_controller"]
+    assert "law pi_ride_height" in log and "with actuator_state" in log
+    assert "unpaired sprung_accel 0, actuator_state 0" in log, log[-2000:]
+    assert f"answered {cfg.n_steps + 1} samples" in log

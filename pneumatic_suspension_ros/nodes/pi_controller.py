@@ -1,8 +1,12 @@
-"""pi_controller: the PI(D) of paper eq. 20 on sprung acceleration (model.controller).
+"""pi_controller: the valve law of `controller.law` (model.laws; default the paper's PI).
 
 One valve_voltage answer per sprung_accel sample, stamped with that sample's
-stamp, so the lockstep plant can match answer to sample. Gains and limits
-are parameters that may change while running; the core validates them.
+stamp, so the lockstep plant can match answer to sample. A law that reads
+the suspension travel or the actuator force (pi_ride_height, skyhook) also
+takes actuator_state and answers sample k once both topics' sample k are
+there, paired by stamp (a bounded buffer; samples left without a partner are
+counted in /diagnostics). Gains and limits are parameters that may change
+while running; the law validates them (law.set_gains).
 
 Fail-safe (docs/HIL.md), judged by model.safety.SampleGate: a non-finite or
 impossible sample is answered with the held output and never reaches the
@@ -16,6 +20,7 @@ reader blocked the fail-safe for 1 s).
 
 from __future__ import annotations
 
+import math
 import time
 from array import array
 
@@ -24,7 +29,7 @@ from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
-from ..model.controller import PIDController
+from ..model.laws import SensorReading, make_law
 from ..model.params import ControllerParams, ParameterError
 from ..loop.watchdog import Action, Feed, StalenessWatchdog
 from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
@@ -50,6 +55,8 @@ _FIRST_ANSWER_WAIT = 5.0
 _MAX_POLL = 0.05
 #: what main() did to the middleware's transports, logged by the node
 _TRANSPORT_NOTE = ""
+#: samples of one topic kept while waiting for the other topic's sample of the same stamp
+_PAIR_BUFFER = 1000
 
 
 class PiControllerNode(SuspensionNode):
@@ -78,7 +85,13 @@ class PiControllerNode(SuspensionNode):
         super().__init__()
         params = self.groups["controller"]
         assert isinstance(params, ControllerParams)
-        self.ctrl = PIDController(params, self.run_params.dt)
+        self.law = make_law(params, self.run_params.dt)
+        self.pairing = self.law.needs_actuator_state
+        # stamp -> (accel message stamp, accel) / (travel, travel rate, actuator force)
+        self._pending_accel: dict[int, tuple[object, float]] = {}
+        self._pending_actuator: dict[int, tuple[float, float, float]] = {}
+        self.unpaired = {"sprung_accel": 0, "actuator_state": 0}
+        self.actuator_rejected = 0
         self.answered = 0
         self.zero_commands = 0  # fail-safe and final 0 V commands (not answers)
         self.held = 0
@@ -122,9 +135,13 @@ class PiControllerNode(SuspensionNode):
         self._log_gains("gains")
 
     def _log_gains(self, what: str) -> None:
-        p = self.ctrl.params
-        self.get_logger().info(f"{what}: kp={p.kp:g} V/(m/s^2), Ti={p.Ti:g} s, Td={p.Td:g} s, "
-                               f"a_ref={p.a_ref:g}, u in [{p.u_min:g}, {p.u_max:g}] V")
+        p = self.law.params
+        extra = (f", height_gain={p.height_gain:g} V/m, height_Ti={p.height_Ti:g} s"
+                 if p.law != "pi" else "")
+        self.get_logger().info(f"{what}: law {p.law}, kp={p.kp:g} V/(m/s^2), Ti={p.Ti:g} s, "
+                               f"Td={p.Td:g} s, a_ref={p.a_ref:g}{extra}, "
+                               f"u in [{p.u_min:g}, {p.u_max:g}] V"
+                               + (" (with actuator_state)" if self.pairing else ""))
 
     # -- the staleness clock ----------------------------------------------------
     def _now_ns(self) -> int:
@@ -135,10 +152,60 @@ class PiControllerNode(SuspensionNode):
         stamp = msg.header.stamp
         t = stamp.sec * 1_000_000_000 + stamp.nanosec
         a = msg.linear_acceleration.z
+        if not self.pairing:
+            self._answer(stamp, t, a, None)
+            return
+        self._buffer(self._pending_accel, "sprung_accel", t, (stamp, a))
+        self._pair()
+
+    def _on_actuator(self, msg: JointState) -> None:
+        stamp = msg.header.stamp
+        t = stamp.sec * 1_000_000_000 + stamp.nanosec
+        try:
+            values = (msg.position[0], msg.velocity[0], msg.effort[0])
+        except IndexError:  # not the plant's layout: never a reading
+            self.actuator_rejected += 1
+            return
+        self._buffer(self._pending_actuator, "actuator_state", t, values)
+        self._pair()
+
+    def _buffer(self, pending: dict, topic: str, t: int, item: object) -> None:
+        pending[t] = item
+        if len(pending) > _PAIR_BUFFER:  # the other topic stopped: forget the oldest
+            del pending[min(pending)]
+            self.unpaired[topic] += 1
+
+    def _pair(self) -> None:
+        """Answer every stamp both topics have; drop what can no longer find a partner.
+
+        Each topic arrives in order, so a sample older than the newest one
+        the other topic has delivered will never be matched.
+        """
+        acc, act = self._pending_accel, self._pending_actuator
+        while acc and act:
+            t = min(acc)
+            if t in act:
+                stamp, a = acc.pop(t)
+                self._answer(stamp, t, a, act.pop(t))
+                continue
+            ta = min(act)
+            if ta < t:
+                del act[ta]
+                self.unpaired["actuator_state"] += 1
+            else:
+                del acc[t]
+                self.unpaired["sprung_accel"] += 1
+
+    def _answer(self, stamp: object, t: int, a: float,
+                actuator: tuple[float, float, float] | None) -> None:
+        """Judge one reading (sprung_accel k, with actuator_state k if the law needs it)."""
         # lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock
         now = time.monotonic_ns() if self.realtime else t
         self.run_end.sample(now)
-        verdict = self.gate.offer(a, t, now)
+        bad_actuator = actuator is not None and not all(math.isfinite(v) for v in actuator)
+        if bad_actuator:  # the reading is bad as a whole: judged (and counted) as non-finite
+            self.actuator_rejected += 1
+        verdict = self.gate.offer(math.nan if bad_actuator else a, t, now)
         if verdict is Verdict.DUPLICATE or verdict is Verdict.OUT_OF_ORDER:
             return  # never answered twice, never out of order
         if verdict.accepted:
@@ -147,13 +214,14 @@ class PiControllerNode(SuspensionNode):
                 else verdict is Verdict.RESUMED
             if resumed:
                 self._resume()
-            u = self.ctrl.update(a)
-            if self.ctrl.saturated:
+            reading = SensorReading(a) if actuator is None else SensorReading(a, *actuator)
+            u = self.law.update(reading)
+            if self.law.saturated:
                 self.saturated += 1
         else:  # a bad value: answered with the held output, never used; feeds nothing
             self._watch()
             self.held += 1
-            u = self.ctrl.output
+            u = self.law.output
         out = self.msg
         out.effort[0] = u
         out.header.stamp = stamp
@@ -211,7 +279,7 @@ class PiControllerNode(SuspensionNode):
 
     def _enter_failsafe(self, now: int) -> None:
         self.failsafe = True
-        self.ctrl.reset()
+        self.law.reset()
         self._send_zero(now)  # first: logging and diagnostics may take their time
         wd = self.watchdog
         assert wd is not None
@@ -238,7 +306,7 @@ class PiControllerNode(SuspensionNode):
 
     def _resume(self) -> None:
         """First good sample after a gap (or ever): start again from a reset integrator."""
-        self.ctrl.reset()
+        self.law.reset()
         if self.failsafe:  # (a gap shorter than our poll is only counted: stale_events)
             self.failsafe = False
             self.get_logger().info("sprung_accel back: control resumes from a reset integrator",
@@ -256,15 +324,14 @@ class PiControllerNode(SuspensionNode):
         if not changes:
             return SetParametersResult(successful=True)
         try:
-            new = self.ctrl.params.replace(**changes)
+            self.law.set_gains(**changes)  # the integrals are kept: a bumpless gain change
         except (ParameterError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self.ctrl.params = new  # the integral is kept: a bumpless gain change
         self._log_gains("gains changed")
         return SetParametersResult(successful=True)
 
     def _status(self) -> tuple[int, str, dict[str, object]]:
-        p, g, wd = self.ctrl.params, self.gate, self.watchdog
+        p, g, wd = self.law.params, self.gate, self.watchdog
         age = (wd if wd is not None else g).age_ns(self._now_ns())
         new_rejected = g.rejected - self._reported["rejected"]
         new_saturated = self.saturated - self._reported["saturated"]
@@ -289,16 +356,21 @@ class PiControllerNode(SuspensionNode):
             "input_age_ms": -1.0 if age is None else age * 1e-6,
             "stale_timeout_ms": self.stale_ns * 1e-6, "failsafe": self.failsafe,
             "saturated_samples": self.saturated, "saturated_last_period": new_saturated,
-            "saturated_now": self.ctrl.saturated,
+            "saturated_now": self.law.saturated, "law": p.law,
+            **({"unpaired_sprung_accel": self.unpaired["sprung_accel"],
+                "unpaired_actuator_state": self.unpaired["actuator_state"],
+                "rejected_actuator_state": self.actuator_rejected} if self.pairing else {}),
             "kp": p.kp, "Ti": p.Ti, "Td": p.Td,
-            "u_min": p.u_min, "u_max": p.u_max, "last_voltage": self.ctrl.output,
+            "u_min": p.u_min, "u_max": p.u_max, "last_voltage": self.law.output,
         }
         return level, text, values
 
     def run(self) -> int:
-        return self.spin_hot_until_done(
-            self.open_sample_inputs([(Imu, "sprung_accel", self._on_accel)]),
-            poll=self._poll_timeout, between=self._between)
+        inputs = [(Imu, "sprung_accel", self._on_accel)]
+        if self.pairing:
+            inputs.append((JointState, "actuator_state", self._on_actuator))
+        return self.spin_hot_until_done(self.open_sample_inputs(inputs),
+                                        poll=self._poll_timeout, between=self._between)
 
     def on_shutdown(self) -> None:
         """Leave the valve at 0 V: a last command, acknowledged before the process goes."""
@@ -314,7 +386,9 @@ class PiControllerNode(SuspensionNode):
             f"out of order {g.counts[Verdict.OUT_OF_ORDER]}), held {self.held}, stale "
             f"{0 if self.watchdog is None else self.watchdog.trips} time(s), saturated {self.saturated}; published "
             f"{self.answered + self.zero_commands} valve commands ({self.zero_commands} of "
-            "them 0 V fail-safe/final)")
+            "them 0 V fail-safe/final)"
+            + (f"; unpaired sprung_accel {self.unpaired['sprung_accel']}, actuator_state "
+               f"{self.unpaired['actuator_state']}" if self.pairing else ""))
 
 
 def main(argv: list[str] | None = None) -> None:
