@@ -10,7 +10,7 @@ import math
 import pytest
 
 from pneumatic_suspension_ros.loop.commander import (
-    ACTIVE_NS, GRACE_NS, CommanderRule, gid_hex, is_command_topic, name_matches,
+    ACTIVE_NS, GRACE_NS, NAME_WAIT_NS, CommanderRule, gid_hex, is_command_topic, name_matches,
 )
 from pneumatic_suspension_ros.loop.handshake import Handshake
 from pneumatic_suspension_ros.loop.inputs import PlantInputs
@@ -75,9 +75,13 @@ def test_newly_heard_lists_each_intruder_once() -> None:
     for k in range(5):
         rule.offer(STRAY, k)
         rule.offer(OTHER, k)
-    assert [s.gid for s in rule.newly_heard()] == [STRAY, OTHER]
+    assert rule.newly_heard(5) == []  # not named yet: wait for the graph
+    rule.graph(graph(stray="/stray"), 6)
+    assert [s.gid for s in rule.newly_heard(7)] == [STRAY]
+    assert [s.gid for s in rule.newly_heard(NAME_WAIT_NS)] == [OTHER]  # by GID, at last
+    assert rule.newly_heard(NAME_WAIT_NS) == []
     rule.offer(STRAY, 9)
-    assert rule.newly_heard() == []
+    assert rule.newly_heard(2 * NAME_WAIT_NS) == []
 
 
 def test_commander_node_waits_for_that_node_whoever_speaks_first() -> None:
@@ -176,10 +180,10 @@ def test_the_plant_logs_each_intruder_once_and_reports_error_naming_it() -> None
     assert p.commander_error(1) is None
     for k in range(1, 4):
         p.offer_valve(k, 5.0, k, STRAY)
-    lines = p.intruder_lines()
+    lines = p.intruder_lines(4)
     assert lines == ["refused valve commands from /stray: not the commander "
                      "(/pi_controller); counted, never applied"]
-    assert p.intruder_lines() == []
+    assert p.intruder_lines(5) == []
     text = p.commander_error(5)
     assert text is not None and "/stray (3 refused)" in text
 
@@ -197,3 +201,12 @@ def test_a_passive_plant_ignores_every_publisher_without_a_commander() -> None:
 ])
 def test_command_topics_are_one_constant_matched_by_last_name(topic: str, command: bool) -> None:
     assert is_command_topic(topic) is command
+
+
+def test_a_report_long_after_the_last_refusal_still_names_the_unreported_intruder() -> None:
+    rule = CommanderRule(name_of=graph(ctrl="/pi_controller", stray="/ns/stray").get)
+    rule.offer(CTRL, 0)
+    rule.offer(STRAY, 1)
+    error, text = rule.report(1 + 10 * ACTIVE_NS)  # the first report after a long wait
+    assert error and text is not None and "/ns/stray (1 refused)" in text
+    assert rule.report(2 + 10 * ACTIVE_NS) == (False, None)

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 ACTIVE_NS = 2_000_000_000
 #: the graph must have had this long to list a new commander before its absence counts
 GRACE_NS = 1_000_000_000
+#: an intruder's first log line waits this long for the graph to name it (else: its GID)
+NAME_WAIT_NS = 1_000_000_000
 
 NameOf = Callable[[bytes], "str | None"]
 
@@ -62,6 +64,7 @@ class Sender:
     commands: int = 0       # obeyed (the commander) or refused (an intruder)
     first_ns: int = 0
     last_ns: int = 0
+    reported: int = 0       # commands counted in the last report
 
     def label(self) -> str:
         """The name when the graph resolved it, else the GID in hex."""
@@ -82,7 +85,6 @@ class CommanderRule:
         self.refused = 0
         self.without_gid = 0
         self.handovers = 0
-        self._reported_refused = 0
         self._new: list[Sender] = []  # intruders heard for the first time, not yet logged
 
     def offer(self, gid: bytes | None, now_ns: int) -> bool:
@@ -143,25 +145,30 @@ class CommanderRule:
         self.handovers += 1
         return True
 
-    def newly_heard(self) -> list[Sender]:
-        """Intruders heard for the first time since the last call (one log line each)."""
-        new, self._new = self._new, []
-        return new
+    def newly_heard(self, now_ns: int) -> list[Sender]:
+        """Intruders heard for the first time, for one log line each: once the graph
+        names them, or NAME_WAIT_NS after they were first heard (then by GID)."""
+        due = [s for s in self._new if s.name or now_ns - s.first_ns >= NAME_WAIT_NS]
+        if due:
+            self._new = [s for s in self._new if s not in due]
+        return due
 
     def active_intruders(self, now_ns: int) -> list[Sender]:
-        """Intruders refused within the last ACTIVE_NS, most refused first."""
-        active = [s for s in self.intruders.values() if now_ns - s.last_ns <= ACTIVE_NS]
+        """Intruders refused since the last report or within the last ACTIVE_NS, most
+        refused first."""
+        active = [s for s in self.intruders.values()
+                  if s.commands > s.reported or now_ns - s.last_ns <= ACTIVE_NS]
         return sorted(active, key=lambda s: -s.commands)
 
     def report(self, now_ns: int) -> tuple[bool, str | None]:
         """(error, text): error while intruders' commands are being refused (new ones
         since the last report, or one within ACTIVE_NS); text names them."""
-        new = self.refused - self._reported_refused
-        self._reported_refused = self.refused
         active = self.active_intruders(now_ns)
-        if not new and not active:
+        for s in self.intruders.values():
+            s.reported = s.commands
+        if not active:
             return False, None
-        who = ", ".join(f"{s.label()} ({s.commands} refused)" for s in active) or "none now"
+        who = ", ".join(f"{s.label()} ({s.commands} refused)" for s in active)
         mine = self.commander.label() if self.commander else "none yet"
         return True, (f"a second publisher on the valve: refused {who}; "
                       f"commander {mine}")

@@ -100,13 +100,13 @@ class PlantInputs:
             text = f"{text}; {new} input sample(s) refused, last good held"
         return bool(self.stats.late_ticks or new), text
 
-    def intruder_lines(self) -> list[str]:
+    def intruder_lines(self, now_ns: int) -> list[str]:
         """One log line per publisher refused for the first time (ERROR: a second
-        commander on the valve)."""
+        commander on the valve), once the graph has named it (or a second later)."""
         mine = self.commander.commander
         return [f"refused valve commands from {s.label()}: not the commander "
                 f"({mine.label() if mine else 'none yet'}); counted, never applied"
-                for s in self.commander.newly_heard()]
+                for s in self.commander.newly_heard(now_ns)]
 
     def commander_error(self, now_ns: int) -> str | None:
         """The report's ERROR text while another publisher's commands are refused."""

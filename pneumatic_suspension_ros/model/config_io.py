@@ -55,7 +55,8 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     # names owned by nodes/road_profile.py, plant.py, pi_controller.py, rms_metrics.py
     "road_profile": {"lookahead", "wait_subscribers", "exit_on_complete", "frame_id",
                      "sched_priority", "max_clock_jump"},
-    "plant": {"clock_every", "wait_state_subscribers", "wait_accel_subscribers",
+    "plant": {"commander_node",  # loop/commander.py
+              "clock_every", "wait_state_subscribers", "wait_accel_subscribers",
               "wait_sensor_subscribers", "wait_actuator_subscribers",
               "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
               "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height",

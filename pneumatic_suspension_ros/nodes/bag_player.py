@@ -41,9 +41,10 @@ from rosgraph_msgs.msg import Clock
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
-from ..loop.commander import is_command_topic
+from ..loop.commander import gid_hex, is_command_topic
 from .bag_ros import ParamSpec, declare_all, describe, message_class, offer_qos
 from .common import StopFlag
+from .publisher_gid import RMW_GID_STORAGE_SIZE, UNKNOWN_NODE
 
 
 def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
@@ -146,23 +147,28 @@ class BagPlayer(Node):
                 "play command topics (valve_voltage, valve_cmd) even while another node "
                 "publishes them (a controller): two commanders on an actuator",
                 read_only=True)),
-            ("command_check_time", 1.0, describe(
+            ("command_check_time", 2.0, describe(
                 "before playing a command topic, look this long for another publisher "
                 "of it (discovery)", lo=0.0, hi=60.0, read_only=True)),
         ]
         return declare_all(self, specs)
 
     # -- command topics ------------------------------------------------------------
-    def command_conflict(self) -> str | None:
-        """The error when another node publishes a command topic this bag would play."""
+    def command_conflict(self, name_unknown: bool = True) -> str | None:
+        """The error when another node publishes a command topic this bag would play
+        (with `name_unknown` False: None while that node's name is not known yet)."""
         if self.allow_commands:
             return None
         me = f"{self.get_namespace().rstrip('/')}/{self.get_name()}"
         for recorded, topic in self.command_topics.items():
             others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                      if i.node_name != UNKNOWN_NODE else f"a node not named yet (GID "
+                      f"{gid_hex(bytes(i.endpoint_gid)[:RMW_GID_STORAGE_SIZE])})"
                       for i in self.get_publishers_info_by_topic(topic)]
             if me in others:
                 others.remove(me)  # our own publisher (once: another bag_player counts)
+            if others and not name_unknown and any("not named yet" in o for o in others):
+                return None  # discovery will name it: ask again
             if others:
                 return (f"refusing to play {recorded} on {topic}: {', '.join(sorted(others))} "
                         f"publish{'es' if len(others) == 1 else ''} it (a controller "
@@ -177,8 +183,9 @@ class BagPlayer(Node):
             return None
         end = time.monotonic() + self.command_check_s
         while not stop:
-            conflict = self.command_conflict()
-            if conflict is not None or time.monotonic() >= end:
+            last = time.monotonic() >= end
+            conflict = self.command_conflict(name_unknown=last)
+            if conflict is not None or last:
                 return conflict
             executor.spin_once(timeout_sec=0.05)
         return None

@@ -460,7 +460,9 @@ class HotLoop:
     serviced by a regular executor every `service_period` seconds.
 
     A subscription created with raw=True is taken raw: its callback gets the
-    CDR bytes. Where rclpy's private wait set API is missing (another rclpy),
+    CDR bytes; one given the attribute `with_gid = True` gets (message,
+    publisher GID) (nodes/publisher_gid.py: the plant's one commander on the
+    valve). Where rclpy's private wait set API is missing (another rclpy),
     or with `private=False`, the executor's spin_once is used instead, and
     that is logged once (`fallback` says why).
 
@@ -496,7 +498,8 @@ class HotLoop:
                 self._stack.enter_context(node.context.handle)
                 self._ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
                 self._takes = [(sub.handle.pointer, sub.handle, sub.msg_type,
-                                bool(getattr(sub, "raw", False)), sub.callback)
+                                bool(getattr(sub, "raw", False)), sub.callback,
+                                self._gid_taker(sub))
                                for sub in self.subs]
                 for sub in self.subs:  # the executor must never take a hot sample itself
                     sub.callback_group = _HOT_GROUP
@@ -528,13 +531,34 @@ class HotLoop:
         ready = ws.get_ready_entities("subscription")
         if not ready:
             return
-        for pointer, handle, msg_type, raw, callback in self._takes:
+        for pointer, handle, msg_type, raw, callback, gid_take in self._takes:
             if pointer in ready:
+                if gid_take is not None:  # callback(message, publisher GID)
+                    while (taken := gid_take()) is not None:
+                        callback(*taken)
+                    continue
                 while True:
                     taken = handle.take_message(msg_type, raw)
                     if taken is None:
                         break
                     callback(taken[0])
+
+    def _gid_taker(self, sub: Any) -> Callable[[], tuple[Any, bytes] | None] | None:
+        """For a subscription marked `with_gid` (its callback takes (msg, gid)): the
+        take that gives the publisher's GID; None (logged) where it cannot be had,
+        and the callback gets the message alone."""
+        if not getattr(sub, "with_gid", False):
+            return None
+        from .publisher_gid import GidTaker
+        try:
+            taker = GidTaker(sub)
+        except (OSError, RuntimeError, AttributeError) as exc:
+            self.node.get_logger().warning(
+                f"HotLoop: no publisher GIDs on {sub.topic_name} ({exc}): "
+                "every publisher's messages are taken")
+            return None
+        self._stack.callback(taker.close)
+        return taker.take
 
     def service(self, budget: int = 8) -> None:
         """Run up to `budget` ready non-hot callbacks (services, timers, /clock)."""

@@ -39,10 +39,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
 from ..loop.handshake import Handshake, LockstepLoop
+from ..loop.commander import name_matches
 from ..loop.inputs import PlantInputs
 from ..loop.ports import LoopEnd, WaitOutcome, wait_until
 from ..loop.realtime import RealtimeLoop
-from ..model.params import Configuration, SuiteConfig
+from ..model.params import Configuration, ParameterError, SuiteConfig
 from ..model.plant import PlantDivergedError, PlantSample
 from ..model.safety import Verdict
 from ..model.simulate import build_plant
@@ -53,6 +54,7 @@ from .common import (
     SampleInput, SuspensionNode, cpu_affinity_param, index_of, pin_process, run_node,
     sched_priority_param, stamp_of,
 )
+from .publisher_gid import GraphNames
 
 _FIELDS = PlantSample.field_names()  # suspension_state.name, set once
 #: how often the per-tick topics' subscriber counts are looked at again
@@ -131,6 +133,9 @@ class PlantNode(SuspensionNode):
                   "valve_voltage beyond this is refused (last good held)", 1e-3, 1e9, "V"),
         NodeParam("max_abs_road_height", 2.0,
                   "road_height beyond this is refused (last good held)", 1e-3, 1e3, "m"),
+        NodeParam("commander_node", "",
+                  "valve_voltage is obeyed from one publisher only: this node's (a name, or "
+                  "/ns/name); empty: the first publisher heard (docs/HIL.md)"),
         sched_priority_param(),
         cpu_affinity_param(),
     )
@@ -144,9 +149,15 @@ class PlantNode(SuspensionNode):
         self.lockstep = self.run_params.mode == "lockstep"
         self.N = cfg.n_steps
         self.handshake = Handshake(self.N, self.run_params.delay_ticks, self.active)
-        self.inputs = PlantInputs(self.handshake, self.lockstep,
-                                  self.param("max_abs_valve_voltage"),
-                                  self.param("max_abs_road_height"))
+        # valve commands: one commander, by publisher GID (loop/commander.py)
+        self.valve_names = GraphNames(self, self.resolve_topic_name("valve_voltage"))
+        try:
+            self.inputs = PlantInputs(self.handshake, self.lockstep,
+                                      self.param("max_abs_valve_voltage"),
+                                      self.param("max_abs_road_height"),
+                                      self.param("commander_node"), self.valve_names)
+        except ValueError as exc:
+            raise ParameterError(f"{self.NAME}.{exc}") from None
         self.loop: LockstepLoop | RealtimeLoop | None = None
         self.wall = math.nan
         self.state_text = "waiting for peers"
@@ -201,11 +212,16 @@ class PlantNode(SuspensionNode):
         verdict = self.inputs.offer_road(k, h, now)
         self._refused("road", k, h, verdict)
 
-    def _on_valve(self, msg: JointState) -> None:
+    def _on_valve(self, msg: JointState, sender: bytes | None = None) -> None:
+        """A valve command from publisher `sender` (its GID, from HotLoop's take)."""
         now = time.monotonic_ns()
         k = index_of(msg.header.stamp, self.dt_ns)
         u = msg.effort[0] if len(msg.effort) else math.nan
-        verdict = self.inputs.offer_valve(k, u, now)
+        verdict = self.inputs.offer_valve(k, u, now, sender)
+        if verdict is None:  # ignored (passive) or not the commander's
+            for line in self.inputs.intruder_lines(now):
+                self.get_logger().error(line)
+            return
         self._refused("valve", k, u, verdict)
 
     # -- outputs ------------------------------------------------------------
@@ -264,6 +280,7 @@ class PlantNode(SuspensionNode):
         if not self.active:
             subs.append(self.create_subscription(*valve, QOS_SAMPLES))
         self.sub_road, self.sub_valve = subs
+        self.sub_valve.with_gid = True  # HotLoop: _on_valve(msg, publisher GID)
         pin_process("plant", self.param("cpu_affinity"), self.run_params.mode, self.get_logger())
         hot = HotLoop(self, [self.sub_valve, self.sub_road])  # also: gc off until close()
         try:
@@ -322,6 +339,7 @@ class PlantNode(SuspensionNode):
                  (self.pub_state, self.param("wait_state_subscribers"), "rms_metrics"),
                  (self.pub_disp, sensor, "recorder"), (self.pub_pressure, sensor, "recorder")]
         deadline = time.monotonic() + self.param("wait_timeout")
+        commander = self.param("commander_node")  # in the graph before the first command
         while not STOP:
             missing = [f"{need} {pub.topic_name.lstrip('/')} subscriber(s) ({who})"
                        for pub, need, who in needs if pub.get_subscription_count() < need]
@@ -329,6 +347,9 @@ class PlantNode(SuspensionNode):
                 missing.append("road_height sample 0 (road_profile)")
             if self.active and self.sub_valve.get_publisher_count() < 1:
                 missing.append("a valve_voltage publisher (pi_controller)")
+            elif self.active and commander and not any(
+                    name_matches(n, commander) for n in self.valve_names.refresh().values()):
+                missing.append(f"valve_voltage publisher node {commander} (commander_node)")
             if not missing:
                 return self._settle(hot)
             self.state_text = "waiting for " + ", ".join(missing)
@@ -356,8 +377,19 @@ class PlantNode(SuspensionNode):
     def _status(self) -> tuple[int, str, dict[str, object]]:
         warn, text = self.inputs.health(self.state_text)
         level = WARN if warn and self.level == OK else self.level
+        now = time.monotonic_ns()
+        rule = self.inputs.commander
+        if self.active and (rule.commander is not None or rule.intruders):
+            if rule.graph(self.valve_names.refresh(), now):  # names, and a commander gone
+                self.get_logger().warning("valve commander left the graph: the next "
+                                          "valve_voltage publisher heard takes over")
+        for line in self.inputs.intruder_lines(now):  # one the graph named meanwhile
+            self.get_logger().error(line)
+        intruders = self.inputs.commander_error(now) if self.active else None
+        if intruders is not None and self.level != ERROR:
+            level, text = ERROR, f"{text}; {intruders}"
         values: dict[str, object] = {"sample": self.k, "sim_time": self.k * self.run_params.dt}
-        values.update(self.inputs.values(time.monotonic_ns()))
+        values.update(self.inputs.values(now))
         return level, text if self.level == OK else self.state_text, values
 
     def on_shutdown(self) -> None:

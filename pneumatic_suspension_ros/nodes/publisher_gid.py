@@ -16,19 +16,22 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import time
 from typing import Any
 
 from rclpy.serialization import deserialize_message
 
 from ..loop.commander import gid_hex
 
-__all__ = ["GidTaker", "gid_hex", "publisher_names"]
+__all__ = ["GidTaker", "GraphNames", "gid_hex", "publisher_names"]
 
 #: rmw/types.h, Jazzy (it was 24 before Iron)
 RMW_GID_STORAGE_SIZE = 16
 #: rcl/types.h
 RCL_RET_OK = 0
 RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
+#: rmw's name for an endpoint whose node it has not heard of yet
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 #: first buffer size; rmw grows it when a message is larger
 _INITIAL_CAPACITY = 256
 
@@ -125,6 +128,37 @@ def publisher_names(node: Any, topic: str) -> dict[bytes, str]:
     """GID -> "namespace/node" of every publisher the graph knows on `topic`."""
     out: dict[bytes, str] = {}
     for info in node.get_publishers_info_by_topic(topic):
+        if info.node_name == UNKNOWN_NODE:
+            continue  # the endpoint is known, its node's name not yet
         ns = info.node_namespace.rstrip("/")
         out[bytes(info.endpoint_gid)[:RMW_GID_STORAGE_SIZE]] = f"{ns}/{info.node_name}"
     return out
+
+
+class GraphNames:
+    """GID -> name of the publishers on one topic, from the graph, cached.
+
+    Why cached: the commander rule asks for a name when it first hears a GID;
+    a lookup costs a graph query, so an unknown GID refreshes the snapshot at
+    most every `min_interval` seconds (a burst from an unnamed publisher does
+    not query the graph per message).
+    """
+
+    def __init__(self, node: Any, topic: str, min_interval: float = 0.05) -> None:
+        self.node = node
+        self.topic = topic
+        self.min_interval_ns = int(min_interval * 1e9)
+        self.names: dict[bytes, str] = {}
+        self._refreshed_ns: int | None = None
+
+    def refresh(self) -> dict[bytes, str]:
+        self.names = publisher_names(self.node, self.topic)
+        self._refreshed_ns = time.monotonic_ns()
+        return self.names
+
+    def __call__(self, gid: bytes) -> str | None:
+        name = self.names.get(gid)
+        if name is None and (self._refreshed_ns is None or time.monotonic_ns()
+                             - self._refreshed_ns >= self.min_interval_ns):
+            name = self.refresh().get(gid)
+        return name

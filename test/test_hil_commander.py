@@ -1,0 +1,163 @@
+"""One commander on the valve, with a real second publisher (test/valve_intruder.py).
+
+The intruder is a separate process, node /stray/valve_intruder, answering
+every sprung_accel sample with 7.125 V (a value the controller never sends)
+beside pi_controller: it races the controller for every tick. The plant must
+apply only the controller's commands (lockstep: the run equals the offline
+reference to 1e-9; realtime: every applied voltage in suspension_state is one
+of the controller's answers), count the intruder's and say ERROR on
+/diagnostics naming it. bag_player refuses to play valve_voltage beside a
+publisher of it unless allow_command_topics.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil_support import ERROR
+from hil_support import probe_fixture  # noqa: F401
+from nodes_support import describe, paper_config, run_suite
+from pneumatic_suspension_ros.bag import BagReader, BagWriter
+from pneumatic_suspension_ros.model.simulate import run_closed_loop
+
+from sensor_msgs.msg import JointState  # noqa: E402  (after hil_support's importorskip)
+
+
+pytestmark = pytest.mark.timeout(120)
+
+HERE = Path(__file__).resolve().parent
+INTRUDER = HERE / "valve_intruder.py"
+SUBSCRIBER = HERE / "bag_helper_subscriber.py"
+BAD_VOLTS = 7.125
+INTRUDER_NAME = "/stray/valve_intruder"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+
+
+def start_intruder(spawn, *args: str):
+    proc = spawn([sys.executable, str(INTRUDER), "--voltage", str(BAD_VOLTS), *args],
+                 name="valve_intruder")
+    spawn.wait_for_output(proc, '"ready"', timeout=30)
+    return proc
+
+
+def test_lockstep_plant_obeys_only_its_commander_node_and_equals_the_reference(
+        spawn, install_exe, tmp_path) -> None:
+    intruder = start_intruder(spawn)  # started first: it would be heard first
+    cfg = paper_config("case3_step_integrated", duration=0.3, mode="lockstep")
+    run = run_suite(spawn, install_exe, tmp_path, cfg, "commander", extra={
+        # the intruder subscribes sprung_accel too: wait for the controller as well
+        "plant": ["-p", "commander_node:=pi_controller", "-p", "wait_accel_subscribers:=2"]})
+    assert spawn.stop(intruder) == 0
+    assert run.codes == {"plant": 0, "rms_metrics": 0, "pi_controller": 0,
+                         "road_profile": 0}, describe(run)
+    sent = json.loads(spawn.output(intruder).strip().splitlines()[-1])["sent"]
+    st = run.stats
+    assert sent > 0 and st["intruder_voltages"] > 0, describe(run)
+    assert st["answers_missing"] == 0 and st["rejected_voltages"] == 0
+    assert st["answers_duplicate"] == 0  # the intruder's answers never reached the store
+    ref = run_closed_loop(cfg, record=False).metrics
+    got = run.metrics["metrics"]
+    for key in ("sprung_accel_rms", "valve_voltage_rms", "actuator_force_rms"):
+        assert got[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-300), key
+    # (the commander is "none yet" when the intruder answered sample 0 first)
+    assert f"refused valve commands from {INTRUDER_NAME}: not the commander" in run.logs["plant"]
+
+
+def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_naming_it(
+        spawn, install_exe, tmp_path, probe) -> None:
+    # the intruder answers from sample 50 on: the controller is heard first (the default
+    # rule, commander_node empty), then every tick is raced by the intruder
+    intruder = start_intruder(spawn, "--from-sample", "50")
+    # the plant waits for the probe too (suspension_state: metrics + probe), so the probe's
+    # /diagnostics reader, discovered with it, hears the plant's last word
+    probe.subscribe(JointState, "suspension_state")
+    cfg = paper_config("case3_step_integrated", duration=0.5, mode="lockstep")
+    run = run_suite(spawn, install_exe, tmp_path, cfg, "first_heard", extra={
+        "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=2"]})
+    assert spawn.stop(intruder) == 0
+    assert run.codes["plant"] == 0 and run.codes["rms_metrics"] == 0, describe(run)
+    st = run.stats
+    # (not every one of samples 50..500: the intruder's reader may match after the first)
+    assert st["intruder_voltages"] > 0, describe(run)
+    assert st["answers_on_time"] == cfg.n_steps + 1 and st["answers_duplicate"] == 0
+    ref = run_closed_loop(cfg, record=False).metrics
+    got = run.metrics["metrics"]
+    for key in ("sprung_accel_rms", "valve_voltage_rms", "actuator_force_rms"):
+        assert got[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-300), key
+    # the plant's last word (delivered before it exited): ERROR naming the intruder, with
+    # the run's count
+    total = str(st["intruder_voltages"])
+    try:
+        error = probe.wait_status(
+            "plant", lambda s: (s.level == ERROR and INTRUDER_NAME in s.message
+                                and s.values.get("commander_refused") == total), timeout=10,
+            what=f"the plant's final ERROR naming {INTRUDER_NAME}, {total} refused")
+    except BaseException:
+        for s in probe.statuses("plant"):
+            print("plant status:", s.level, s.message, s.values.get("commander_refused"))
+        raise
+    assert "a second publisher on the valve: refused" in error.message
+    assert "commander /pi_controller" in error.message
+    assert error.values["commander"] == "/pi_controller"
+    assert error.values["commander_intruder"] == INTRUDER_NAME
+
+
+def _valve_bag(path: Path, n: int = 20) -> Path:
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    t = ts.types
+    with BagWriter(path) as w:
+        w.add_topic("/valve_voltage", JOINT_STATE)
+        for k in range(n):
+            hdr = t["std_msgs/msg/Header"](
+                stamp=t["builtin_interfaces/msg/Time"](sec=0, nanosec=k * 1_000_000),
+                frame_id="")
+            m = t[JOINT_STATE](header=hdr, name=["valve"], position=np.zeros(0),
+                               velocity=np.zeros(0), effort=np.array([float(k)]))
+            w.write("/valve_voltage", bytes(ts.serialize_cdr(m, JOINT_STATE)),
+                    1_000_000_000 + k * 1_000_000)
+    return path
+
+
+def test_bag_player_refuses_valve_voltage_beside_a_publisher_unless_allowed(
+        spawn, install_exe, tmp_path) -> None:
+    bag = _valve_bag(tmp_path / "valve_bag")
+    # a publisher of valve_voltage in the graph is what counts (it sends nothing here, so
+    # that what the subscriber below hears is the bag's)
+    start_intruder(spawn, "--no-answers")
+    # discovery on this loaded machine can take seconds: look long enough (it stops at once
+    # when it finds the publisher)
+    player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p", "command_check_time:=15.0"],
+                   name="player-refuses")
+    assert player.wait(timeout=30) == 1, spawn.output(player)
+    log = spawn.output(player)
+    assert "refusing to play /valve_voltage" in log and INTRUDER_NAME in log, log
+    assert "allow_command_topics:=true" in log
+
+    out = tmp_path / "heard.json"
+    sub = spawn([sys.executable, str(SUBSCRIBER), str(out), f"/valve_voltage:{JOINT_STATE}:20",
+                 "--timeout", "40"], name="subscriber")
+    spawn.wait_for_output(sub, "subscribed", timeout=30)
+    player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p",
+                    "allow_command_topics:=true", "-p", "wait_for_subscribers:=1"],
+                   name="player-allowed")
+    assert player.wait(timeout=30) == 0, spawn.output(player)
+    assert "played 20 messages" in spawn.output(player)
+    assert sub.wait(timeout=45) == 0, spawn.output(sub)
+    heard = {payload for _, payload in json.loads(out.read_text())["topics"]["/valve_voltage"]}
+    played = [m.data.hex() for m in BagReader(bag).messages(topics=["/valve_voltage"])]
+    assert len(played) == 20 and set(played) == heard
+
+
+def test_bag_player_plays_valve_voltage_when_nobody_else_publishes_it(
+        spawn, install_exe, tmp_path) -> None:
+    bag = _valve_bag(tmp_path / "valve_bag", n=5)
+    player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p",
+                    "command_check_time:=0.3"], name="player-alone")
+    assert player.wait(timeout=30) == 0, spawn.output(player)
+    assert "played 5 messages" in spawn.output(player)

@@ -1,0 +1,80 @@
+"""Test helper: a second publisher on valve_voltage (a stray controller).
+
+It answers every sprung_accel sample at once with a fixed voltage, stamped
+like the sample (so it races the real controller for each tick), and with
+--period also publishes that voltage on its own, stamped with the newest
+sample seen (a stray node that ignores the samples). Node `valve_intruder`,
+namespace --namespace. Runs until SIGINT/SIGTERM; prints a JSON line with
+how many commands it sent.
+
+    python valve_intruder.py --voltage 7.125 --namespace /stray
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+
+QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                 depth=1000, durability=DurabilityPolicy.VOLATILE)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--voltage", type=float, default=7.125)
+    ap.add_argument("--namespace", default="/stray")
+    ap.add_argument("--period", type=float, default=0.0,
+                    help="also publish every PERIOD s on its own (0: only answer samples)")
+    ap.add_argument("--no-answers", action="store_true", help="do not answer sprung_accel")
+    ap.add_argument("--from-sample", type=int, default=0,
+                    help="answer only samples from this index on (1 kHz stamps): the "
+                         "controller is heard first")
+    args = ap.parse_args()
+    rclpy.init()
+    node = Node("valve_intruder", namespace=args.namespace)
+    # absolute topics: the intruder talks to the suite's own topics, not its namespace's
+    pub = node.create_publisher(JointState, "/valve_voltage", QOS)
+    out = JointState(name=["valve"], effort=[args.voltage])
+    sent = 0
+    stopped = []
+
+    def send(stamp: object) -> None:
+        nonlocal sent
+        out.header.stamp = stamp
+        pub.publish(out)
+        sent += 1
+
+    first_ns = args.from_sample * 1_000_000
+
+    def on_sample(msg: Imu) -> None:
+        out.header.stamp = msg.header.stamp
+        t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if not args.no_answers and t_ns >= first_ns:
+            send(msg.header.stamp)
+
+    node.create_subscription(Imu, "/sprung_accel", on_sample, QOS)
+    if args.period > 0:
+        node.create_timer(args.period, lambda: send(out.header.stamp))
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopped.append(True))
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    print(json.dumps({"ready": True}), flush=True)
+    while not stopped:
+        executor.spin_once(timeout_sec=0.05)
+    print(json.dumps({"sent": sent}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
