@@ -8,6 +8,10 @@ is the identity DDS gives each message. Jazzy's rclpy does not expose it:
 June 2025). So the message is taken serialized with `rcl_take_serialized_message` through ctypes (which
 fills the whole rmw_message_info_t) and deserialized by rclpy.
 
+Cost, measured (800 JointState messages taken in a row, 3 rounds, this
+2-core machine at load 8.6-10 from other work): rclpy's take_message 18-57
+µs a message, this take 38-54 µs: the same order, well inside a 1 ms tick.
+
 The GID bytes are the same as a graph query's `endpoint_gid`
 (`get_publishers_info_by_topic`), so a GID resolves to a node name there.
 """
