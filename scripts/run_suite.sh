@@ -144,6 +144,10 @@ params_given=1
 if [ -z "$params" ]; then
     params_given=0
     name="case${case_no}_${case_name}_${config}.yaml"
+    # realtime integrated: the d = 1 rig law (the paper PI diverges with one tick of delay)
+    if [ "$mode" = realtime ] && [ "$config" = integrated ]; then
+        name="case${case_no}_${case_name}_integrated_realtime.yaml"
+    fi
     for dir in "$ROOT/config" "${lib_dir%/lib/$PKG}/share/$PKG/config"; do
         if [ -f "$dir/$name" ]; then params="$dir/$name"; break; fi
     done
@@ -169,7 +173,21 @@ run_dir="$out/$(date +%Y%m%d-%H%M%S)_${case_name}_${config}_${mode}"
 mkdir -p "$run_dir"
 run_dir="$(cd "$run_dir" && pwd)"
 
-# Every node gets the params file; mode/duration overrides are node-scoped
+# <run>/params.yaml: the params file with every override below merged in, validated; the
+# nodes get only this file, so `pneumatic-suspension simulate --params <run>/params.yaml`
+# is the run's offline prediction. write_params SET... (node.key=value) -> needs_actuator_state
+write_params() {
+    local sets=() kv out
+    for kv in "$@"; do sets+=(--set "$kv"); done
+    out=$(PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -m "$PKG.run_params" \
+        --params "$params" --out "$run_dir/params.yaml" --mode "$mode" --configuration "$config" \
+        ${duration:+--duration "$duration"} "${sets[@]}") || die "cannot write $run_dir/params.yaml (see above)"
+    echo "${out#needs_actuator_state=}"
+}
+source_params="$params"
+needs_actuator=$(write_params)
+
+# Rig mode: every node gets the params file and node-scoped overrides
 # (-p node:name:=value): rcl lets a file's node section beat a plain -p.
 overrides() {  # overrides NODE -> -p words
     local node=$1
@@ -264,6 +282,7 @@ trap cleanup EXIT
 
 # ---- BEGIN --rig mode (HIL; docs/HIL.md): the suite without plant and road --------------
 if [ "$rig" = 1 ]; then
+    params="$run_dir/params.yaml"
     echo "run_suite: rig mode, no plant: sensors from $rig_ns, valve command to $rig_ns/valve_cmd"
     echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir, params $params"
     ctrl_remaps=(-r "valve_voltage:=$rig_ns/valve_cmd")
@@ -344,31 +363,40 @@ if [ "$record" = 1 ]; then accel_subscribers=$((accel_subscribers + 1)); fi
 sensor_subscribers=$record
 valve_subscribers=$record
 if [ "$config" = integrated ]; then valve_subscribers=$((record + 1)); fi
+# actuator_state: the controller when its law reads it, + the recorder (integrated runs)
+actuator_subscribers=$needs_actuator
+if [ "$config" = integrated ]; then actuator_subscribers=$((needs_actuator + record)); fi
+recorded="'road_height','sprung_accel','sprung_displacement','air_spring_pressure','suspension_state','valve_voltage'"
+if [ "$config" = integrated ]; then recorded="$recorded,'actuator_state'"; fi
+node_sets=("rms_metrics.summary_path=$run_dir/metrics.json"
+           "rms_metrics.label=case${case_no}_${case_name}_${config}"
+           "pi_controller.wait_valve_subscribers=$valve_subscribers"
+           "road_profile.wait_subscribers=$subscribers"
+           "plant.stats_path=$run_dir/plant_stats.json"
+           "plant.wait_state_subscribers=$subscribers"
+           "plant.wait_accel_subscribers=$accel_subscribers"
+           "plant.wait_sensor_subscribers=$sensor_subscribers"
+           "plant.wait_actuator_subscribers=$actuator_subscribers")
+if [ "$prio" != 0 ]; then
+    node_sets+=("plant.sched_priority=$prio" "pi_controller.sched_priority=$prio"
+                "road_profile.sched_priority=$prio")
+fi
+write_params "${node_sets[@]}" > /dev/null
+params="$run_dir/params.yaml"
 
-echo "run_suite: case $case_no ($case_name), $config, $mode, params $params"
+echo "run_suite: case $case_no ($case_name), $config, $mode, params $source_params"
+echo "run_suite: effective parameters (what the nodes get): $params"
 echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir"
 
-# shellcheck disable=SC2046
-start rms_metrics rms_metrics --ros-args --params-file "$params" $(overrides rms_metrics) \
-    -p "rms_metrics:summary_path:=$run_dir/metrics.json" \
-    -p "rms_metrics:label:=case${case_no}_${case_name}_${config}"
-# shellcheck disable=SC2046
-start pi_controller pi_controller --ros-args --params-file "$params" $(overrides pi_controller) \
-    -p "pi_controller:wait_valve_subscribers:=$valve_subscribers"
+start rms_metrics rms_metrics --ros-args --params-file "$params"
+start pi_controller pi_controller --ros-args --params-file "$params"
 if [ "$record" = 1 ]; then
     start bag_recorder bag_recorder --ros-args -p "output:=$run_dir/bag" \
-        -p "topics:=['road_height','sprung_accel','sprung_displacement','air_spring_pressure','suspension_state','valve_voltage','suspension_metrics','/diagnostics']" \
+        -p "topics:=[$recorded,'suspension_metrics','/diagnostics']" \
         -p "custom_data:=['label=case${case_no}_${case_name}_${config}','case=${case_name}','configuration=${config}','mode=${mode}']"
 fi
-# shellcheck disable=SC2046
-start road_profile road_profile --ros-args --params-file "$params" $(overrides road_profile) \
-    -p "road_profile:wait_subscribers:=$subscribers"
-# shellcheck disable=SC2046
-start plant plant --ros-args --params-file "$params" $(overrides plant) \
-    -p "plant:stats_path:=$run_dir/plant_stats.json" \
-    -p "plant:wait_state_subscribers:=$subscribers" \
-    -p "plant:wait_accel_subscribers:=$accel_subscribers" \
-    -p "plant:wait_sensor_subscribers:=$sensor_subscribers"
+start road_profile road_profile --ros-args --params-file "$params"
+start plant plant --ros-args --params-file "$params"
 
 status=0
 plant_pid=${pids[${#pids[@]}-1]}

@@ -112,3 +112,16 @@ def test_rig_config_limits_the_valve() -> None:
     cfg = load_suite_config(CONFIG_DIR / "rig_default.yaml")
     assert (cfg.controller.u_min, cfg.controller.u_max) == (-10.0, 10.0)
     assert cfg.run.mode == "realtime"
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_realtime_integrated_configs_run_the_d1_rig_law(case: str) -> None:
+    """run_suite --mode realtime --config integrated picks these: d = 1, where the
+    paper PI diverges, so they must carry the rig law, not the paper's gains."""
+    from pneumatic_suspension_ros.model.designs import RIG_D1
+
+    name = config_file_name(case, "integrated").replace(".yaml", "_realtime.yaml")
+    cfg = load_suite_config(CONFIG_DIR / name)
+    assert cfg.road.profile == case and cfg.run.configuration == "integrated"
+    assert cfg.run.mode == "realtime" and cfg.run.delay_ticks == 1
+    assert cfg.controller == RIG_D1

@@ -4,7 +4,12 @@
   metrics table, writes metrics equal to the offline reference loop and a bag
   holding every sample of every recorded 1 kHz topic;
 - SIGINT (Ctrl-C) in the middle of a run stops every node, leaves no process
-  of the run behind and still leaves a readable bag and the partial metrics.
+  of the run behind and still leaves a readable bag and the partial metrics;
+- every run folder keeps the effective params.yaml the nodes ran with:
+  `pneumatic-suspension simulate --params <run>/params.yaml` reproduces a
+  lockstep run's metrics to 1e-9;
+- a 30 s realtime random run with the defaults (the d = 1 rig law) stays
+  bounded (slow: over 40 s of wall time).
 """
 
 from __future__ import annotations
@@ -21,7 +26,9 @@ from hil_support import probe_fixture  # noqa: F401
 from nodes_support import paper_config
 from rosbags.typesys import Stores, get_typestore
 
+from pneumatic_suspension_ros import cli
 from pneumatic_suspension_ros.bag import BagReader
+from pneumatic_suspension_ros.model.config_io import load_suite_config
 from pneumatic_suspension_ros.model.simulate import run_closed_loop
 
 pytestmark = pytest.mark.timeout(180)
@@ -113,3 +120,45 @@ def test_ctrl_c_stops_every_node_and_keeps_the_bag(spawn, ros_env, probe, tmp_pa
     doc = json.loads((run / "metrics.json").read_text())
     assert not doc["complete"] and doc["samples"] > 1000
 
+
+
+METRIC_KEYS = ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms",
+               "sprung_displacement_max", "valve_voltage_rms", "actuator_force_rms")
+
+
+def test_the_run_folder_params_file_is_the_runs_offline_prediction(spawn, ros_env, tmp_path):
+    out = tmp_path / "runs"
+    suite = spawn(["bash", SCRIPT, "--case", "sine", "--config", "integrated", "--mode",
+                   "lockstep", "--duration", "0.7", "--no-record", "--out", out],
+                  name="run_suite")
+    assert suite.wait(150) == 0, spawn.output(suite)[-4000:]
+    run = run_folder(out)
+    cfg = load_suite_config(run / "params.yaml")  # the file the nodes got, overrides merged
+    assert (cfg.run.duration, cfg.run.mode, cfg.run.delay_ticks) == (0.7, "lockstep", 0)
+    assert cfg.road.profile == "sine" and cfg.controller.law == "pi"
+    text = (run / "params.yaml").read_text()
+    assert f"summary_path: {run / 'metrics.json'}" in text  # node overrides are in it too
+    doc = json.loads((run / "metrics.json").read_text())
+    assert doc["complete"] and doc["samples"] == 701
+    offline = tmp_path / "offline"
+    assert cli.main(["simulate", "--params", str(run / "params.yaml"), "--out",
+                     str(offline)]) == 0
+    ref = json.loads((offline / "integrated_sine_metrics.json").read_text())
+    for key in METRIC_KEYS:
+        assert doc["metrics"][key] == pytest.approx(ref[key], rel=1e-9), key
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_a_30_s_realtime_random_run_with_the_defaults_stays_bounded(spawn, ros_env, tmp_path):
+    """The paper PI diverges at d = 1 (590 mm seen); the realtime default must not."""
+    out = tmp_path / "runs"
+    suite = spawn(["bash", SCRIPT, "--case", "random", "--mode", "realtime", "--duration",
+                   "30", "--no-record", "--out", out], name="run_suite")
+    assert suite.wait(240) == 0, spawn.output(suite)[-4000:]
+    run = run_folder(out)
+    cfg = load_suite_config(run / "params.yaml")
+    assert cfg.run.delay_ticks == 1 and cfg.controller.law == "skyhook"
+    doc = json.loads((run / "metrics.json").read_text())
+    assert doc["complete"], doc
+    assert doc["metrics"]["sprung_displacement_max"] < 0.100, doc["metrics"]
