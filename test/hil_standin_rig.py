@@ -11,6 +11,13 @@ sensor model and not against its own inverse:
   pressure       gauge pressure in kPa:    p = (p_abs - P_ATM) / 1000
   displacement   string potentiometer in mm, pulled out as the body goes
                  down, on its y axis:      y = -1000 * z1
+  ride height    an LVDT between body and wheel in mm on its x axis, reading
+                 RIDE_HEIGHT_MM at static ride height and growing as the
+                 suspension extends:       x = RIDE_HEIGHT_MM - 1000 * (z2 - z1)
+  delta-P        the actuator's pressure difference in bar, from the force
+                 on the rig's piston (area SP, the paper's Sp), with a zero
+                 offset of DP_ZERO_BAR:    p = F / SP / 1e5 + DP_ZERO_BAR
+                 (published before the ride height of the same sample)
 
 Stamps pass through unchanged (the rig samples when the plant does).
 """
@@ -22,13 +29,16 @@ import sys
 import rclpy
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
-from sensor_msgs.msg import FluidPressure, Imu
+from sensor_msgs.msg import FluidPressure, Imu, JointState
 
 from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES, HotLoop
 
 G = 9.80665
 BIAS_G = 1.0 / 64.0
 P_ATM = 1e5  # the model's p_at
+RIDE_HEIGHT_MM = 250.0
+SP = 3.5e-4  # the rig's piston area [m^2] (the paper's Sp)
+DP_ZERO_BAR = 0.05
 
 
 class StandinRig(Node):
@@ -37,11 +47,15 @@ class StandinRig(Node):
         self.pub_imu = self.create_publisher(Imu, "rig/imu", QOS_SAMPLES)
         self.pub_p = self.create_publisher(FluidPressure, "rig/pressure", QOS_SAMPLES)
         self.pub_d = self.create_publisher(PointStamped, "rig/displacement", QOS_SAMPLES)
+        self.pub_dp = self.create_publisher(FluidPressure, "rig/delta_p", QOS_SAMPLES)
+        self.pub_rh = self.create_publisher(PointStamped, "rig/ride_height", QOS_SAMPLES)
         self.subs = [
             self.create_subscription(Imu, "standin/accel", self.on_accel, QOS_SAMPLES),
             self.create_subscription(FluidPressure, "standin/pressure", self.on_pressure,
                                      QOS_SAMPLES),
             self.create_subscription(PointStamped, "standin/displacement", self.on_disp,
+                                     QOS_SAMPLES),
+            self.create_subscription(JointState, "standin/actuator_state", self.on_actuator,
                                      QOS_SAMPLES),
         ]
         self.imu = Imu()
@@ -53,6 +67,10 @@ class StandinRig(Node):
         self.pressure.header.frame_id = "rig_transducer"
         self.disp = PointStamped()
         self.disp.header.frame_id = "rig_string_pot"
+        self.delta_p = FluidPressure()
+        self.delta_p.header.frame_id = "rig_dp_transducer"
+        self.ride_height = PointStamped()
+        self.ride_height.header.frame_id = "rig_lvdt"
         self.count = 0
 
     def on_accel(self, msg: Imu) -> None:
@@ -78,6 +96,18 @@ class StandinRig(Node):
         out.point.y = -1000.0 * msg.point.z
         out.point.z = 0.0
         self.pub_d.publish(out)
+
+    def on_actuator(self, msg: JointState) -> None:
+        dp = self.delta_p
+        dp.header.stamp = msg.header.stamp
+        dp.fluid_pressure = msg.effort[0] / SP / 1e5 + DP_ZERO_BAR
+        self.pub_dp.publish(dp)
+        out = self.ride_height
+        out.header.stamp = msg.header.stamp
+        out.point.x = RIDE_HEIGHT_MM - 1000.0 * msg.position[0]
+        out.point.y = 3.0   # cross-axis readings the adapter must ignore
+        out.point.z = -7.0
+        self.pub_rh.publish(out)
 
 
 def main() -> int:

@@ -277,3 +277,123 @@ def test_rig_mode_ends_when_the_rig_disappears(spawn, tmp_path) -> None:
     os.killpg(feeder.pid, signal.SIGKILL)  # no goodbye: its readers and writers just vanish
     t0 = time.monotonic()
     _ended(spawn, suite, tmp_path, t0, IDLE_TIMEOUT + 30.0, "samples stopped arriving")
+
+
+# -- the actuator channel: a ride-height sensor and a dP transducer -> actuator_state ------
+#: the stand-in's LVDT (mm on x, 250 at rest, growing as the suspension extends) and its dP
+#: transducer (bar, reading 0.05 bar at zero), as a user would derive them; piston_area is
+#: left at its default, the paper's Sp, which is the stand-in's
+ACTUATOR_PARAMS = ["actuator_enabled:=true", "ride_height_axis:=-x", "ride_height_scale:=0.001",
+                   "ride_height_offset:=0.25", "delta_p_scale:=100000.0",
+                   "delta_p_offset:=-5000.0"]
+RATE_TAU = 0.002  # the adapter's default travel_rate_time_constant
+
+
+def _through_rig_sensors(cfg, rate_time_constant: float | None) -> dict[str, float]:
+    """model.simulate.run_closed_loop's loop, with the travel rate the rig path gives the law.
+
+    None: the plant's exact rate (then this is run_closed_loop, checked below);
+    otherwise model.rig.TravelRateEstimator on the sampled travel, as rig_adapter does.
+    """
+    from collections import deque
+    from dataclasses import replace
+
+    from pneumatic_suspension_ros.model.laws import make_law
+    from pneumatic_suspension_ros.model.metrics import RunningMetrics
+    from pneumatic_suspension_ros.model.rig import TravelRateEstimator
+    from pneumatic_suspension_ros.model.road import make_road
+    from pneumatic_suspension_ros.model.simulate import build_plant, sensor_reading
+
+    plant = build_plant(cfg)
+    road = make_road(cfg.road, cfg.run.dt, cfg.run.duration)
+    law = make_law(cfg.controller, cfg.run.dt)
+    metrics = RunningMetrics(cfg.run.dt)
+    rate = None if rate_time_constant is None else TravelRateEstimator(rate_time_constant)
+    pending = deque([0.0] * cfg.run.delay_ticks)
+    dt_ns = round(cfg.run.dt * 1e9)
+    for k in range(cfg.n_steps + 1):
+        h = road.height_at(k)
+        s = plant.sample(h)
+        reading = sensor_reading(s)
+        if rate is not None:
+            reading = replace(reading,
+                              travel_rate=rate.update(k * dt_ns, reading.suspension_travel))
+        pending.append(law.update(reading))
+        u = pending.popleft()
+        metrics.update(s)
+        if k < cfg.n_steps:
+            plant.step(u, h)
+    return metrics.summary()
+
+
+def test_lockstep_skyhook_through_ride_height_and_delta_p(spawn, install_exe, probe,
+                                                          tmp_path) -> None:
+    """plant -> stand-in (LVDT in mm, dP in bar) -> adapter -> skyhook controller -> plant.
+
+    What is compared, and why: the law reads the travel rate, which a rig
+    does not measure; the adapter derives it from the ride-height samples
+    (a backward difference filtered with tau = 2 ms), the offline core uses
+    the plant's exact rate. So the lockstep run must equal, to 1e-9 (unit
+    round-off only), the core's loop with that same estimator in it; and that
+    loop must stay close to run_closed_loop: on this road (random, 1 s, RIG_D1,
+    d = 0) the estimator's lag (dt/2 + tau) costs +0.4 % max and +2.4 % RMS
+    sprung acceleration, +3.2 % max and +3.9 % RMS displacement, +1.6 % max
+    travel (measured offline; the bare difference, tau = 0, costs a quarter of
+    that), hence the 6 % bound.
+    """
+    from pneumatic_suspension_ros.model.config_io import save_suite_config
+    from pneumatic_suspension_ros.model.designs import RIG_D1
+    from pneumatic_suspension_ros.model.rig import PAPER_PISTON_AREA
+
+    base = load_suite_config(REPO_ROOT / "config" / "case2_random_integrated.yaml")
+    cfg = base.replace(controller=RIG_D1,
+                       run=base.run.replace(duration=1.0, mode="lockstep",
+                                            actuation_delay_ticks=0))
+    assert cfg.actuator.Sp == PAPER_PISTON_AREA  # the stand-in's piston, the adapter's default
+    params = tmp_path / "skyhook_rig.yaml"
+    save_suite_config(cfg, params, "skyhook through the rig path")
+    exact = run_closed_loop(cfg, record=False).metrics
+    assert _through_rig_sensors(cfg, None) == exact  # the loop below is the core's loop
+    derived = _through_rig_sensors(cfg, RATE_TAU)
+
+    common = ["--ros-args", "--params-file", str(params)]
+    summary = tmp_path / "metrics.json"
+    spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
+    adapter = spawn([install_exe("rig_adapter"), *common, *_p(*ADAPTER_PARAMS, *ACTUATOR_PARAMS)],
+                    name="rig_adapter")
+    ctrl = spawn([install_exe("pi_controller"), *common, "-r", "valve_voltage:=rig/valve_cmd"],
+                 name="pi_controller")
+    metrics = spawn([install_exe("rms_metrics"), *common, *_p(f"summary_path:={summary}")],
+                    name="rms_metrics")
+    spawn([install_exe("road_profile"), *common], name="road_profile")
+    _wait_graph(probe, {"rig/imu": (1, 1), "rig/ride_height": (1, 1), "rig/delta_p": (1, 1),
+                        "sprung_accel": (1, 1), "actuator_state": (1, 1),
+                        "rig/valve_cmd": (1, 0), "standin/accel": (0, 1),
+                        "standin/actuator_state": (0, 1)})
+    # (rms_metrics subscribes suspension_state once the plant is there; the plant waits)
+    plant = spawn([install_exe("plant"), *common, *_p("wait_actuator_subscribers:=1"),
+                   *PLANT_AS_RIG, "-r", "actuator_state:=standin/actuator_state"],
+                  name="plant_as_rig")
+    assert plant.wait(80) == 0, spawn.output(plant)[-3000:]
+    assert metrics.wait(20) == 0, spawn.output(metrics)[-3000:]
+    got = json.loads(summary.read_text())
+    assert got["complete"] and got["missing"] == 0
+    assert spawn.stop(ctrl) == 0
+    log = spawn.output(ctrl)
+    n = cfg.n_steps + 1
+    assert "law skyhook" in log and f"answered {n} samples" in log, log[-2000:]
+    assert "unpaired sprung_accel 0, actuator_state 0" in log, log[-2000:]
+    assert spawn.stop(adapter) == 0
+    # every actuator_state sample had the dP of its own sample (the stand-in sends it first)
+    assert f"actuator_state {n} published, 0 with an older delta_p" in spawn.output(adapter)
+
+    keys = ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms",
+            "sprung_displacement_max", "suspension_travel_max", "actuator_force_rms",
+            "valve_voltage_rms")
+    for key in keys:
+        assert got["metrics"][key] == pytest.approx(derived[key], rel=1e-9, abs=1e-12), key
+    print("rig path (derived travel rate) vs run_closed_loop (exact rate): "
+          + ", ".join(f"{k} {derived[k] / exact[k] - 1:+.2%}" for k in keys))
+    assert derived["sprung_accel_rms"] != exact["sprung_accel_rms"]  # the estimator is in it
+    for key in keys[:5]:
+        assert got["metrics"][key] == pytest.approx(exact[key], rel=0.06), key

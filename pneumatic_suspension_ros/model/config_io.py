@@ -69,8 +69,11 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     "bag_recorder": set(),
     "bag_player": set(),
     # nodes/rig_adapter.py: si = sign * scale * raw[axis] + offset per signal
-    "rig_adapter": {f"{signal}_{key}" for signal in ("accel", "pressure", "displacement")
-                    for key in ("scale", "offset", "sign", "axis")} - {"pressure_axis"}
+    "rig_adapter": {f"{signal}_{key}" for signal in ("accel", "pressure", "displacement",
+                                                     "ride_height", "delta_p")
+                    for key in ("scale", "offset", "sign", "axis")}
+    - {"pressure_axis", "delta_p_axis"}
+    | {"actuator_enabled", "piston_area", "travel_rate_time_constant"}  # actuator_state
     | {"displacement_enabled", "rebase_stamps", "stale_timeout", "frame_id", "start_timeout",
        "idle_timeout"},
 }

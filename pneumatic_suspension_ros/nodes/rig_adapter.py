@@ -3,6 +3,8 @@
     rig/imu (sensor_msgs/Imu, any axis/unit/sign/offset)  -> sprung_accel (Imu, z, m/s^2)
     rig/pressure (sensor_msgs/FluidPressure, any unit)     -> air_spring_pressure (Pa, abs)
     rig/displacement (geometry_msgs/PointStamped, any axis) -> sprung_displacement (m)
+    rig/ride_height (PointStamped, any axis) + rig/delta_p (FluidPressure, any unit)
+        -> actuator_state (JointState: travel z2-z1 [m], its rate [m/s], Sp*dP [N])
 
 Remap the inputs to the rig's topics (`-r rig/imu:=/my_rig/accel`). Each
 signal is `si = sign * scale * raw[axis] + offset` (see model/rig.py for the
@@ -12,21 +14,36 @@ accelerometer sample is t = 0, which the metrics node needs to index
 samples when the rig stamps with its wall clock. Non-finite readings are
 dropped and counted here (NaN would poison the metrics); whether a value is
 plausible is the controller's judgement (its SampleGate), not the adapter's.
+
+The actuator channel (`actuator_enabled`) is for the laws that read travel,
+travel rate and actuator force: a rig has a ride-height sensor and a dP
+transducer, no rate sensor, so the rate is derived from successive ride-height
+samples (model.rig.TravelRateEstimator); each ride-height sample gives one
+actuator_state sample, with its (rebased) stamp, and the newest dP reading
+(the dP samples waiting are taken first; how old the one used was is counted).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from array import array
 from typing import Any
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
-from sensor_msgs.msg import FluidPressure, Imu
+from sensor_msgs.msg import FluidPressure, Imu, JointState
 
 from ..model.params import ParameterError
 from ..model.health import RateMeter
-from ..model.rig import AXIS_CHOICES, RigMapping, RigSignalMap
+from ..model.rig import (
+    AXIS_CHOICES,
+    PAPER_PISTON_AREA,
+    SIGNALS,
+    ActuatorChannel,
+    RigMapping,
+    RigSignalMap,
+)
 from ..model.safety import SampleGate
 from .common import (
     OK,
@@ -41,7 +58,13 @@ from .common import (
 )
 from .rig_end import end_params, make_run_end
 
-CHANNELS = ("accel", "pressure", "displacement")
+CHANNELS = SIGNALS  # accel, pressure, displacement, ride_height, delta_p
+#: the parameters of the optional channels that are not signal maps
+_SWITCHES = ("displacement_enabled",)
+
+
+def _ns(stamp: Time) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def _map_params(group: str, axis: bool, doc: str, unit: str) -> tuple[NodeParam, ...]:
@@ -70,6 +93,18 @@ class RigAdapterNode(SuspensionNode):
         *_map_params("displacement", True, "displacement sensor", "m"),
         NodeParam("displacement_enabled", False,
                   "also convert rig/displacement (rms_metrics source sprung_topics needs it)"),
+        *_map_params("ride_height", True, "ride-height sensor (-> travel z2-z1, > 0 compressed)",
+                     "m"),
+        *_map_params("delta_p", False, "actuator dP transducer", "Pa"),
+        NodeParam("actuator_enabled", False,
+                  "also map rig/ride_height and rig/delta_p onto actuator_state (the laws "
+                  "pi_ride_height and skyhook need it)"),
+        NodeParam("piston_area", PAPER_PISTON_AREA,
+                  "actuator force = piston_area * dP (default: the paper's Sp)", 1e-9, 10.0,
+                  "m^2"),
+        NodeParam("travel_rate_time_constant", 0.002,
+                  "first-order filter on the ride-height backward difference that gives the "
+                  "travel rate (0: the bare difference)", 0.0, 1.0, "s"),
         NodeParam("rebase_stamps", False,
                   "shift stamps so that the first rig/imu sample is t = 0"),
         NodeParam("stale_timeout", 0.05, "report an input as stale (WARN) after this long",
@@ -81,7 +116,8 @@ class RigAdapterNode(SuspensionNode):
     def __init__(self) -> None:
         super().__init__()
         flat = {p.name: self.param(p.name) for p in self.NODE_PARAMS
-                if p.name.split("_", 1)[0] in CHANNELS and p.name != "displacement_enabled"}
+                if any(p.name.startswith(c + "_") for c in CHANNELS)
+                and p.name not in _SWITCHES}
         try:
             self.mapping = RigMapping.from_flat(flat)
         except ParameterError as exc:
@@ -91,6 +127,14 @@ class RigAdapterNode(SuspensionNode):
         stale_ns = int(self.param("stale_timeout") * 1e9)
         enabled = ["accel", "pressure"] + (["displacement"] if self.param(
             "displacement_enabled") else [])
+        self.actuator: ActuatorChannel | None = None
+        if self.param("actuator_enabled"):
+            enabled += ["delta_p", "ride_height"]
+            # a ride-height gap longer than the stale timeout restarts the rate estimate
+            self.actuator = ActuatorChannel(self.param("piston_area"),
+                                            self.param("travel_rate_time_constant"),
+                                            max(stale_ns, 1))
+        self._delta_p_sub: Any = None
         # value checks only: finiteness (limits are the consumer's call), no stamp order
         self.gates = {c: SampleGate(stale_after_ns=stale_ns, ordered=False) for c in enabled}
         self.forwarded = {c: 0 for c in enabled}
@@ -115,6 +159,17 @@ class RigAdapterNode(SuspensionNode):
             self.pub_disp = self.create_publisher(PointStamped, "sprung_displacement",
                                                   QOS_SAMPLES)
             self.inputs.append((PointStamped, "rig/displacement", self._on_disp))
+        if self.actuator is not None:
+            self.out_actuator = JointState()
+            self.out_actuator.header.frame_id = frame
+            self.out_actuator.name = ["suspension_actuator"]
+            self.out_actuator.position = array("d", [0.0])
+            self.out_actuator.velocity = array("d", [0.0])
+            self.out_actuator.effort = array("d", [0.0])
+            self.pub_actuator = self.create_publisher(JointState, "actuator_state", QOS_SAMPLES)
+            # dP before ride height: a wake-up with both ready takes dP first
+            self.inputs += [(FluidPressure, "rig/delta_p", self._on_delta_p),
+                            (PointStamped, "rig/ride_height", self._on_ride_height)]
         self.diagnostics = Diagnostics(self, self._status,
                                        counter=lambda: self.forwarded["accel"])
         self.run_end = make_run_end(self)
@@ -124,6 +179,11 @@ class RigAdapterNode(SuspensionNode):
             f"{m.pressure.describe('Pa', vector=False)}"
             + (f"; sprung_displacement = {m.displacement.describe('m')}"
                if "displacement" in enabled else "")
+            + (f"; actuator_state: travel = {m.ride_height.describe('m')}, its rate a "
+               f"backward difference filtered with tau = "
+               f"{self.param('travel_rate_time_constant') * 1e3:g} ms, force = "
+               f"{self.param('piston_area'):g} m^2 * ({m.delta_p.describe('Pa', vector=False)})"
+               if self.actuator is not None else "")
             + ("; stamps rebased to the first rig/imu sample" if self.rebase else ""))
 
     # -- conversion -------------------------------------------------------------
@@ -191,6 +251,44 @@ class RigAdapterNode(SuspensionNode):
         out.point.z = value
         self.pub_disp.publish(out)
 
+    def _on_delta_p(self, msg: FluidPressure) -> None:
+        assert self.actuator is not None
+        value = self.mapping.delta_p.apply(msg.fluid_pressure)
+        if self._convert("delta_p", value, msg.header.stamp) is not None:
+            self.actuator.take_delta_p(_ns(msg.header.stamp), value)
+
+    def _take_waiting_delta_p(self) -> None:
+        """Take the dP samples that have arrived, so a ride-height sample gets the newest.
+
+        Why: the two topics are separate readers; when a rig publishes both of
+        one sample, the ride-height one may be taken first.
+        """
+        sub = self._delta_p_sub
+        if sub is None:
+            return
+        with sub.handle:
+            while (taken := sub.handle.take_message(FluidPressure, False)) is not None:
+                self._on_delta_p(taken[0])
+
+    def _on_ride_height(self, msg: PointStamped) -> None:
+        actuator = self.actuator
+        assert actuator is not None
+        self._take_waiting_delta_p()
+        p = msg.point
+        value = self.mapping.ride_height.apply_vector((p.x, p.y, p.z))
+        stamp = self._convert("ride_height", value, msg.header.stamp)
+        if stamp is None:
+            return
+        sample = actuator.take_ride_height(_ns(msg.header.stamp), value)
+        if sample is None:  # no dP reading yet
+            return
+        out = self.out_actuator
+        out.header.stamp = stamp
+        out.position[0] = sample.travel
+        out.velocity[0] = sample.travel_rate
+        out.effort[0] = sample.force
+        self.pub_actuator.publish(out)
+
     # -- health -------------------------------------------------------------------
     def _status(self) -> tuple[int, str, dict[str, Any]]:
         now = time.monotonic_ns()
@@ -212,6 +310,17 @@ class RigAdapterNode(SuspensionNode):
                 problems.append(f"{channel}: no sample yet")
             elif gate.stale:
                 problems.append(f"{channel}: stale {age * 1e-6:.0f} ms")
+        ch = self.actuator
+        if ch is not None:
+            values.update({
+                "actuator_state_published": ch.samples,
+                "actuator_delta_p_stale": ch.stale,  # samples that used an older dP reading
+                "actuator_delta_p_age_max_ms": ch.max_age_ns * 1e-6,
+                "actuator_waiting_for_delta_p": ch.waiting_for_delta_p,
+                "travel_rate_duplicates": ch.rate.duplicates,
+                "travel_rate_late": ch.rate.late,
+                "travel_rate_restarts": ch.rate.restarts,
+            })
         return (WARN if problems else OK), ("; ".join(problems) or "converting"), values
 
     def _check_end(self) -> None:
@@ -223,13 +332,22 @@ class RigAdapterNode(SuspensionNode):
             self.finish()
 
     def run(self) -> int:
+        subs = self.open_sample_inputs(self.inputs)
+        if subs is not None and self.actuator is not None:
+            self._delta_p_sub = subs[[t for _, t, _ in self.inputs].index("rig/delta_p")]
         return self.spin_hot_until_done(
-            self.open_sample_inputs(self.inputs),
-            between=self._check_end if self.run_end.enabled else None)
+            subs, between=self._check_end if self.run_end.enabled else None)
 
     def on_shutdown(self) -> None:
         parts = [f"{c} {self.forwarded[c]} forwarded, {g.rejected} non-finite dropped"
                  for c, g in self.gates.items()]
+        ch = self.actuator
+        if ch is not None:
+            parts.append(f"actuator_state {ch.samples} published, {ch.stale} with an older "
+                         f"delta_p (max {ch.max_age_ns * 1e-6:g} ms), "
+                         f"{ch.waiting_for_delta_p} before any delta_p; travel rate "
+                         f"{ch.rate.duplicates} duplicate, {ch.rate.late} late, "
+                         f"{ch.rate.restarts} restarts")
         self.get_logger().info("summary: " + "; ".join(parts))
 
 
