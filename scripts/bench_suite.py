@@ -17,6 +17,14 @@ the absolute figures do not.
 
     python scripts/bench_suite.py [--duration 20] [--no-record] [--sched-priority N]
                                   [--floor-seconds 5] [--out DIR] [--json FILE]
+                                  [--params FILE] [--fastdds-profile FILE]
+
+--params FILE runs the suite with that params file (e.g. a copy of
+config/case2_random_integrated.yaml with plant: cpu_affinity: "off", to
+measure one hot-path step); --fastdds-profile FILE sets
+FASTDDS_DEFAULT_PROFILES_FILE for the floor and the suite alike (e.g.
+config/fastdds_loop.xml; note nodes/dds_transport.py then leaves the
+controller's transports to that file).
 """
 
 from __future__ import annotations
@@ -45,6 +53,8 @@ def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
         cmd.append("--no-record")
     if args.sched_priority:
         cmd += ["--sched-priority", str(args.sched_priority)]
+    if args.params:
+        cmd += ["--params", str(args.params)]
     t0 = time.monotonic()
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     total = time.monotonic() - t0
@@ -86,7 +96,16 @@ def main(argv: list[str] | None = None) -> int:
                    help="seconds of each bare ping-pong variant (5)")
     p.add_argument("--out", type=Path, default=None, help="run folders (default: a temp dir)")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    p.add_argument("--params", type=Path, default=None,
+                   help="params file for the suite (default: case 2 integrated's)")
+    p.add_argument("--fastdds-profile", type=Path, default=None,
+                   help="FASTDDS_DEFAULT_PROFILES_FILE for floor and suite")
     args = p.parse_args(argv)
+    for opt, path in (("--params", args.params), ("--fastdds-profile", args.fastdds_profile)):
+        if path is not None and not path.is_file():
+            p.error(f"{opt} {str(path)!r}: no such file")
+    if args.fastdds_profile is not None:
+        os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(args.fastdds_profile.resolve())
     if not (args.floor_seconds > 0 and math.isfinite(args.floor_seconds)):
         p.error(f"--floor-seconds {args.floor_seconds!r}: need a positive number")
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_suite_"))
@@ -133,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     width = max(len(name) for name, _ in rows)
     print(f"bench_suite: case 2 random, integrated, {args.duration:g} s, "
           f"{'no recorder' if args.no_record else '+ bag_recorder'}, "
-          f"sched_priority {args.sched_priority}")
+          f"sched_priority {args.sched_priority}"
+          + (f", params {args.params}" if args.params else "")
+          + (f", Fast DDS profile {args.fastdds_profile}" if args.fastdds_profile else ""))
     for name, value in rows:
         print(f"  {name:<{width}}  {value}")
     ok = (ls["real_time_factor"] >= TARGETS["lockstep_rtf"]

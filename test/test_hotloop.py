@@ -205,3 +205,20 @@ def test_pin_process_pins_every_thread_and_logs() -> None:
     finally:
         for tid in os.listdir("/proc/self/task"):
             os.sched_setaffinity(int(tid), before)
+
+
+def test_service_collects_the_young_generation_past_the_limit(node: Any) -> None:
+    sub = node.create_subscription(Imu, "hot_gc2", lambda m: None, QOS_SAMPLES, raw=True)
+    hot = HotLoop(node, [sub])
+    try:
+        hot.GC_YOUNG_LIMIT = 1000
+        hot.service()
+        assert hot.gc_collections == 0 or gc.get_count()[0] < 1000
+        before = hot.gc_collections
+        junk = [[i] for i in range(5000)]  # allocations the disabled collector does not see
+        assert gc.get_count()[0] > 1000
+        hot.service()
+        assert hot.gc_collections == before + 1 and gc.get_count()[0] < 1000
+        del junk
+    finally:
+        hot.close()

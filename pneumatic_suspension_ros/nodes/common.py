@@ -451,11 +451,12 @@ class HotLoop:
 
     Why: SingleThreadedExecutor.spin_once rebuilds its wait set (and a timeout
     timer) over every entity of the node on each call, which costs about as
-    much as the whole 1 ms tick. Measured (scripts/bench_hotloop.py, two
-    processes ping-ponging Imu/JointState through HotLoop, this 2-core machine
-    under a load of 4-8 from other work): the private wait set makes about
-    1.3-1.8x the round trips/s of the spin_once path (figures in
-    docs/NODES.md, "Hot path"). Everything else of the node (parameter
+    much as the whole 1 ms tick. Measured (scripts/bench_hotloop.py: two
+    processes ping-pong Imu/JointState bytes through HotLoop, private=True and
+    False alternating, 3 s each, 7 pairs on this 2-core machine at load 10-11
+    from other work): the private wait set made 490-12261 round trips/s, the
+    spin_once path 286-1671; pairwise 3.7x faster in the median (0.5x to 11x),
+    RTT p50 0.06-0.55 ms against 0.43-2.1 ms. Everything else of the node (parameter
     services, diagnostics timers, the use_sim_time /clock subscription) is
     serviced by a regular executor every `service_period` seconds.
 
@@ -563,8 +564,9 @@ class HotLoop:
     def service(self, budget: int = 8) -> None:
         """Run up to `budget` ready non-hot callbacks (services, timers, /clock)."""
         if self._gc is not None and gc.get_count()[0] > self.GC_YOUNG_LIMIT:
-            gc.collect(0)
+            # every 10th time generation 1 too: cycles that outlived one young collection
             self.gc_collections += 1
+            gc.collect(1 if self.gc_collections % 10 == 0 else 0)
         for _ in range(budget):
             try:
                 handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
