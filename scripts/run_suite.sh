@@ -7,9 +7,9 @@
 #                        [--out DIR] [--no-record] [--sched-priority N] [--network]
 #
 # Defaults: case 2 (random), integrated, lockstep, the case's paper duration,
-# config/case<N>_<case>_<config>.yaml, out dir runs/. Each run gets a folder
-# <out>/<date>-<time>_<case>_<config>_<mode>/ with the node logs, metrics.json
-# (rms_metrics), plant_stats.json (timing) and bag/ (MCAP, when recording).
+# config/case<N>_<case>_<config>[_realtime: realtime integrated].yaml, out dir runs/.
+# Each run gets <out>/<date>-<time>_<case>_<config>_<mode>/ with params.yaml (the
+# file the nodes ran), node logs, metrics.json, plant_stats.json, bag/ (when recording).
 #
 # Nodes start with `ros2 run pneumatic_suspension_ros <exe>` when ros2 is on PATH,
 # else as the installed executables (install/pneumatic_suspension_ros/lib/...,
@@ -40,7 +40,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PKG=pneumatic_suspension_ros
 
-usage() { sed -n '2,38p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,37p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 die() { echo "run_suite: error: $*" >&2; exit 2; }
 
 case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
