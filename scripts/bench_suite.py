@@ -44,6 +44,24 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from bench_floor import measure_floor, summary_lines  # noqa: E402
 
 TARGETS = {"lockstep_rtf": 1.0, "realtime_tick_rate": 999.0, "realtime_drift_ms": 5.0}
+#: issue 10 item 3: (name, text, met(lockstep, realtime, ratios)); the quiet-machine ones
+#: can only be judged when the load average printed with them is low
+ISSUE10_TARGETS = (
+    ("lockstep >= 2x real time (stretch 3x)", lambda ls, rt, r: ls["real_time_factor"] >= 2.0),
+    ("lockstep >= 0.5 of the raw ping-pong rate", lambda ls, rt, r: r["lockstep_rate_raw"] >= 0.5),
+    ("realtime >= 99 % answers inside the window (quiet machine)",
+     lambda ls, rt, r: inside_window(rt) >= 0.99),
+    ("realtime sample->command p99 < 1 ms (quiet machine)",
+     lambda ls, rt, r: rt["latency_p99_ms"] < 1.0),
+    ("realtime >= 97 % inside the window (one busy process)",
+     lambda ls, rt, r: inside_window(rt) >= 0.97),
+)
+
+
+def inside_window(rt: dict) -> float:
+    """Share of the answers that came inside answer_window (late and missing ones count)."""
+    n = rt.get("answers_on_time", 0) + rt.get("answers_late", 0) + rt.get("answers_missing", 0)
+    return rt["answers_on_time"] / n if n else math.nan
 
 
 def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
@@ -133,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
          f"(target < {TARGETS['realtime_drift_ms']})"),
         ("realtime sample->command->plant p50/p99/p99.9",
          f"{rt['latency_p50_ms']:.3f}/{rt['latency_p99_ms']:.3f}/{rt['latency_p999_ms']:.3f} ms"),
-        ("realtime answers later than answer_window", f"{rt['late_answers']}"),
+        ("realtime answers later than answer_window", f"{rt['late_answers']} "
+         f"({100 * inside_window(rt):.1f} % inside)"),
         ("lockstep tick rate / floor round trip rate",
          f"{ls['tick_rate_hz']:.1f} ticks/s: {ratios['lockstep_rate_raw']:.3f} of raw "
          f"({floor['raw']['round_trips_per_s']:.1f}/s), {ratios['lockstep_rate_object']:.3f} "
@@ -161,6 +180,9 @@ def main(argv: list[str] | None = None) -> int:
           and rt["tick_rate_hz"] >= TARGETS["realtime_tick_rate"]
           and abs(rt["drift_ms"]) < TARGETS["realtime_drift_ms"])
     print(f"  targets {'met' if ok else 'NOT met'}; run folders in {out}")
+    print(f"  issue 10 targets (load average {load:.2f} on {os.cpu_count()} CPUs):")
+    for text, met in ISSUE10_TARGETS:
+        print(f"    {'met    ' if met(ls, rt, ratios) else 'NOT met'}  {text}")
     if args.json:
         args.json.write_text(json.dumps({"lockstep": ls, "realtime": rt, "load": load,
                                          "floor": floor, "ratios": ratios}, indent=2))
