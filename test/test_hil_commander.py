@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil_support import ERROR
+from hil_support import ERROR, MS, node_cmd, set_stamp
 from hil_support import probe_fixture  # noqa: F401
 from nodes_support import describe, paper_config, run_suite
 from pneumatic_suspension_ros.bag import BagReader, BagWriter
@@ -105,6 +105,37 @@ def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_n
     assert "commander /pi_controller" in error.message
     assert error.values["commander"] == "/pi_controller"
     assert error.values["commander_intruder"] == INTRUDER_NAME
+
+
+def test_rig_adapter_relays_only_its_commander_to_the_rig(spawn, install_exe, probe) -> None:
+    """The rig path: rig_adapter valve_relay:=true (the probe plays the controller)."""
+    relayed = probe.subscribe(JointState, "rig/valve_cmd")
+    ctrl = probe.publisher(JointState, "valve_voltage")
+    spawn(node_cmd(install_exe, "rig_adapter", "mode:=realtime", "valve_relay:=true"),
+          name="rig_adapter")
+    probe.wait_for_subscribers(ctrl)
+    probe.wait_for_matched_publishers("rig/valve_cmd")
+    msg = JointState(name=["valve"])
+
+    def send(k: int) -> None:
+        set_stamp(msg, k * MS)
+        msg.effort = [1.5 + k]
+        ctrl.publish(msg)
+
+    send(0)  # the probe is heard first: the commander
+    probe.spin_until(lambda: len(relayed) >= 1, 20, "the first relayed command")
+    start_intruder(spawn, "--no-answers", "--period", "0.005")
+    error = probe.wait_status(
+        "rig_adapter", lambda s: s.level == ERROR and INTRUDER_NAME in s.message, timeout=30,
+        what=f"a rig_adapter ERROR naming {INTRUDER_NAME}")
+    assert error.values["commander"] == "/hil_probe"
+    assert int(error.values["commander_refused"]) > 0
+    for k in range(1, 20):
+        send(k)
+        probe.spin(0.002)
+    probe.spin_until(lambda: len(relayed) >= 20, 20, "20 relayed commands")
+    probe.spin(0.3)  # nothing else may follow
+    assert [r.msg.effort[0] for r in relayed] == [1.5 + k for k in range(20)]
 
 
 def _valve_bag(path: Path, n: int = 20) -> Path:

@@ -75,7 +75,8 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     - {"pressure_axis", "delta_p_axis"}
     | {"actuator_enabled", "piston_area", "travel_rate_time_constant"}  # actuator_state
     | {"displacement_enabled", "rebase_stamps", "stale_timeout", "frame_id", "start_timeout",
-       "idle_timeout"},
+       "idle_timeout"}
+    | {"valve_relay", "commander_node"},  # the valve relay's one commander (loop/commander.py)
 }
 
 

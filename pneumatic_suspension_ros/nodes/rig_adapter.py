@@ -34,6 +34,7 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
+from ..loop.commander import CommanderRule
 from ..model.params import ParameterError
 from ..model.health import RateMeter
 from ..model.rig import (
@@ -46,6 +47,7 @@ from ..model.rig import (
 )
 from ..model.safety import SampleGate
 from .common import (
+    ERROR,
     OK,
     QOS_SAMPLES,
     SampleInput,
@@ -56,6 +58,7 @@ from .common import (
     run_node,
     stamp_of,
 )
+from .publisher_gid import GraphNames, publisher_names
 from .rig_end import end_params, make_run_end
 
 CHANNELS = SIGNALS  # accel, pressure, displacement, ride_height, delta_p
@@ -110,6 +113,12 @@ class RigAdapterNode(SuspensionNode):
         NodeParam("stale_timeout", 0.05, "report an input as stale (WARN) after this long",
                   0.001, 3600.0, "s"),
         NodeParam("frame_id", "sprung_mass", "header.frame_id of the converted samples"),
+        NodeParam("valve_relay", False,
+                  "relay valve_voltage to rig/valve_cmd, from one publisher only (the "
+                  "commander, loop/commander.py; docs/HIL.md)"),
+        NodeParam("commander_node", "",
+                  "valve_relay: the node whose valve_voltage is relayed (a name, or "
+                  "/ns/name); empty: the first publisher heard"),
         *end_params(),
     )
 
@@ -170,6 +179,17 @@ class RigAdapterNode(SuspensionNode):
             # dP before ride height: a wake-up with both ready takes dP first
             self.inputs += [(FluidPressure, "rig/delta_p", self._on_delta_p),
                             (PointStamped, "rig/ride_height", self._on_ride_height)]
+        self.commander: CommanderRule | None = None  # valve_relay: the one commander
+        self.relayed = 0
+        if self.param("valve_relay"):
+            try:
+                self.commander = CommanderRule(
+                    self.param("commander_node"),
+                    GraphNames(self, self.resolve_topic_name("valve_voltage")))
+            except ValueError as exc:
+                raise ParameterError(f"{self.NAME}.{exc}") from None
+            self.pub_valve = self.create_publisher(JointState, "rig/valve_cmd", QOS_SAMPLES)
+            self.inputs.append((JointState, "valve_voltage", self._on_valve))
         self.diagnostics = Diagnostics(self, self._status,
                                        counter=lambda: self.forwarded["accel"])
         self.run_end = make_run_end(self)
@@ -251,6 +271,37 @@ class RigAdapterNode(SuspensionNode):
         out.point.z = value
         self.pub_disp.publish(out)
 
+    def _on_valve(self, msg: JointState, sender: bytes | None = None) -> None:
+        """The controller's command to the rig: relayed only from the commander."""
+        rule = self.commander
+        assert rule is not None
+        if rule.offer(sender, time.monotonic_ns()):
+            self.pub_valve.publish(msg)
+            self.relayed += 1
+            return
+        self._log_intruders(time.monotonic_ns())
+
+    def _log_intruders(self, now_ns: int) -> None:
+        rule = self.commander
+        assert rule is not None
+        mine = rule.commander.label() if rule.commander else "none yet"
+        for s in rule.newly_heard(now_ns):
+            self.get_logger().error(f"refused valve commands from {s.label()}: not the "
+                                    f"commander ({mine}); never relayed to the rig")
+
+    def _commander_status(self, now: int, values: dict[str, Any]) -> str | None:
+        """valve_relay: names the senders, hands over, and the ERROR text (or None)."""
+        rule = self.commander
+        if rule is None:
+            return None
+        if rule.commander is not None or rule.intruders:
+            rule.graph(publisher_names(self, self.resolve_topic_name("valve_voltage")), now)
+        self._log_intruders(now)
+        values["valve_relayed"] = self.relayed
+        values.update(rule.values())
+        error, text = rule.report(now)
+        return text if error else None
+
     def _on_delta_p(self, msg: FluidPressure) -> None:
         assert self.actuator is not None
         value = self.mapping.delta_p.apply(msg.fluid_pressure)
@@ -321,6 +372,9 @@ class RigAdapterNode(SuspensionNode):
                 "travel_rate_late": ch.rate.late,
                 "travel_rate_restarts": ch.rate.restarts,
             })
+        intruders = self._commander_status(now, values)
+        if intruders is not None:
+            return ERROR, "; ".join([intruders, *problems]), values
         return (WARN if problems else OK), ("; ".join(problems) or "converting"), values
 
     def _check_end(self) -> None:
@@ -335,12 +389,18 @@ class RigAdapterNode(SuspensionNode):
         subs = self.open_sample_inputs(self.inputs)
         if subs is not None and self.actuator is not None:
             self._delta_p_sub = subs[[t for _, t, _ in self.inputs].index("rig/delta_p")]
+        if subs is not None and self.commander is not None:
+            subs[-1].with_gid = True  # valve_voltage: HotLoop gives _on_valve the GID
         return self.spin_hot_until_done(
-            subs, between=self._check_end if self.run_end.enabled else None)
+            subs,
+            between=self._check_end if self.run_end.enabled else None)
 
     def on_shutdown(self) -> None:
         parts = [f"{c} {self.forwarded[c]} forwarded, {g.rejected} non-finite dropped"
                  for c, g in self.gates.items()]
+        if self.commander is not None:
+            parts.append(f"valve {self.relayed} relayed, {self.commander.refused} refused "
+                         f"from {len(self.commander.intruders)} other publisher(s)")
         ch = self.actuator
         if ch is not None:
             parts.append(f"actuator_state {ch.samples} published, {ch.stale} with an older "
