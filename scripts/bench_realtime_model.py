@@ -13,7 +13,8 @@ with one other busy process (`python -c 'while 1: pass'`, started and killed
 here) unless --no-busy.
 
     python scripts/bench_realtime_model.py [--runs 3] [--cases sine random step random60]
-                                           [--no-busy] [--record] [--json FILE]
+                                           [--no-busy] [--record] [--sched-priority N]
+                                           [--json FILE]
 
 A figure, not a test: it depends on this machine's load (say so when quoting it).
 """
@@ -44,13 +45,15 @@ TARGETS = {"sprung_displacement_rms": ("RMS z1", 0.10), "sprung_accel_rms": ("RM
            "sprung_displacement_max": ("max |z1|", 0.25)}
 
 
-def one_run(case: str, duration: float, out: Path, record: bool) -> dict:
+def one_run(case: str, duration: float, out: Path, record: bool, prio: int = 0) -> dict:
     """One realtime run and its offline prediction from the run's params.yaml."""
     out.mkdir(parents=True)
     cmd = ["bash", str(ROOT / "scripts" / "run_suite.sh"), "--case", case, "--config",
            "integrated", "--mode", "realtime", "--duration", str(duration), "--out", str(out)]
     if not record:
         cmd.append("--no-record")
+    if prio:
+        cmd += ["--sched-priority", str(prio)]
     env = dict(os.environ)
     env.pop("ROS_DOMAIN_ID", None)  # run_suite picks one clear of the tests'
     t0 = time.monotonic()
@@ -114,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cases", nargs="+", choices=list(CASES), default=list(CASES))
     p.add_argument("--no-busy", action="store_true", help="skip the busy-process pass")
     p.add_argument("--record", action="store_true", help="record bags too (more load)")
+    p.add_argument("--sched-priority", type=int, default=0, metavar="N",
+                   help="run_suite --sched-priority N (SCHED_FIFO plant, controller, road)")
     p.add_argument("--json", help="write every run's figures here (updated after each run)")
     args = p.parse_args(argv)
     if args.runs < 1:
@@ -135,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
                     for i in range(args.runs):
                         try:
                             r = one_run(case, duration, Path(tmp) / f"{load[:2]}_{label}_{i}",
-                                        args.record)
+                                        args.record, args.sched_priority)
                         except RuntimeError as exc:  # counted, and the bench goes on
                             failed.append(f"{load} {label} #{i + 1}")
                             print(f"{load} {label} #{i + 1}: FAILED\n{exc}", flush=True)
