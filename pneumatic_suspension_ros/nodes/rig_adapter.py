@@ -390,7 +390,8 @@ class RigAdapterNode(SuspensionNode):
         if subs is not None and self.actuator is not None:
             self._delta_p_sub = subs[[t for _, t, _ in self.inputs].index("rig/delta_p")]
         if subs is not None and self.commander is not None:
-            subs[-1].with_gid = True  # valve_voltage: HotLoop gives _on_valve the GID
+            valve = subs[[t for _, t, _ in self.inputs].index("valve_voltage")]
+            valve.with_gid = True  # HotLoop gives _on_valve the publisher's GID
         return self.spin_hot_until_done(
             subs,
             between=self._check_end if self.run_end.enabled else None)
