@@ -57,8 +57,10 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     recorder = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
                       "-p", f"topics:={topics}", "-p", "flush_period:=0.2"],
                      name="recorder", env=env)
-    ctrl = spawn([install_exe("pi_controller"), *common, "-p", f"stale_ticks:={STALE_TICKS}"],
-                 name="pi_controller", env=env)
+    # the controller runs at real-time priority, as on a rig: the bound is the
+    # fail-safe's, not the time-sharing scheduler's (which another busy process sets)
+    ctrl = spawn([install_exe("pi_controller"), *common, "-p", f"stale_ticks:={STALE_TICKS}",
+                  "-p", "sched_priority:=50"], name="pi_controller", env=env)
     spawn([install_exe("road_profile"), *common], name="road_profile", env=env)
     accel = probe.subscribe(Imu, "sprung_accel")
     volts = probe.subscribe(JointState, "valve_voltage")
@@ -100,7 +102,15 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     print(f"controller: 0 V sent {detected_ms} ms after its last good sample, stamped "
           f"{ticks} ticks after it (stale timeout {STALE_TICKS} ms)")
     assert STALE_TICKS <= detected_ms < STALE_TICKS + SLACK_MS
-    assert STALE_TICKS <= ticks <= STALE_TICKS + SLACK_MS
+    # The stamp, measured from the controller's own last good sample: its last answer
+    # (the controller lives, so the probe gets every answer). Not from the probe's last
+    # sprung_accel: the dead plant's last samples reach the probe and the controller
+    # unevenly and are never repaired (seen: 139 ticks ahead, and 4 behind).
+    answers = [r for r in volts if r.t < zero.t]
+    assert answers, "no answer before the fail-safe"
+    k_ctrl = stamp_ns(answers[-1].msg.header.stamp)
+    ticks_ctrl = (stamp_ns(zero.msg.header.stamp) - k_ctrl) // 1_000_000
+    assert STALE_TICKS <= ticks_ctrl <= STALE_TICKS + SLACK_MS, (ticks_ctrl, ticks)
     # nothing but 0 V after the failsafe: no answer to a sample that never came
     after = [r.msg.effort[0] for r in volts if r.t >= zero.t]
     assert after and all(u == 0.0 for u in after)

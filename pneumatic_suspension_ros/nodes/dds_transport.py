@@ -24,6 +24,7 @@ Fast DDS profile file, or a non-Fast DDS middleware, is left as it is.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 from collections.abc import MutableMapping
@@ -32,17 +33,16 @@ from pathlib import Path
 PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 #: rmw_fastrtps's LOCALHOST set-up (participant.cpp), without the shared-memory transport
-UDP_LOCALHOST_PROFILE = """\
+UDP_LOCALHOST_PROFILE_TEMPLATE = """\
 <?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by pneumatic_suspension_ros.nodes.dds_transport: UDP on 127.0.0.1 only -->
+<!-- written by pneumatic_suspension_ros.nodes.dds_transport: {what} -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
       <transport_descriptor>
         <transport_id>udp_localhost</transport_id>
         <type>UDPv4</type>
-        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
-        <maxInitialPeersRange>32</maxInitialPeersRange>
+{whitelist}        <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="udp_localhost_participant" is_default_profile="true">
@@ -50,8 +50,7 @@ UDP_LOCALHOST_PROFILE = """\
         <builtin>
           <metatrafficUnicastLocatorList><locator/></metatrafficUnicastLocatorList>
           <initialPeersList>
-            <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
-          </initialPeersList>
+{peers}          </initialPeersList>
         </builtin>
         <userTransports><transport_id>udp_localhost</transport_id></userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
@@ -62,16 +61,39 @@ UDP_LOCALHOST_PROFILE = """\
 """
 
 
-def _profile_path() -> Path:
+def localhost_profile(static_peers: str = "") -> str:
+    """The profile for LOCALHOST discovery; with ROS_STATIC_PEERS (`;`-separated) the
+    peers are initial peers too and every interface may carry UDP, as rmw does
+    for that pair (a controller on another host of a HIL link)."""
+    peers = [p.strip() for p in static_peers.split(";") if p.strip()]
+    for peer in peers:
+        if not all(c.isalnum() or c in ".-:_" for c in peer):
+            raise ValueError(f"ROS_STATIC_PEERS: {peer!r} is not an address or host name")
+    locators = "".join(f"            <locator><udpv4><address>{a}</address></udpv4></locator>\n"
+                       for a in ["127.0.0.1", *peers])
+    whitelist = "" if peers else (
+        "        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>\n")
+    what = (f"UDP, localhost and static peers {', '.join(peers)}" if peers
+            else "UDP on 127.0.0.1 only")
+    return UDP_LOCALHOST_PROFILE_TEMPLATE.format(what=what, whitelist=whitelist, peers=locators)
+
+
+#: the profile without static peers
+UDP_LOCALHOST_PROFILE = localhost_profile()
+
+
+def _profile_path(text: str) -> Path:
     """The profile file, written once per content (atomically: nodes start in parallel)."""
-    path = Path(tempfile.gettempdir()) / f"pneumatic_suspension_ros-udp-localhost-{os.getuid()}.xml"
+    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / (
+        f"pneumatic_suspension_ros-udp-localhost-{os.getuid()}-{digest}.xml")
     try:
-        if path.read_text() == UDP_LOCALHOST_PROFILE:
+        if path.read_text() == text:
             return path
     except OSError:
         pass
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(UDP_LOCALHOST_PROFILE)
+    tmp.write_text(text)
     os.replace(tmp, path)
     return path
 
@@ -95,9 +117,11 @@ def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
         env.pop("ROS_LOCALHOST_ONLY")
         range_ = "LOCALHOST"
     if range_ == "LOCALHOST":
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(_profile_path())
+        peers = env.get("ROS_STATIC_PEERS", "")
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(_profile_path(localhost_profile(peers)))
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
-        return ("transport: UDP on 127.0.0.1 only, no shared memory (a publish to a dead "
+        where = f"localhost and static peers {peers}" if peers.strip(" ;") else "127.0.0.1 only"
+        return (f"transport: UDP on {where}, no shared memory (a publish to a dead "
                 "reader's shared-memory port can block for 1 s)")
     builtin = env.get("FASTDDS_BUILTIN_TRANSPORTS", "")
     if builtin and builtin != "UDPv4":
@@ -107,4 +131,4 @@ def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
     return "transport: UDPv4 only, no shared memory"
 
 
-__all__ = ["UDP_LOCALHOST_PROFILE", "avoid_shared_memory"]
+__all__ = ["UDP_LOCALHOST_PROFILE", "avoid_shared_memory", "localhost_profile"]
