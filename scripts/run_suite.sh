@@ -16,7 +16,8 @@
 # found through AMENT_PREFIX_PATH or this repo's install/). ROS_DOMAIN_ID is
 # picked unique when unset. Every node is stopped (SIGINT, then TERM, KILL) at
 # the end or on Ctrl-C. --sched-priority N runs plant, pi_controller and road_profile
-# at SCHED_FIFO N (root/CAP_SYS_NICE; for realtime runs on a busy machine).
+# at SCHED_FIFO N (root/CAP_SYS_NICE); realtime runs default to 20 where allowed,
+# --sched-priority 0 runs them at normal priority.
 # Exit status: 0 when every node exited cleanly, else 1.
 #
 # --- rig mode (docs/HIL.md) -------------------------------------------------------
@@ -40,11 +41,12 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PKG=pneumatic_suspension_ros
 
-usage() { sed -n '2,37p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { awk 'NR > 1 && /^set -euo pipefail/ { exit } NR > 1 { sub(/^# ?/, ""); print }' \
+              "${BASH_SOURCE[0]}"; }   # the header comment, whatever its length
 die() { echo "run_suite: error: $*" >&2; exit 2; }
 
 case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
-config_set=0 mode_set=0 prio=0 network=0
+config_set=0 mode_set=0 prio=auto network=0
 rig=0 rig_ns=/rig rig_adapter_params="" rig_adapter=1 rig_rebase=0   # --rig mode (docs/HIL.md)
 rig_start_timeout=60 rig_idle_timeout=5
 while [ $# -gt 0 ]; do
@@ -79,6 +81,19 @@ esac
 case "$config" in passive|pneumatic|integrated) ;; *)
     die "--config must be passive, pneumatic or integrated, not '$config'" ;; esac
 case "$mode" in lockstep|realtime) ;; *) die "--mode must be lockstep or realtime, not '$mode'" ;; esac
+if [ "$prio" = auto ]; then
+    # realtime runs match the model only when the loop gets the CPU when it needs it
+    # (bench_realtime_model: within 2.6 % at SCHED_FIFO 20, off by 50-1400 % without
+    # on a busy 2-core machine); where the scheduler refuses, run at normal priority
+    prio=0
+    if [ "$mode" = realtime ] && { chrt -f 20 true 2>/dev/null \
+            || python3 -c 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))' \
+               2>/dev/null; }; then
+        prio=20
+        echo "run_suite: realtime: plant, pi_controller and road_profile at SCHED_FIFO 20" \
+             "(--sched-priority 0: normal priority)"
+    fi
+fi
 if ! [[ "$prio" =~ ^[0-9]+$ ]] || [ "$prio" -gt 99 ]; then
     die "--sched-priority must be 0..99, not '$prio'"
 fi

@@ -148,10 +148,12 @@ def test_the_run_folder_params_file_is_the_runs_offline_prediction(spawn, ros_en
         assert doc["metrics"][key] == pytest.approx(ref[key], rel=1e-9), key
 
 
-@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_a_30_s_realtime_random_run_with_the_defaults_stays_bounded(spawn, ros_env, tmp_path):
-    """The paper PI diverges at d = 1 (590 mm seen); the realtime default must not."""
+    """The paper PI diverges at d = 1 (590 mm seen); the realtime default must not.
+
+    The defaults include SCHED_FIFO 20 where allowed: at normal priority on a loaded
+    2-core machine this run reached 269 mm (answers up to seconds late)."""
     out = tmp_path / "runs"
     suite = spawn(["bash", SCRIPT, "--case", "random", "--mode", "realtime", "--duration",
                    "30", "--no-record", "--out", out], name="run_suite")
