@@ -3,6 +3,8 @@
 # make-configs`. PI gains kp = 0.1933, Ti = 0.09009 s: the PI of
 # `pneumatic-suspension tune --delay 1` (gain margin >= 2, stable with d = 2);
 # the paper's PI (kp 0.7665) diverges with one tick of delay (docs/CONTROL.md).
+# It needs only the accelerometer; a rig with a ride-height sensor and a dP
+# transducer holds ride height with config/rig_skyhook.yaml.
 /**:
   ros__parameters:
     configuration: integrated
