@@ -130,19 +130,22 @@ def _check_bag(bag, last_k_ns: int) -> None:
     decoder = Decoder(reader)
     last_accel_log = None
     zero_log = None
+    after_zero: list[float] = []
     for m in reader.messages(["/sprung_accel", "/valve_voltage"]):
         msg = decoder.decode(m.data, m.msgtype)
         if m.topic == "/sprung_accel":
             last_accel_log = m.log_time
-        elif zero_log is None and msg.effort[0] == 0.0 \
-                and stamp_ns(msg.header.stamp) > last_k_ns:
+        elif zero_log is not None:
+            after_zero.append(msg.effort[0])
+        elif msg.effort[0] == 0.0 and stamp_ns(msg.header.stamp) > last_k_ns:
             zero_log = m.log_time
     assert last_accel_log is not None and zero_log is not None, "failsafe not in the bag"
-    gap_ms = (zero_log - last_accel_log) * 1e-6
-    print(f"in the bag: last sprung_accel -> 0 V {gap_ms:.1f} ms")
-    # the recorder's receive time: a sample it lost is repaired at the writer's next
-    # heartbeat, so this is checked loosely (typically 6-8 ms, see the printout)
-    assert 0 < gap_ms < STALE_TICKS + 1500
+    # in the bag as on the wire: nothing but 0 V once the fail-safe was sent
+    assert all(u == 0.0 for u in after_zero), after_zero[:10]
+    # The recorder's receive times are no measure of the fail-safe: a dead writer's last
+    # samples reach it late or never (seen: the last sprung_accel logged 1.4 s after the
+    # 0 V over shared memory, whose segments outlive the writer). Printed, not asserted.
+    print(f"in the bag: last sprung_accel -> 0 V {(zero_log - last_accel_log) * 1e-6:.1f} ms")
 
 
 @pytest.mark.parametrize("transport", ["udp", "shm"])

@@ -246,8 +246,14 @@ def _ended(spawn, suite, tmp_path, t0: float, limit: float, why: str) -> str:
     logs = {name: (run / f"{name}.log").read_text()
             for name in ("rms_metrics", "pi_controller", "rig_adapter")}
     assert f"ending before the final sample: {why}" in logs["rms_metrics"], logs["rms_metrics"]
-    assert f"ending: {why}" in logs["pi_controller"], logs["pi_controller"][-2000:]
-    assert f"ending: {why}" in logs["rig_adapter"], logs["rig_adapter"][-2000:]
+    # Controller and adapter end on their own clocks too, unless run_suite stopped them
+    # first: it stops the rest as soon as one node exits, and the nodes start seconds
+    # apart on a loaded machine (seen: the controller 2 s into its 4 s start timeout
+    # when the metrics node, started earlier, ended). Either way the valve is left at 0 V.
+    stopped = "run_suite: rms_metrics exited" in out
+    for name in ("pi_controller", "rig_adapter"):
+        assert f"ending: {why}" in logs[name] or stopped, logs[name][-2000:]
+    assert "final command 0 V sent" in logs["pi_controller"], logs["pi_controller"][-2000:]
     return out
 
 
