@@ -118,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-busy", action="store_true", help="skip the busy-process pass")
     p.add_argument("--record", action="store_true", help="record bags too (more load)")
     p.add_argument("--sched-priority", type=int, default=0, metavar="N",
-                   help="run_suite --sched-priority N (SCHED_FIFO plant, controller, road)")
+                   help="run_suite --sched-priority N (SCHED_FIFO plant, controller, road); "
+                        "0: run_suite's default (SCHED_FIFO 20 where allowed)")
     p.add_argument("--json", help="write every run's figures here (updated after each run)")
     args = p.parse_args(argv)
     if args.runs < 1:
