@@ -182,9 +182,7 @@ def loop_growth(cfg: SuiteConfig, kp: float, Ti: float, tol: float = 1e-6,
     """Largest pole magnitude, leaving out poles on the unit circle to within tol
     (the undamped GENSYS air-mass pair and the DC pole no feedback of sprung
     acceleration moves): above 1 the loop diverges."""
-    poles = closed_loop_poles(cfg, kp, Ti, delay)
-    moving = poles[np.abs(np.abs(poles) - 1.0) > tol]
-    return float(np.max(np.abs(moving))) if moving.size else 1.0
+    return spectral_growth(loop_model(cfg, ControllerParams(kp=kp, Ti=Ti)).closed_loop(delay), tol)
 
 
 @dataclass(frozen=True)
