@@ -41,8 +41,6 @@ from .common import (
     Diagnostics,
     NodeParam,
     SuspensionNode,
-    cpu_affinity_param,
-    pin_process,
     run_node,
     sched_priority_param,
     stamp_of,
@@ -69,7 +67,6 @@ class PiControllerNode(SuspensionNode):
     MUTABLE_GROUPS = ("controller",)
     NODE_PARAMS = (
         sched_priority_param(),
-        cpu_affinity_param(),
         NodeParam("stale_ticks", 10,
                   "0 V and ERROR when no good sprung_accel came for longer than this many "
                   "ticks (realtime: steady clock; lockstep: sim time)", 1, 1_000_000, "ticks"),
@@ -372,8 +369,6 @@ class PiControllerNode(SuspensionNode):
         inputs = [(Imu, "sprung_accel", self._on_accel)]
         if self.pairing:
             inputs.append((JointState, "actuator_state", self._on_actuator))
-        pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
-                    self.get_logger())
         return self.spin_hot_until_done(self.open_sample_inputs(inputs),
                                         poll=self._poll_timeout, between=self._between)
 
