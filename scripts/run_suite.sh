@@ -29,7 +29,9 @@
 # params FILE) to the suite's topics, pi_controller drives NS/valve_cmd,
 # rms_metrics (source sprung_topics) and bag_recorder run as usual. With
 # --no-adapter the rig publishes NS/sprung_accel and NS/sprung_displacement
-# itself and controller and metrics are remapped to them. Realtime,
+# itself and controller and metrics are remapped to them. A law that reads
+# actuator_state (config/rig_skyhook.yaml) also gets NS/ride_height and NS/delta_p
+# through the adapter (actuator_enabled), or NS/actuator_state without it. Realtime,
 # config/rig_default.yaml unless --params; ends after --duration (the final
 # sample) or on Ctrl-C, and whatever the rig does: controller, metrics and
 # adapter end by themselves when no rig sample came within --rig-start-timeout
@@ -317,10 +319,20 @@ if [ "$rig" = 1 ]; then
         if [ -n "$duration" ]; then adapter_args+=(-p "rig_adapter:duration:=$duration"); fi
         adapter_args+=(-r "rig/imu:=$rig_ns/imu" -r "rig/pressure:=$rig_ns/pressure"
                        -r "rig/displacement:=$rig_ns/displacement")
-        start rig_adapter rig_adapter "${adapter_args[@]}"
         rig_topics=("$rig_ns/imu" "$rig_ns/pressure" "$rig_ns/displacement")
+        if [ "$needs_actuator" = 1 ]; then
+            # the law reads actuator_state: the rig's ride-height sensor and dP transducer
+            adapter_args+=(-p rig_adapter:actuator_enabled:=true
+                           -r "rig/ride_height:=$rig_ns/ride_height" -r "rig/delta_p:=$rig_ns/delta_p")
+            rig_topics+=("$rig_ns/ride_height" "$rig_ns/delta_p")
+            sensed+=(actuator_state)
+        fi
+        start rig_adapter rig_adapter "${adapter_args[@]}"
     else
         ctrl_remaps+=(-r "sprung_accel:=$rig_ns/sprung_accel")
+        if [ "$needs_actuator" = 1 ]; then
+            ctrl_remaps+=(-r "actuator_state:=$rig_ns/actuator_state")
+        fi
         metrics_remaps=(-r "sprung_accel:=$rig_ns/sprung_accel"
                         -r "sprung_displacement:=$rig_ns/sprung_displacement")
         sensed=("$rig_ns/sprung_accel" "$rig_ns/sprung_displacement" "$rig_ns/air_spring_pressure")
