@@ -12,7 +12,6 @@ import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
-from scipy import signal
 
 from .plant import PlantSample
 
@@ -44,6 +43,10 @@ def wk_filter_sos(fs: float) -> np.ndarray:
     num_s, den_s = [1, w5 / q5, w5**2], [1, w6 / q6, w6**2]
     num = np.polymul(np.polymul(num_h, num_l), np.polymul(num_t, num_s))
     den = np.polymul(np.polymul(den_h, den_l), np.polymul(den_t, den_s))
+    # scipy.signal costs 0.7 s to import: every node process pays it at start-up
+    # unless it is imported only where the weighting filter is designed
+    from scipy import signal
+
     z, p, k = signal.tf2zpk(num, den)
     zd, pd, kd = signal.bilinear_zpk(z, p, k, fs)
     return signal.zpk2sos(zd, pd, kd)
