@@ -145,7 +145,7 @@ def feeder(subscribers: int, priority: int) -> int:
     from geometry_msgs.msg import PointStamped
     from sensor_msgs.msg import Imu, JointState
 
-    from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES
+    from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES
 
     # started ahead of its trial (imports take a second): the participant, and with it
     # discovery, begins when the bench says go
@@ -199,7 +199,7 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import Imu, JointState
 
-        from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES
+        from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES
 
         self.rclpy = rclpy
         self.context = rclpy.Context()

@@ -140,7 +140,7 @@ def _open(role: str, variant: str, message: str, prefix: str) -> tuple[Any, ...]
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES
+    from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES
 
     ping_t, pong_t = (_msg_class(n) for n in MESSAGES[message])
     out_t, in_t = (ping_t, pong_t) if role == "ping" else (pong_t, ping_t)

@@ -42,7 +42,8 @@ def _open(role: str, private: bool, prefix: str) -> tuple[Any, ...]:
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import Imu, JointState
 
-    from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES, HotLoop
+    from pneumatic_suspension_ros.nodes.hot_loop import HotLoop
+    from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES
 
     out_t, in_t = (Imu, JointState) if role == "ping" else (JointState, Imu)
     out_topic, in_topic = (f"{prefix}_ping", f"{prefix}_pong")

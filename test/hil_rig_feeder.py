@@ -17,7 +17,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import FluidPressure, Imu
 
-from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES
+from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES
 
 DT_NS = 1_000_000
 

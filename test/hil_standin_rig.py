@@ -31,7 +31,8 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, JointState
 
-from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES, HotLoop
+from pneumatic_suspension_ros.nodes.hot_loop import HotLoop
+from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES
 
 G = 9.80665
 BIAS_G = 1.0 / 64.0

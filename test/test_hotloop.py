@@ -1,4 +1,4 @@
-"""nodes/common.py HotLoop (private wait set and its fallback), GcQuiet, CPU affinity.
+"""nodes/hot_loop.py HotLoop (private wait set, fallback), GcQuiet; nodes/scheduling.py.
 
 HotLoop runs in-process here on a context of its own: one node publishes the
 loop's bytes to itself and the hot loop must hand them over, raw where the
@@ -19,13 +19,9 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
-from pneumatic_suspension_ros.nodes.common import (  # noqa: E402
-    QOS_SAMPLES,
-    GcQuiet,
-    HotLoop,
-    affinity_cpu,
-    pin_process,
-)
+from pneumatic_suspension_ros.nodes.hot_loop import GcQuiet, HotLoop  # noqa: E402
+from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES  # noqa: E402
+from pneumatic_suspension_ros.nodes.scheduling import affinity_cpu, pin_process  # noqa: E402
 from pneumatic_suspension_ros.wire import ImuEncoder, decode_imu  # noqa: E402
 
 

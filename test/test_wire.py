@@ -249,7 +249,7 @@ def test_bytes_equal_what_a_publisher_puts_on_the_wire(ros_env, monkeypatch):
     object subscription receives our raw bytes as the message."""
     from rclpy.executors import SingleThreadedExecutor
 
-    from pneumatic_suspension_ros.nodes.common import QOS_SAMPLES
+    from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES
 
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "RMW_IMPLEMENTATION"):
         monkeypatch.setenv(key, ros_env[key])

@@ -43,7 +43,7 @@ from ..bag.errors import BagError
 from ..bag.reader import BagReader
 from ..loop.commander import gid_hex, is_command_topic
 from .bag_ros import ParamSpec, declare_all, describe, message_class, offer_qos
-from .common import StopFlag
+from .process import StopFlag
 from .publisher_gid import RMW_GID_STORAGE_SIZE, UNKNOWN_NODE
 
 

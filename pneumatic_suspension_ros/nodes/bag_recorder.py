@@ -51,7 +51,8 @@ from .bag_ros import (
     message_class,
     qos_from_rclpy,
 )
-from .common import DrainedGroup, StopFlag
+from .hot_loop import DrainedGroup
+from .process import StopFlag
 
 
 @dataclass

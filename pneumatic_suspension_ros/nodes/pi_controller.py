@@ -33,18 +33,13 @@ from ..model.laws import SensorReading, make_law
 from ..model.params import ControllerParams, ParameterError
 from ..loop.watchdog import Action, Feed, StalenessWatchdog
 from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
-from .common import (
-    ERROR,
-    OK,
-    QOS_SAMPLES,
-    WARN,
-    Diagnostics,
-    NodeParam,
-    SuspensionNode,
-    run_node,
-    sched_priority_param,
-    stamp_of,
-)
+from .diagnostics import ERROR, OK, WARN, Diagnostics
+from .params import NodeParam
+from .process import run_node
+from .qos import QOS_SAMPLES
+from .scheduling import sched_priority_param
+from .stamps import stamp_of
+from .suspension_node import SuspensionNode
 from .dds_transport import avoid_shared_memory
 from .rig_end import end_params, make_run_end
 

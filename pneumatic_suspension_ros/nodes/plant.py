@@ -49,11 +49,14 @@ from ..model.safety import Verdict
 from ..model.simulate import build_plant
 from ..wire import ImuEncoder, PointStampedEncoder, decode_point_stamped
 from ..wire_state import FluidPressureEncoder, JointStateArrayEncoder
-from .common import (
-    ERROR, EXIT_ERROR, OK, QOS_CLOCK, QOS_SAMPLES, STOP, WARN, Diagnostics, HotLoop, NodeParam,
-    SampleInput, SuspensionNode, cpu_affinity_param, index_of, pin_process, run_node,
-    sched_priority_param, stamp_of,
-)
+from .diagnostics import ERROR, OK, WARN, Diagnostics
+from .hot_loop import HotLoop
+from .params import NodeParam
+from .process import EXIT_ERROR, STOP, run_node
+from .qos import QOS_CLOCK, QOS_SAMPLES
+from .scheduling import cpu_affinity_param, pin_process, sched_priority_param
+from .stamps import index_of, stamp_of
+from .suspension_node import SampleInput, SuspensionNode
 from .publisher_gid import GraphNames
 
 _FIELDS = PlantSample.field_names()  # suspension_state.name, set once

@@ -46,18 +46,12 @@ from ..model.rig import (
     RigSignalMap,
 )
 from ..model.safety import SampleGate
-from .common import (
-    ERROR,
-    OK,
-    QOS_SAMPLES,
-    SampleInput,
-    WARN,
-    Diagnostics,
-    NodeParam,
-    SuspensionNode,
-    run_node,
-    stamp_of,
-)
+from .diagnostics import ERROR, OK, WARN, Diagnostics
+from .params import NodeParam
+from .process import run_node
+from .qos import QOS_SAMPLES
+from .stamps import stamp_of
+from .suspension_node import SampleInput, SuspensionNode
 from .publisher_gid import GraphNames, publisher_names
 from .rig_end import end_params, make_run_end
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 import time
 
 from ..loop.run_end import RunEnd
-from .common import NodeParam, SuspensionNode
+from .params import NodeParam
+from .suspension_node import SuspensionNode
 
 
 def end_params() -> tuple[NodeParam, ...]:

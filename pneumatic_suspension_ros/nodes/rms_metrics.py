@@ -20,18 +20,12 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import Imu, JointState
 
 from ..model.metrics import TRACKED, RunningMetrics, format_table
-from .common import (
-    EXIT_ERROR,
-    OK,
-    QOS_STATUS,
-    SampleInput,
-    WARN,
-    Diagnostics,
-    NodeParam,
-    SuspensionNode,
-    index_of,
-    run_node,
-)
+from .diagnostics import OK, WARN, Diagnostics
+from .params import NodeParam
+from .process import EXIT_ERROR, run_node
+from .qos import QOS_STATUS
+from .stamps import index_of
+from .suspension_node import SampleInput, SuspensionNode
 from .rig_end import end_params, make_run_end
 
 SOURCES = ("suspension_state", "sprung_topics")

@@ -17,21 +17,14 @@ from rosgraph_msgs.msg import Clock
 
 from ..model.road import make_road
 from ..model.safety import SampleGate
-from .common import (
-    OK,
-    QOS_CLOCK,
-    QOS_SAMPLES,
-    STOP,
-    WARN,
-    Diagnostics,
-    HotLoop,
-    NodeParam,
-    SuspensionNode,
-    index_of,
-    run_node,
-    sched_priority_param,
-    stamp_of,
-)
+from .diagnostics import OK, WARN, Diagnostics
+from .hot_loop import HotLoop
+from .params import NodeParam
+from .process import STOP, run_node
+from .qos import QOS_CLOCK, QOS_SAMPLES
+from .scheduling import sched_priority_param
+from .stamps import index_of, stamp_of
+from .suspension_node import SuspensionNode
 
 
 class RoadProfileNode(SuspensionNode):

@@ -1,0 +1,211 @@
+"""The 1 kHz wait: HotLoop (one reusable rcl wait set), DrainedGroup, GcQuiet."""
+
+from __future__ import annotations
+
+import gc
+import time
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
+from typing import Any
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.executors import (
+    ExternalShutdownException,
+    ShutdownException,
+    SingleThreadedExecutor,
+    TimeoutException,
+)
+from rclpy.node import Node
+
+
+class DrainedGroup(CallbackGroup):
+    """Entities the executor leaves alone: HotLoop or the recorder take their messages."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+_HOT_GROUP = DrainedGroup()
+
+
+class HotLoop:
+    """Wait on a node's 1 kHz subscriptions with one reusable rcl wait set.
+
+    Why: SingleThreadedExecutor.spin_once rebuilds its wait set (and a timeout
+    timer) over every entity of the node on each call, which costs about as
+    much as the whole 1 ms tick. Measured (scripts/bench_hotloop.py: two
+    processes ping-pong Imu/JointState bytes through HotLoop, private=True and
+    False alternating, 3 s each, 7 pairs on this 2-core machine at load 10-11
+    from other work): the private wait set made 490-12261 round trips/s, the
+    spin_once path 286-1671; pairwise 3.7x faster in the median (0.5x to 11x),
+    RTT p50 0.06-0.55 ms against 0.43-2.1 ms. Everything else of the node (parameter
+    services, diagnostics timers, the use_sim_time /clock subscription) is
+    serviced by a regular executor every `service_period` seconds.
+
+    A subscription created with raw=True is taken raw: its callback gets the
+    CDR bytes; one given the attribute `with_gid = True` gets (message,
+    publisher GID) (nodes/publisher_gid.py: the plant's one commander on the
+    valve). Where rclpy's private wait set API is missing (another rclpy),
+    or with `private=False`, the executor's spin_once is used instead, and
+    that is logged once (`fallback` says why).
+
+    The garbage collector is kept out of the tick (`quiet_gc`, on by
+    default): at start everything alive is collected and frozen (gc.freeze),
+    then automatic collection is off while the loop runs; a young-generation
+    collection runs from service() only when allocations pile up
+    (GC_YOUNG_LIMIT, an escape hatch for long realtime runs), and close()
+    collects fully and restores the collector (between runs).
+    """
+
+    #: gen-0 allocations after which service() collects the young generation
+    GC_YOUNG_LIMIT = 100_000
+
+    def __init__(self, node: Node, subscriptions: Sequence[Any],
+                 service_period: float = 0.02, private: bool = True,
+                 quiet_gc: bool = True) -> None:
+        self.node = node
+        self.subs = list(subscriptions)
+        self.executor = SingleThreadedExecutor(context=node.context)
+        self.executor.add_node(node)
+        self.service_period_ns = int(service_period * 1e9)
+        self._next_service = 0
+        self._stack = ExitStack()
+        self._ws = None
+        self.fallback = "" if private else "private=False"
+        self.gc_collections = 0  # young collections run by service()
+        if private:
+            try:
+                from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+                for sub in self.subs:
+                    self._stack.enter_context(sub.handle)
+                self._stack.enter_context(node.context.handle)
+                self._ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
+                self._takes = [(sub.handle.pointer, sub.handle, sub.msg_type,
+                                bool(getattr(sub, "raw", False)), sub.callback,
+                                self._gid_taker(sub))
+                               for sub in self.subs]
+                for sub in self.subs:  # the executor must never take a hot sample itself
+                    sub.callback_group = _HOT_GROUP
+            except (ImportError, AttributeError, TypeError) as exc:  # another rclpy
+                self._stack.close()
+                self._ws = None
+                self.fallback = f"{type(exc).__name__}: {exc}"
+        if self._ws is None:
+            node.get_logger().info(
+                f"HotLoop: rclpy's private wait set is not used ({self.fallback}); "
+                "waiting through SingleThreadedExecutor.spin_once (slower)")
+        self._gc = GcQuiet() if quiet_gc else None
+
+    def spin(self, timeout: float) -> None:
+        """Dispatch whatever hot samples arrive within `timeout` s (0: poll)."""
+        now = time.monotonic_ns()
+        if now >= self._next_service:
+            self._next_service = now + self.service_period_ns
+            self.service()
+            timeout = 0.0  # the caller's condition may hold now: let it look first
+        ws = self._ws
+        if ws is None:
+            self.executor.spin_once(timeout_sec=timeout)
+            return
+        ws.clear_entities()
+        for sub in self.subs:
+            ws.add_subscription(sub.handle)
+        ws.wait(int(timeout * 1e9))
+        ready = ws.get_ready_entities("subscription")
+        if not ready:
+            return
+        for pointer, handle, msg_type, raw, callback, gid_take in self._takes:
+            if pointer in ready:
+                if gid_take is not None:  # callback(message, publisher GID)
+                    while (taken := gid_take()) is not None:
+                        callback(*taken)
+                    continue
+                while True:
+                    taken = handle.take_message(msg_type, raw)
+                    if taken is None:
+                        break
+                    callback(taken[0])
+
+    def _gid_taker(self, sub: Any) -> Callable[[], tuple[Any, bytes] | None] | None:
+        """For a subscription marked `with_gid` (its callback takes (msg, gid)): the
+        take that gives the publisher's GID; None (logged) where it cannot be had,
+        and the callback gets the message alone."""
+        if not getattr(sub, "with_gid", False):
+            return None
+        from .publisher_gid import GidTaker
+        try:
+            taker = GidTaker(sub)
+        except (OSError, RuntimeError, AttributeError) as exc:
+            self.node.get_logger().warning(
+                f"HotLoop: no publisher GIDs on {sub.topic_name} ({exc}): "
+                "every publisher's messages are taken")
+            return None
+        self._stack.callback(taker.close)
+        return taker.take
+
+    def service(self, budget: int = 8) -> None:
+        """Run up to `budget` ready non-hot callbacks (services, timers, /clock)."""
+        if self._gc is not None and gc.get_count()[0] > self.GC_YOUNG_LIMIT:
+            # every 10th time generation 1 too: cycles that outlived one young collection
+            self.gc_collections += 1
+            gc.collect(1 if self.gc_collections % 10 == 0 else 0)
+        for _ in range(budget):
+            try:
+                handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
+            except (TimeoutException, ShutdownException, ExternalShutdownException):
+                return
+            handler()
+            handler.result()  # re-raise what the callback raised
+
+    def close(self) -> None:
+        self._ws = None
+        self._stack.close()
+        self.executor.remove_node(self.node)
+        if self._gc is not None:
+            self._gc.close()
+            self._gc = None
+
+
+class GcQuiet:
+    """The garbage collector off for a run: collect + freeze now, restore on close().
+
+    Why: a generation-2 collection of a node's heap takes milliseconds, longer
+    than a tick, and it comes at a moment set by allocation counts, not by
+    the loop. Objects alive at start-up (modules, messages, the model) are
+    frozen out of every later collection; what the run allocates is freed by
+    reference counting (the loop builds no cycles per tick). Nested uses
+    (a node with two hot loops in turn) restore only at the outermost close.
+    """
+
+    _depth = 0
+    _was_enabled = True
+
+    def __init__(self) -> None:
+        if GcQuiet._depth == 0:
+            GcQuiet._was_enabled = gc.isenabled()
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        GcQuiet._depth += 1
+        self._open = True
+
+    def close(self) -> None:
+        """Between runs: unfreeze, collect everything, collector back as it was."""
+        if not self._open:
+            return
+        self._open = False
+        GcQuiet._depth -= 1
+        if GcQuiet._depth == 0:
+            gc.unfreeze()
+            gc.collect()
+            if GcQuiet._was_enabled:
+                gc.enable()
+
+
+__all__ = ["DrainedGroup", "GcQuiet", "HotLoop"]

@@ -1,0 +1,168 @@
+"""A node process from start to exit: CLI, params files, signals, exit codes, run_node.
+
+Why one run_node for every executable: each refuses what the core refuses
+with the core's message and exits the same way (0 done or on SIGINT/SIGTERM,
+1 on a bad parameter, file or start-up error, 2 on CLI misuse).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Sequence
+from types import FrameType
+from typing import TYPE_CHECKING, Any
+
+import rclpy
+from rclpy.signals import SignalHandlerOptions
+
+from ..model.config_io import load_suite_config
+from ..model.params import ParameterError
+from .scheduling import set_realtime_priority
+
+if TYPE_CHECKING:
+    from .suspension_node import ParamNode
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+
+_ROS_ARGS_HELP = (
+    "ROS arguments go after --ros-args: --params-file FILE (config/*.yaml), "
+    "-p name:=value, -r from:=to (topics are relative, so remaps work), "
+    "--log-level LEVEL")
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; loops poll it so that every node ends cleanly.
+
+    rclpy must be initialised with SignalHandlerOptions.NO so that its own
+    SIGINT handler does not shut the context down before the node has said
+    its last word (the final 0 V, the bag's summary). With `second_sigint_exits`
+    a second Ctrl-C raises KeyboardInterrupt: leave now (the bag nodes turn
+    it off: a bag is finished, never abandoned half-written).
+    """
+
+    def __init__(self, second_sigint_exits: bool = True) -> None:
+        self.signal: int | None = None
+        self.second_sigint_exits = second_sigint_exits
+        self._previous: dict[int, Any] = {}
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+    @property
+    def signal_name(self) -> str | None:
+        return None if self.signal is None else signal.Signals(self.signal).name
+
+    def handler(self, signum: int, _frame: FrameType | None) -> None:
+        if self.signal is not None and signum == signal.SIGINT and self.second_sigint_exits:
+            raise KeyboardInterrupt
+        self.signal = signum
+
+    def install(self) -> StopFlag:
+        """Take SIGINT and SIGTERM (a fresh run: no signal seen yet)."""
+        self.signal = None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self.handler)
+        return self
+
+    def restore(self) -> None:
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+        self._previous.clear()
+
+
+#: the process's stop flag, installed by run_node
+STOP = StopFlag()
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(non-ROS args, ROS args) the way rcl splits them (--ros-args ... [--])."""
+    plain: list[str] = []
+    ros: list[str] = []
+    inside = False
+    for arg in argv:
+        if arg == "--ros-args":
+            inside = True
+        elif inside and arg == "--":
+            inside = False
+        elif inside:
+            ros.append(arg)
+        else:
+            plain.append(arg)
+    return plain, ros
+
+
+def params_files(ros_args: Sequence[str]) -> list[str]:
+    """The FILEs of every `--params-file FILE` among the ROS arguments."""
+    files = []
+    for i, arg in enumerate(ros_args):
+        if arg == "--params-file" and i + 1 < len(ros_args):
+            files.append(ros_args[i + 1])
+    return files
+
+
+def _error(prog: str, message: str) -> None:
+    # before (or instead of) a node, the only honest channel is stderr, one line
+    sys.stderr.write(f"{prog}: error: {message}\n")
+    sys.stderr.flush()
+
+
+def run_node(node_cls: type[ParamNode], argv: Sequence[str] | None = None) -> int:
+    """Parse the CLI, validate the params files with the core, run the node.
+
+    Positional arguments are the node's own (ParamNode.add_arguments, e.g.
+    bag_player's BAG); they reach its constructor as keyword arguments.
+    Returns the exit code: 0 done or signalled, 1 bad parameter/file or one
+    of the node's START_ERRORS, 2 CLI misuse (unknown argument).
+    """
+    argv = list(sys.argv if argv is None else argv)
+    prog = node_cls.NAME
+    plain, ros = split_ros_args(argv)
+    parser = argparse.ArgumentParser(
+        prog=prog, description=(node_cls.__doc__ or "").strip().splitlines()[0],
+        epilog=_ROS_ARGS_HELP)
+    node_cls.add_arguments(parser)
+    cli = vars(parser.parse_args(plain[1:]))  # --help exits 0, anything unknown exits 2
+    for path in params_files(ros):
+        try:
+            load_suite_config(path)
+        except ParameterError as exc:
+            _error(prog, str(exc))
+            return EXIT_ERROR
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # rcl's argument errors (unknown ROS args, bad remap)
+        _error(prog, f"invalid ROS arguments: {str(exc).splitlines()[0]}")
+        return EXIT_USAGE
+    STOP.second_sigint_exits = node_cls.SECOND_SIGINT_EXITS
+    STOP.install()
+    node: ParamNode | None = None
+    try:
+        try:
+            node = node_cls(**cli)
+        except (ParameterError, *node_cls.START_ERRORS) as exc:
+            _error(prog, str(exc))
+            return EXIT_ERROR
+        except Exception as exc:  # rclpy's own parameter exceptions
+            if type(exc).__name__.startswith(("InvalidParameter", "ParameterException")):
+                _error(prog, str(exc).splitlines()[0])
+                return EXIT_ERROR
+            raise
+        if "sched_priority" in node.node_values:
+            set_realtime_priority(node.node_values["sched_priority"], node.get_logger())
+        try:
+            return node.run()
+        except KeyboardInterrupt:
+            return EXIT_OK
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        STOP.restore()
+
+
+__all__ = ["EXIT_ERROR", "EXIT_OK", "EXIT_USAGE", "STOP", "StopFlag", "params_files",
+           "run_node", "split_ros_args"]
