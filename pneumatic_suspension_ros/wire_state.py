@@ -13,6 +13,8 @@ the same message, but with zero padding bytes. Plain Python, no ROS.
     JointStateArrayEncoder(frame_id, names, n_position, n_velocity, n_effort)
         .encode(sec, nanosec, values)   values: position + velocity + effort
     FluidPressureEncoder(frame_id).encode(sec, nanosec, pressure)   variance 0
+    decode_joint_state_heads(data) -> (sec, nanosec, (position[0], velocity[0], effort[0]))
+        what the controller reads of actuator_state (None for an empty array)
 """
 
 from __future__ import annotations
@@ -20,9 +22,9 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 
-from .wire import _STAMP, _CdrWriter, _Encoder
+from .wire import _F64, _HEADER, _STAMP, _U32, _after_header, _align8, _CdrWriter, _Encoder, _short
 
-__all__ = ["FluidPressureEncoder", "JointStateArrayEncoder"]
+__all__ = ["FluidPressureEncoder", "JointStateArrayEncoder", "decode_joint_state_heads"]
 
 
 class JointStateArrayEncoder:
@@ -88,3 +90,48 @@ class FluidPressureEncoder(_Encoder):
         value_at = w.f64(0.0)   # fluid_pressure, Pa
         w.f64(0.0)              # variance (unknown)
         self._finish(w, stamp_at, value_at)
+
+
+def decode_joint_state_heads(data: bytes | bytearray | memoryview
+                             ) -> tuple[int, int, tuple[float | None, float | None, float | None]]:
+    """(sec, nanosec, (position[0], velocity[0], effort[0])) of a sensor_msgs/JointState.
+
+    Why: the laws that read actuator_state use the first position (travel),
+    velocity (its rate) and effort (force) of the plant's one-joint message;
+    the controller takes it raw and reads just those. An empty array gives
+    None (not this layout: the caller refuses the reading). Any number of
+    names and values is walked over; errors as wire.decode_joint_state's.
+    """
+    what = "sensor_msgs/JointState"
+    sec, nanosec, at = _after_header(data, what)
+    size = len(data)
+    at += -(at - _HEADER) & 3
+    if at + 4 > size:
+        raise _short(what, at + 4, data, "the name count")
+    names = _U32.unpack_from(data, at)[0]
+    at += 4
+    for i in range(names):
+        at += -(at - _HEADER) & 3
+        if at + 4 > size:
+            raise _short(what, at + 4, data, f"the length of name[{i}] (of {names})")
+        n = _U32.unpack_from(data, at)[0]
+        at += 4 + n
+        if n < 1 or at > size or data[at - 1] != 0:
+            raise ValueError(f"{what}: name[{i}] (of {names}) of length {n} is not a "
+                             f"NUL-terminated string inside {size} bytes")
+    heads: list[float | None] = []
+    for field in ("position", "velocity", "effort"):
+        at += -(at - _HEADER) & 3
+        if at + 4 > size:
+            raise _short(what, at + 4, data, f"the {field} count")
+        count = _U32.unpack_from(data, at)[0]
+        at += 4
+        if count:
+            at = _align8(at)
+            if at + 8 * count > size:
+                raise _short(what, at + 8 * count, data, f"{count} {field} values")
+            heads.append(_F64.unpack_from(data, at)[0])
+            at += 8 * count
+        else:
+            heads.append(None)
+    return sec, nanosec, (heads[0], heads[1], heads[2])

@@ -117,3 +117,36 @@ def test_ride_height_law_in_lockstep_equals_the_offline_core(spawn, install_exe,
     assert "law pi_ride_height" in log and "with actuator_state" in log
     assert "unpaired sprung_accel 0, actuator_state 0" in log, log[-2000:]
     assert f"answered {cfg.n_steps + 1} samples" in log
+
+
+def test_undecodable_bytes_are_refused_and_counted(spawn, install_exe, probe):
+    """sprung_accel is taken raw: bytes that are not an Imu never reach the law.
+
+    They carry no stamp the controller could answer, so they are only counted
+    (undecodable_sprung_accel) and logged once; the samples around them are
+    answered as if they were not there.
+    """
+    from pneumatic_suspension_ros.wire import ImuEncoder
+
+    ctrl = spawn([install_exe("pi_controller"), "--ros-args", "-p", "mode:=realtime",
+                  "-p", "controller.kp:=0.5", "-p", "controller.Ti:=0.2",
+                  "-p", "stale_ticks:=100000"], name="pi_controller")
+    pub = probe.publisher(Imu, "sprung_accel")
+    answers = probe.subscribe(JointState, "valve_voltage")
+    probe.wait_for_subscribers(pub)
+    probe.wait_for_matched_publishers("valve_voltage")
+    enc = ImuEncoder("sprung_mass")
+    ref = PIDController(ControllerParams(kp=0.5, Ti=0.2), 1e-3)
+    good = enc.encode(0, MS, 1.0)
+    pub.publish(good)
+    pub.publish(b"\x00\x07" + good[2:])     # another encapsulation
+    pub.publish(good[:40])                  # cut inside the body
+    pub.publish(enc.encode(0, 2 * MS, -2.0))
+    probe.spin_until(lambda: len(answers) >= 2, 10.0, "the answers to the two good samples")
+    got = [(stamp_ns(r.msg.header.stamp), r.msg.effort[0]) for r in answers]
+    assert got == [(MS, ref.update(1.0)), (2 * MS, ref.update(-2.0))]
+    st = probe.wait_status("pi_controller",
+                           lambda s: s.values.get("undecodable_sprung_accel") == "2", 5.0)
+    assert st.num("answered") == 2 and st.num("rejected_samples") == 0
+    assert spawn.stop(ctrl) == 0
+    assert spawn.output(ctrl).count("undecodable sample refused") == 1

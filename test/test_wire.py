@@ -152,6 +152,51 @@ def test_joint_state_of_any_shape(names, position, velocity, effort, frame):
         assert math.isnan(u)
 
 
+@pytest.mark.parametrize("names, position, velocity, effort", [
+    (["suspension_actuator"], [0.01], [-0.25], [120.5]),
+    ([], [1.0], [2.0], [3.0]),
+    (["a", "bb", "ccc"], [1.0, 9.0], [2.0, 8.0, 7.0], [3.0]),
+    (["suspension_actuator"], [], [2.0], [3.0]),
+    (["suspension_actuator"], [1.0], [], [3.0]),
+    (["suspension_actuator"], [1.0], [2.0], []),
+    ([], [], [], []),
+])
+@pytest.mark.parametrize("frame", ["", "f", "sprung_mass", "abcdefgh"])
+def test_joint_state_heads_read_what_the_laws_use(names, position, velocity, effort, frame):
+    """actuator_state as the controller reads it: stamp and the first of each array."""
+    from pneumatic_suspension_ros.wire_state import decode_joint_state_heads
+    m = JointState()
+    m.header.frame_id = frame
+    m.header.stamp.sec, m.header.stamp.nanosec = 2**31 - 1, 999_999_999
+    m.name, m.position, m.velocity, m.effort = names, position, velocity, effort
+    sec, nanosec, heads = decode_joint_state_heads(serialize_message(m))
+    assert (sec, nanosec) == (2**31 - 1, 999_999_999)
+    assert heads == tuple(v[0] if v else None for v in (position, velocity, effort))
+
+
+def test_joint_state_heads_of_the_plants_actuator_state_and_bad_bytes():
+    """The plant's own actuator_state bytes decode; every truncation is refused."""
+    from pneumatic_suspension_ros.wire_state import (
+        JointStateArrayEncoder,
+        decode_joint_state_heads,
+    )
+    enc = JointStateArrayEncoder("sprung_mass", ("suspension_actuator",), 1, 1, 1)
+    for sec, nanosec in STAMPS:
+        for value in VALUES:
+            data = enc.encode(sec, nanosec, (value, -1.5, 2.0))
+            got_sec, got_nanosec, (travel, rate, force) = decode_joint_state_heads(data)
+            assert (got_sec, got_nanosec, rate, force) == (sec, nanosec, -1.5, 2.0)
+            assert same_value(travel, value)
+    data = enc.encode(1, 2, (0.1, 0.2, 0.3))
+    for n in range(len(data)):
+        with pytest.raises(ValueError, match="JointState"):
+            decode_joint_state_heads(data[:n])
+    bad = bytearray(data)
+    bad[0:2] = b"\x00\x00"
+    with pytest.raises(ValueError, match="not plain CDR little endian"):
+        decode_joint_state_heads(bytes(bad))
+
+
 def test_joint_state_name_and_frame_are_the_configured_ones():
     enc = wire.JointStateEncoder("valve_frame", "other_valve")
     msg = deserialize_message(enc.encode(1, 2, 3.0), JointState)

@@ -16,19 +16,28 @@ data returns; SIGINT/SIGTERM send a last 0 V command. The staleness decisions
 are loop.watchdog's; the loop wakes at the watchdog's deadline, and the node
 talks UDP only (nodes/dds_transport.py: a shared-memory publish to a dead
 reader blocked the fail-safe for 1 s).
+
+Hot path (issue 10): sprung_accel and actuator_state are taken raw and only
+the fields the law uses are read (wire.decode_imu: stamp and
+linear_acceleration.z; wire_state.decode_joint_state_heads: stamp, position[0],
+velocity[0], effort[0]); valve_voltage goes out pre-serialized
+(wire.JointStateEncoder patches a template: the same bytes as the
+JointState(name ["servo_valve"], effort [u]) it published before). Bytes that
+do not decode are refused, counted (undecodable_*) and logged once.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from array import array
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
+from ..wire import JointStateEncoder, decode_imu
+from ..wire_state import decode_joint_state_heads
 from ..model.laws import SensorReading, make_law
 from ..model.params import ControllerParams, ParameterError
 from ..loop.watchdog import Action, Feed, StalenessWatchdog
@@ -38,7 +47,6 @@ from .params import NodeParam
 from .process import run_node
 from .qos import QOS_SAMPLES
 from .scheduling import sched_priority_param
-from .stamps import stamp_of
 from .suspension_node import SuspensionNode
 from .dds_transport import avoid_shared_memory
 from .rig_end import end_params, make_run_end
@@ -82,11 +90,12 @@ class PiControllerNode(SuspensionNode):
         assert isinstance(params, ControllerParams)
         self.law = make_law(params, self.run_params.dt)
         self.pairing = self.law.needs_actuator_state
-        # stamp -> (accel message stamp, accel) / (travel, travel rate, actuator force)
-        self._pending_accel: dict[int, tuple[object, float]] = {}
+        # stamp -> (accel stamp sec, nanosec, accel) / (travel, travel rate, actuator force)
+        self._pending_accel: dict[int, tuple[int, int, float]] = {}
         self._pending_actuator: dict[int, tuple[float, float, float]] = {}
         self.unpaired = {"sprung_accel": 0, "actuator_state": 0}
         self.actuator_rejected = 0
+        self.undecodable = {"sprung_accel": 0, "actuator_state": 0}
         self.answered = 0
         self.zero_commands = 0  # fail-safe and final 0 V commands (not answers)
         self.held = 0
@@ -112,9 +121,7 @@ class PiControllerNode(SuspensionNode):
         if need < 0:
             need = 1 if self.run_params.configuration == "integrated" else 0
         self._await_readers = 0 if self.realtime else need
-        self.msg = JointState()
-        self.msg.name = ["servo_valve"]
-        self.msg.effort = array("d", [0.0])
+        self.encoder = JointStateEncoder("", "servo_valve")  # valve_voltage, pre-serialized
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.answered)
         self.get_logger().info(
@@ -143,25 +150,38 @@ class PiControllerNode(SuspensionNode):
         """Steady wall time in realtime (what a valve holds a command for), else sim time."""
         return time.monotonic_ns() if self.realtime else self.get_clock().now().nanoseconds
 
-    def _on_accel(self, msg: Imu) -> None:
-        stamp = msg.header.stamp
-        t = stamp.sec * 1_000_000_000 + stamp.nanosec
-        a = msg.linear_acceleration.z
-        if not self.pairing:
-            self._answer(stamp, t, a, None)
+    def _undecodable(self, topic: str, exc: ValueError) -> None:
+        """Bytes that are not the message: no stamp to answer, so only counted (logged once)."""
+        if self.undecodable[topic] == 0:
+            self.get_logger().warning(f"{topic}: undecodable sample refused ({exc})")
+        self.undecodable[topic] += 1
+
+    def _on_accel(self, data: bytes) -> None:
+        """sprung_accel sample (raw CDR: only header.stamp and linear_acceleration.z read)."""
+        try:
+            sec, nanosec, a = decode_imu(data)
+        except ValueError as exc:
+            self._undecodable("sprung_accel", exc)
             return
-        self._buffer(self._pending_accel, "sprung_accel", t, (stamp, a))
+        t = sec * 1_000_000_000 + nanosec
+        if not self.pairing:
+            self._answer(sec, nanosec, t, a, None)
+            return
+        self._buffer(self._pending_accel, "sprung_accel", t, (sec, nanosec, a))
         self._pair()
 
-    def _on_actuator(self, msg: JointState) -> None:
-        stamp = msg.header.stamp
-        t = stamp.sec * 1_000_000_000 + stamp.nanosec
+    def _on_actuator(self, data: bytes) -> None:
+        """actuator_state sample (raw CDR: stamp, position[0], velocity[0], effort[0])."""
         try:
-            values = (msg.position[0], msg.velocity[0], msg.effort[0])
-        except IndexError:  # not the plant's layout: never a reading
+            sec, nanosec, (travel, rate, force) = decode_joint_state_heads(data)
+        except ValueError as exc:
+            self._undecodable("actuator_state", exc)
+            return
+        if travel is None or rate is None or force is None:  # not the plant's layout
             self.actuator_rejected += 1
             return
-        self._buffer(self._pending_actuator, "actuator_state", t, values)
+        t = sec * 1_000_000_000 + nanosec
+        self._buffer(self._pending_actuator, "actuator_state", t, (travel, rate, force))
         self._pair()
 
     def _buffer(self, pending: dict, topic: str, t: int, item: object) -> None:
@@ -180,8 +200,8 @@ class PiControllerNode(SuspensionNode):
         while acc and act:
             t = min(acc)
             if t in act:
-                stamp, a = acc.pop(t)
-                self._answer(stamp, t, a, act.pop(t))
+                sec, nanosec, a = acc.pop(t)
+                self._answer(sec, nanosec, t, a, act.pop(t))
                 continue
             ta = min(act)
             if ta < t:
@@ -191,7 +211,7 @@ class PiControllerNode(SuspensionNode):
                 del acc[t]
                 self.unpaired["sprung_accel"] += 1
 
-    def _answer(self, stamp: object, t: int, a: float,
+    def _answer(self, sec: int, nanosec: int, t: int, a: float,
                 actuator: tuple[float, float, float] | None) -> None:
         """Judge one reading (sprung_accel k, with actuator_state k if the law needs it)."""
         # lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock
@@ -217,12 +237,10 @@ class PiControllerNode(SuspensionNode):
             self._watch()
             self.held += 1
             u = self.law.output
-        out = self.msg
-        out.effort[0] = u
-        out.header.stamp = stamp
+        data = self.encoder.encode(sec, nanosec, u)  # the sample's own stamp
         if self._await_readers:
             self._wait_for_valve_readers()
-        self.pub.publish(out)
+        self.pub.publish(data)
         self.answered += 1
 
     def _wait_for_valve_readers(self) -> None:
@@ -292,11 +310,9 @@ class PiControllerNode(SuspensionNode):
     def _send_zero(self, now: int) -> None:
         wd = self.watchdog
         elapsed = max((wd.age_ns(now) or 0) if wd is not None else 0, 0)
-        t = failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns)
-        out = self.msg
-        out.effort[0] = 0.0
-        out.header.stamp = stamp_of(t)
-        self.pub.publish(out)
+        sec, nanosec = divmod(failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns),
+                              1_000_000_000)
+        self.pub.publish(self.encoder.encode(sec, nanosec, 0.0))
         self.zero_commands += 1
 
     def _resume(self) -> None:
@@ -352,9 +368,12 @@ class PiControllerNode(SuspensionNode):
             "stale_timeout_ms": self.stale_ns * 1e-6, "failsafe": self.failsafe,
             "saturated_samples": self.saturated, "saturated_last_period": new_saturated,
             "saturated_now": self.law.saturated, "law": p.law,
+            "undecodable_sprung_accel": self.undecodable["sprung_accel"],
             **({"unpaired_sprung_accel": self.unpaired["sprung_accel"],
                 "unpaired_actuator_state": self.unpaired["actuator_state"],
-                "rejected_actuator_state": self.actuator_rejected} if self.pairing else {}),
+                "rejected_actuator_state": self.actuator_rejected,
+                "undecodable_actuator_state": self.undecodable["actuator_state"]}
+               if self.pairing else {}),
             "kp": p.kp, "Ti": p.Ti, "Td": p.Td,
             "u_min": p.u_min, "u_max": p.u_max, "last_voltage": self.law.output,
         }
@@ -364,7 +383,8 @@ class PiControllerNode(SuspensionNode):
         inputs = [(Imu, "sprung_accel", self._on_accel)]
         if self.pairing:
             inputs.append((JointState, "actuator_state", self._on_actuator))
-        return self.spin_hot_until_done(self.open_sample_inputs(inputs),
+        raw = ("sprung_accel", "actuator_state")  # decoded here (wire, wire_state)
+        return self.spin_hot_until_done(self.open_sample_inputs(inputs, raw=raw),
                                         poll=self._poll_timeout, between=self._between)
 
     def on_shutdown(self) -> None:
