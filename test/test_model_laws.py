@@ -20,7 +20,15 @@ GAINS = {
     "skyhook": ControllerParams(law="skyhook", sky_damping=4000.0, velocity_leak=2.0,
                                 force_gain=2e-4, travel_rate_gain=-9.0, height_gain=30.0,
                                 height_Ti=4.0),
+    "skyhook_force_pi": ControllerParams(
+        law="skyhook", sky_damping=3000.0, velocity_leak=1.5, force_gain=1.5e-3,
+        travel_rate_gain=-4.0, height_gain=10.0, height_Ti=5.0, relative_damping=800.0,
+        force_Ti=0.01, force_leak=0.2),
 }
+
+
+def test_every_law_has_test_gains() -> None:
+    assert set(LAWS) == {params.law for params in GAINS.values()}
 
 
 def _readings(n: int, seed: int = 3) -> list[SensorReading]:
@@ -30,7 +38,7 @@ def _readings(n: int, seed: int = 3) -> list[SensorReading]:
     return [SensorReading(0.0)] + [SensorReading(*map(float, row)) for row in y]
 
 
-@pytest.mark.parametrize("law", sorted(LAWS))
+@pytest.mark.parametrize("law", sorted(GAINS))
 def test_linear_model_is_the_law_that_runs(law: str) -> None:
     """tuning.py analyses the (A, B, C, D) a law reports: it must be that law, unsaturated."""
     ctrl = make_law(GAINS[law], 1e-3)
@@ -50,7 +58,7 @@ def test_pi_law_is_the_papers_pid_bit_for_bit() -> None:
         assert law.update(reading) == pid.update(reading.sprung_accel)
 
 
-@pytest.mark.parametrize("law", sorted(LAWS))
+@pytest.mark.parametrize("law", sorted(GAINS))
 def test_saturation_clamps_and_freezes_the_integrators(law: str) -> None:
     params = GAINS[law].replace(u_min=-1.0, u_max=1.0)
     ctrl = make_law(params, 1e-3)

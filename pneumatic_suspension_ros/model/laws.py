@@ -10,7 +10,10 @@ Laws (u in volts, clamped to [u_min, u_max]; integrators frozen while the
 output is saturated in the direction they push, as in controller.py):
   pi              u = kp (e + I_e / Ti + Td e'),  e = a_ref - a,  I_e = sum e dt
   pi_ride_height  u = pi + k_h (s + I_s / Ti_h),  I_s = sum s dt
-  skyhook         u = k_f (-c_sky v - F_A) + k_r s' + k_h (s + I_s / Ti_h)
+  skyhook         u = k_f (e_F + W_F / Ti_F) + k_r s' + k_h (s + I_s / Ti_h)
+                  e_F = -c_sky v - c_rel s' - F_A  (force error to the target force)
+                  W_F,k = exp(-dt / T_F) W_F,k-1 + e_F dt  (leaky force integral;
+                  Ti_F = inf, the default, leaves the P force loop)
                   v_k = exp(-dt / T_v) v_{k-1} + (a_k - b_k) dt  (leaky body velocity)
                   b_k = m b_{k-1} + (1 - m) a_k, m = exp(-dt / T_b), b_0 = a_0
                   (the accelerometer's bias, read at rest at start and tracked slowly)
@@ -23,7 +26,10 @@ law makes the actuator a force source instead: the travel-rate feedforward
 k_r = -1/0.098 V/(m/s) lets the piston follow the wheel (the actuator gets out
 of the way, which is Pn), the force loop k_f keeps F_A on the skyhook force
 -c_sky v, and the ride-height PI removes what an accelerometer bias or the
-leak leaves behind. Each law also gives its linear model (`linear_model`) so
+leak leaves behind. The integral of the force loop (Ti_F) makes F_A follow the
+target in the road's band whatever the loop gain, so a cancelling target
+(c_rel > 0) stays a fixed force when the whole law is scaled (the gain margin),
+which a proportional loop with k_r past -1/kv does not. Each law also gives its linear model (`linear_model`) so
 tuning.py can compute margins of exactly the law that runs.
 """
 
@@ -199,7 +205,7 @@ class PIRideHeightLaw(ControlLaw):
 
 
 class SkyhookLaw(ControlLaw):
-    """Force loop on a skyhook force, travel-rate feedforward, ride-height PI."""
+    """Force loop (P or leaky PI) on a skyhook target, travel-rate feedforward, ride-height PI."""
 
     name = "skyhook"
     needs_actuator_state = True
@@ -214,6 +220,7 @@ class SkyhookLaw(ControlLaw):
         super().reset()
         self.body_velocity = 0.0
         self.travel_integral = 0.0
+        self.force_integral = 0.0
 
     def update(self, reading: SensorReading) -> float:
         for value in reading.vector():
@@ -230,30 +237,47 @@ class SkyhookLaw(ControlLaw):
         v = leak * self.body_velocity + (a - self.accel_bias) * dt
         self.body_velocity = v
         s = reading.suspension_travel
+        error = -p.sky_damping * v - p.relative_damping * reading.travel_rate \
+            - reading.actuator_force
+        ki_f = p.force_gain * _inv(p.force_Ti)
+        force_integral = math.exp(-dt / p.force_leak) * self.force_integral + error * dt \
+            if ki_f else 0.0
         integral = self.travel_integral + s * dt
-        base = p.force_gain * (-p.sky_damping * v - reading.actuator_force) \
-            + p.travel_rate_gain * reading.travel_rate + p.height_gain * s
-        u = base + p.height_gain * _inv(p.height_Ti) * integral
-        if self._may_integrate(u, p.height_gain * s):
-            self.travel_integral = integral
-        else:
-            u = base + p.height_gain * _inv(p.height_Ti) * self.travel_integral
+        base = p.force_gain * error + p.travel_rate_gain * reading.travel_rate \
+            + p.height_gain * s
+        ki_h = p.height_gain * _inv(p.height_Ti)
+        u = base + ki_h * integral + ki_f * force_integral
+        if not self._may_integrate(u, ki_h * s):
+            u -= ki_h * (integral - self.travel_integral)
+            integral = self.travel_integral
+        if ki_f and not self._may_integrate(u, ki_f * error):
+            u -= ki_f * (force_integral - self.force_integral)
+            force_integral = self.force_integral
+        self.travel_integral, self.force_integral = integral, force_integral
         return self._clamp(u)
 
     def linear_model(self) -> LinearModel:
         p, dt = self.params, self.dt
         leak = math.exp(-dt / p.velocity_leak)
-        # x = (v, I_s, b), from rest with the bias read (b_0 = a_0 = 0)
+        # x = (v, I_s, b[, W_F]), from rest with the bias read (b_0 = a_0 = 0)
         m = math.exp(-dt / p.accel_bias_time)
         kh = _inv(p.height_Ti)
+        ki_f = p.force_gain * _inv(p.force_Ti)
+        # e_F = ex . x_{k-1} + ey . y_k (v_k substituted)
+        ex = np.array([-p.sky_damping * leak, 0.0, p.sky_damping * dt * m])
+        ey = np.array([-p.sky_damping * dt * m, 0.0, -p.relative_damping, -1.0])
         a = np.array([[leak, 0.0, -dt * m], [0.0, 1.0, 0.0], [0.0, 0.0, m]])
         b = np.zeros((3, 4))
         b[0, 0], b[1, 1], b[2, 0] = dt * m, dt, 1.0 - m
-        kv = -p.force_gain * p.sky_damping
-        c = np.array([[kv * leak, p.height_gain * kh, -kv * dt * m]])
-        d = np.array([[kv * dt * m, p.height_gain * (1.0 + kh * dt), p.travel_rate_gain,
-                       -p.force_gain]])
-        return a, b, c, d
+        kf = p.force_gain + ki_f * dt
+        c = kf * ex + np.array([0.0, p.height_gain * kh, 0.0])
+        d = kf * ey + np.array([0.0, p.height_gain * (1.0 + kh * dt), p.travel_rate_gain, 0.0])
+        if ki_f:
+            lf = math.exp(-dt / p.force_leak)
+            a = np.block([[a, np.zeros((3, 1))], [dt * ex[None, :], np.array([[lf]])]])
+            b = np.vstack([b, dt * ey[None, :]])
+            c = np.append(c, ki_f * lf)
+        return a, b, c[None, :], d[None, :]
 
 
 LAWS: dict[str, type[ControlLaw]] = {

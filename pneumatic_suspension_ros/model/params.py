@@ -195,6 +195,13 @@ class ControllerParams(ParamSet):
     force_gain: float = spec(0.0, 0.0, 1.0, "V/N", "skyhook: actuator force loop gain")
     travel_rate_gain: float = spec(0.0, -1e4, 1e4, "V/(m/s)",
                                    "skyhook: volts per m/s of travel rate (feedforward)")
+    relative_damping: float = spec(0.0, -1e7, 1e7, "N*s/m",
+                                   "skyhook: force target -c_rel * travel rate (> 0 cancels "
+                                   "part of the passive damper)")
+    force_Ti: float = positive(math.inf, "s", "skyhook: integral time of the force loop "
+                               "(inf: P only)")
+    force_leak: float = positive(math.inf, "s", "skyhook: leak time of the force-loop integral "
+                                 "(inf: no leak)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
