@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -189,6 +190,12 @@ def _plot_case(case: str, series: dict[str, dict], out: Path) -> list[Path]:
     return files
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of the workers it has reaped (a pool's, once shut)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -201,9 +208,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     laws = variant_runs()
     paper = paper_runs()
+    t0, c0 = time.monotonic(), _cpu_s()
     runs = run_batch(paper, workers=args.jobs,
                      keep=() if args.no_plots else PLOTTED_SERIES, done=done)
+    t_paper, c_paper = time.monotonic() - t0, _cpu_s() - c0
     runs.update(run_batch(laws, workers=args.jobs, keep=(), done=done))
+    t_laws = time.monotonic() - t0 - t_paper
     results = {key: runs[key].metrics for key in paper}
     series: dict[str, dict[str, dict]] = {}
     for (case, c) in paper:
@@ -220,12 +230,18 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     (out / "reproduce.json").write_text(json.dumps(
         {"cells": table, "pa_pn_within_10pct": within, "pa_pn_cells": len(pa_pn),
          "metrics": {f"{k[0]}/{k[1]}": v for k, v in results.items()},
-         "laws": law_table}, indent=2) + "\n")
+         "laws": law_table,
+         "timing": {"paper_runs_wall_s": t_paper, "paper_runs_cpu_s": c_paper,
+                    "law_rows_wall_s": t_laws, "workers": args.jobs}}, indent=2) + "\n")
     if not args.no_plots:
         for case in CASES:
             _plot_case(case, series[case], out)
     print(f"wrote {out}/reproduce.md, reproduce.json and plots "
           f"({time.monotonic() - start:.1f} s)", file=sys.stderr)
+    # issue 10's target (<= 1.5 s) is the paper runs' wall time; the law rows are extra
+    print(f"timing: the {len(paper)} paper runs {t_paper:.2f} s wall ({c_paper:.2f} s CPU) on "
+          f"{args.jobs} worker(s), the {len(laws)} law rows {t_laws:.2f} s, the command "
+          f"after its imports {time.monotonic() - start:.2f} s", file=sys.stderr)
     return 0
 
 

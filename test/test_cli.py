@@ -10,8 +10,9 @@ import pytest
 
 from pneumatic_suspension_ros.cli import main
 from pneumatic_suspension_ros.model import run_closed_loop
+from pneumatic_suspension_ros.model.batch import run_batch
 from pneumatic_suspension_ros.model.config_io import load_suite_config
-from pneumatic_suspension_ros.model.paper import DEFAULT_KP, paper_suite_config
+from pneumatic_suspension_ros.model.paper import DEFAULT_KP, paper_runs, paper_suite_config
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +41,24 @@ def test_reproduce_draws_each_case_and_quantity(reproduced: Path) -> None:
         for q in ("sprung_displacement", "sprung_accel", "air_spring_pressure"):
             png = reproduced / f"{case}_{q}.png"
             assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_reproduce_reports_the_paper_runs_time_apart(reproduced: Path) -> None:
+    """The figure issue 10 targets (the 9 paper runs) is recorded apart from the law rows."""
+    timing = json.loads((reproduced / "reproduce.json").read_text())["timing"]
+    assert timing["workers"] == 2
+    assert 0 < timing["paper_runs_wall_s"] and 0 < timing["paper_runs_cpu_s"]
+    assert 0 < timing["law_rows_wall_s"]
+
+
+def test_the_paper_runs_on_two_workers_equal_them_one_by_one() -> None:
+    """reproduce's pool of 2 gives exactly the serial floats, for all nine paper runs."""
+    runs = paper_runs()
+    pooled = run_batch(runs, workers=2, keep=())
+    serial = run_batch(runs, workers=1, keep=())
+    assert list(pooled) == list(serial) == list(runs)
+    for key in runs:
+        assert pooled[key].metrics == serial[key].metrics, key
 
 
 def test_simulate_writes_series_and_metrics_equal_to_the_core(tmp_path: Path) -> None:
