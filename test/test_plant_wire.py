@@ -1,6 +1,6 @@
 """The plant's pre-serialized samples are the messages it used to build, to the bit.
 
-Why: nodes/plant.py now publishes CDR bytes (SampleEncoders) instead of
+Why: the plant (loop/plant_run.py, SampleEncoders) publishes CDR bytes instead of
 message objects; every reader (controller, metrics, recorder, replay) must
 see exactly the same messages. The reference below is the message-object
 code the plant ran before the change.
@@ -22,7 +22,7 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from sensor_msgs.msg import FluidPressure, Imu, JointState  # noqa: E402
 
 from pneumatic_suspension_ros.model.plant import PlantSample  # noqa: E402
-from pneumatic_suspension_ros.nodes.plant import SampleEncoders  # noqa: E402
+from pneumatic_suspension_ros.loop.plant_run import SampleEncoders  # noqa: E402
 from pneumatic_suspension_ros.wire import decode_point_stamped  # noqa: E402
 from pneumatic_suspension_ros.wire_state import (  # noqa: E402
     FluidPressureEncoder,
@@ -137,3 +137,12 @@ def test_road_height_raw_decodes_like_the_message() -> None:
     msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345_000_000
     msg.point.x, msg.point.y, msg.point.z = 1.0, 2.0, -0.0123
     assert decode_point_stamped(serialize_message(msg)) == (12, 345_000_000, -0.0123)
+
+
+def test_the_cores_report_levels_are_diagnostic_msgs_levels() -> None:
+    """loop.plant_run reports OK/WARN/ERROR as ints; /diagnostics must read them as such."""
+    from pneumatic_suspension_ros.loop import plant_run
+    from pneumatic_suspension_ros.nodes import diagnostics
+
+    assert (plant_run.OK, plant_run.WARN, plant_run.ERROR) == (
+        diagnostics.OK, diagnostics.WARN, diagnostics.ERROR)
