@@ -67,8 +67,13 @@ NODE_PARAMETERS: dict[str, set[str]] = {
                       "idle_timeout"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete",
                     "start_timeout", "idle_timeout"},
-    "bag_recorder": set(),
-    "bag_player": set(),
+    # nodes/bag_recorder.py, bag_player.py
+    "bag_recorder": {"output", "topics", "exclude", "exclude_regex", "include_hidden",
+                     "discovery_period", "queue_depth", "chunk_size", "flush_period",
+                     "compression", "custom_data", "poll_period", "diagnostics_period"},
+    "bag_player": {"bag", "rate", "topics", "remap", "start_offset", "loop", "clock",
+                   "clock_frequency", "delay", "wait_for_subscribers", "wait_timeout",
+                   "queue_depth", "allow_command_topics", "command_check_time"},
     # nodes/rig_adapter.py: si = sign * scale * raw[axis] + offset per signal
     "rig_adapter": {f"{signal}_{key}" for signal in ("accel", "pressure", "displacement",
                                                      "ride_height", "delta_p")

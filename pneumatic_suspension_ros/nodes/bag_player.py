@@ -23,28 +23,26 @@ error naming the topic and the publisher, unless `allow_command_topics`.
 
 from __future__ import annotations
 
-import sys
+import argparse
 import time
 from collections.abc import Sequence
 from typing import Any
 
-import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
 from ..bag.errors import BagError
 from ..bag.reader import BagReader
 from ..loop.commander import gid_hex, is_command_topic
-from .bag_ros import ParamSpec, declare_all, describe, message_class, offer_qos
-from .process import StopFlag
+from ..model.params import ParameterError
+from .bag_ros import message_class, offer_qos
+from .params import NodeParam
+from .process import EXIT_ERROR, EXIT_OK, STOP, StopFlag, run_node
 from .publisher_gid import RMW_GID_STORAGE_SIZE, UNKNOWN_NODE
+from .suspension_node import ParamNode
 
 
 def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
@@ -53,7 +51,7 @@ def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
     for rule in rules:
         old, sep, new = rule.partition(":=")
         if not sep or not old.strip() or not new.strip():
-            raise ValueError(f"remap rule {rule!r} is not of the form old:=new")
+            raise ParameterError(f"remap: rule {rule!r} is not of the form old:=new")
         old = old.strip()
         out[old if old.startswith("/") else "/" + old] = new.strip()
     return out
@@ -63,15 +61,48 @@ def parse_remaps(rules: Sequence[str]) -> dict[str, str]:
 COMMAND_RECHECK_S = 0.5
 
 
-class BagPlayer(Node):
+class BagPlayer(ParamNode):
     """Publishes one bag's messages on their topics with their recorded spacing."""
 
+    NAME = "bag_player"
+    #: a second Ctrl-C must not cut the tail off a reliable reader: every signal stops cleanly
+    SECOND_SIGINT_EXITS = False
+    START_ERRORS = (BagError,)
+    NODE_PARAMS = (
+        NodeParam("bag", "", "bag directory (or .mcap file) to play (or the first argument)"),
+        NodeParam("rate", 1.0, "playback speed factor (2.0: twice as fast)", 1e-3, 1e4),
+        NodeParam("topics", (), "recorded topics to play; empty: all"),
+        NodeParam("remap", (), "'old:=new' rules applied to recorded topic names"),
+        NodeParam("start_offset", 0.0, "time into the bag to start from", 0.0, 1e9, "s"),
+        NodeParam("loop", False, "replay again from the start until stopped"),
+        NodeParam("clock", False, "publish /clock with the bag time (use_sim_time followers)"),
+        NodeParam("clock_frequency", 40.0, "/clock publish rate (ros2 bag play --clock "
+                  "default: 40)", 0.1, 1e4, "Hz"),
+        NodeParam("delay", 0.0, "time to wait before playing (discovery)", 0.0, 3600.0, "s"),
+        NodeParam("wait_for_subscribers", 0, "before playing, wait until every topic has "
+                  "this many subscribers", 0, 1000),
+        NodeParam("wait_timeout", 10.0, "give up waiting for subscribers after this long "
+                  "and play anyway", 0.0, 3600.0, "s"),
+        NodeParam("queue_depth", 1000, "publisher KEEP_LAST depth", 1, 1_000_000),
+        NodeParam("allow_command_topics", False,
+                  "play command topics (valve_voltage, valve_cmd) even while another node "
+                  "publishes them (a controller): two commanders on an actuator"),
+        NodeParam("command_check_time", 2.0, "before playing a command topic, look this "
+                  "long for another publisher of it (discovery)", 0.0, 60.0, "s"),
+    )
+
+    @classmethod
+    def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("bag", nargs="?", default=None,
+                            help="bag directory or .mcap file (else -p bag:=...)")
+
     def __init__(self, bag: str | None = None, **kwargs: Any) -> None:
-        super().__init__("bag_player", **kwargs)
-        p = self._declare_parameters()
+        super().__init__(**kwargs)
+        p = self.node_values
         path = bag or p["bag"]
         if not path:
-            raise ValueError("no bag given: pass it as the first argument or -p bag:=<dir>")
+            raise ParameterError("bag: no bag given: pass it as the first argument or "
+                                 "-p bag:=<dir>")
         self.reader = BagReader(path)
         self.rate: float = p["rate"]
         self.loop: bool = p["loop"]
@@ -114,45 +145,6 @@ class BagPlayer(Node):
             f"rate {self.rate:g}" + (f", /clock at {p['clock_frequency']:g} Hz"
                                     if self.clock_pub else ""))
 
-    def _declare_parameters(self) -> dict[str, Any]:
-        specs: list[ParamSpec] = [
-            ("bag", "", describe("bag directory (or .mcap file) to play", read_only=True)),
-            ("rate", 1.0, describe("playback speed factor (2.0: twice as fast)",
-                                   lo=1e-3, hi=1e4, read_only=True)),
-            ("topics", Parameter.Type.STRING_ARRAY,
-             describe("recorded topics to play; empty: all", read_only=True)),
-            ("remap", Parameter.Type.STRING_ARRAY,
-             describe("'old:=new' rules applied to recorded topic names", read_only=True)),
-            ("start_offset", 0.0, describe("seconds into the bag to start from",
-                                           lo=0.0, hi=1e9, read_only=True)),
-            ("loop", False, describe("replay again from the start until stopped",
-                                     read_only=True)),
-            ("clock", False, describe("publish /clock with the bag time (use_sim_time "
-                                      "followers)", read_only=True)),
-            ("clock_frequency", 40.0, describe("/clock publish rate [Hz] (ros2 bag play "
-                                               "--clock default: 40)", lo=0.1, hi=1e4,
-                                               read_only=True)),
-            ("delay", 0.0, describe("seconds to wait before playing (discovery)",
-                                    lo=0.0, hi=3600.0, read_only=True)),
-            ("wait_for_subscribers", 0, describe("before playing, wait until every topic "
-                                                 "has this many subscribers",
-                                                 lo=0, hi=1000, integer=True,
-                                                 read_only=True)),
-            ("wait_timeout", 10.0, describe("give up waiting for subscribers after this "
-                                            "many seconds and play anyway",
-                                            lo=0.0, hi=3600.0, read_only=True)),
-            ("queue_depth", 1000, describe("publisher KEEP_LAST depth", lo=1, hi=1_000_000,
-                                           integer=True, read_only=True)),
-            ("allow_command_topics", False, describe(
-                "play command topics (valve_voltage, valve_cmd) even while another node "
-                "publishes them (a controller): two commanders on an actuator",
-                read_only=True)),
-            ("command_check_time", 2.0, describe(
-                "before playing a command topic, look this long for another publisher "
-                "of it (discovery)", lo=0.0, hi=60.0, read_only=True)),
-        ]
-        return declare_all(self, specs)
-
     # -- command topics ------------------------------------------------------------
     def command_conflict(self, name_unknown: bool = True) -> str | None:
         """The error when another node publishes a command topic this bag would play
@@ -191,6 +183,23 @@ class BagPlayer(Node):
         return None
 
     # -- playback ------------------------------------------------------------------
+    def run(self) -> int:
+        """Play (until a signal when looping); 1 when a command topic had another publisher."""
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        t0 = time.monotonic()
+        try:
+            played = self.play(executor, STOP)
+        finally:
+            executor.remove_node(self)
+        if self.refused is not None:
+            self.get_logger().error(self.refused
+                                    + (f" (stopped after {played} messages)" if played else ""))
+            return EXIT_ERROR
+        self.get_logger().info(f"played {played} messages in {time.monotonic() - t0:.2f} s"
+                               + (f" (stopped by {STOP.signal_name})" if STOP else ""))
+        return EXIT_OK
+
     def _wait(self, executor: SingleThreadedExecutor, stop: StopFlag, seconds: float) -> None:
         end = time.monotonic() + seconds
         while not stop and (left := end - time.monotonic()) > 0:
@@ -274,36 +283,10 @@ class BagPlayer(Node):
             self._publish_clock(bag_now(time.monotonic()))
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point `bag_player [BAG] [--ros-args ...]`; 0 when the bag was played out."""
-    args = list(sys.argv if argv is None else argv)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopFlag(second_sigint_exits=False).install()
-    node: BagPlayer | None = None
-    try:
-        positional = remove_ros_args(args)[1:]
-        try:
-            node = BagPlayer(bag=positional[0] if positional else None)
-        except (BagError, ValueError) as exc:
-            rclpy.logging.get_logger("bag_player").error(str(exc))
-            return 1
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        t0 = time.monotonic()
-        played = node.play(executor, stop)
-        if node.refused is not None:
-            node.get_logger().error(node.refused
-                                    + (f" (stopped after {played} messages)" if played else ""))
-            return 1
-        node.get_logger().info(f"played {played} messages in {time.monotonic() - t0:.2f} s"
-                               + (f" (stopped by {stop.signal_name})" if stop else ""))
-        return 0
-    finally:
-        if node is not None:
-            node.destroy_node()
-        stop.restore()
-        rclpy.try_shutdown()
+def main(argv: Sequence[str] | None = None) -> None:
+    """Entry point `bag_player [BAG] [--ros-args ...]`: 0 when the bag was played out."""
+    raise SystemExit(run_node(BagPlayer, argv))
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

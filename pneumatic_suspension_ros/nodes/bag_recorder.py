@@ -23,7 +23,6 @@ from __future__ import annotations
 import heapq
 import itertools
 import re
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,25 +33,18 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from ..bag.cdr import header_stamp_ns
 from ..bag.errors import BagError
 from ..bag.msgdef import starts_with_header
 from ..bag.writer import BagWriter
-from .bag_ros import (
-    ParamSpec,
-    adapted_qos,
-    declare_all,
-    describe,
-    message_class,
-    qos_from_rclpy,
-)
+from ..model.params import ParameterError
+from .bag_ros import adapted_qos, message_class, qos_from_rclpy
 from .hot_loop import DrainedGroup
-from .process import StopFlag
+from .params import NodeParam
+from .process import STOP, run_node
+from .suspension_node import ParamNode
 
 
 @dataclass
@@ -68,24 +60,59 @@ class _Recorded:
     multi_writer: bool = False
 
 
-class BagRecorder(Node):
+class BagRecorder(ParamNode):
     """Subscribes (serialized) to the selected topics and writes them to one bag."""
 
+    NAME = "bag_recorder"
+    #: a second Ctrl-C must not abandon the bag: every signal finishes it
+    SECOND_SIGINT_EXITS = False
+    START_ERRORS = (BagError, OSError)
+    NODE_PARAMS = (
+        NodeParam("output", "", "bag directory to create; refused if it exists "
+                  "(default rosbag2_<date>-<time> in the cwd)"),
+        NodeParam("topics", (), "topics to record (relative names resolve in this node's "
+                  "namespace); empty: every topic in the graph, discovered periodically"),
+        NodeParam("exclude", (), "topics never recorded when recording all"),
+        NodeParam("exclude_regex", "", "regular expression of topics never recorded"),
+        NodeParam("include_hidden", False,
+                  "also record hidden topics (a name part starting with '_')"),
+        NodeParam("discovery_period", 0.25, "time between graph scans for new topics",
+                  0.01, 60.0, "s"),
+        NodeParam("queue_depth", 1000, "subscription KEEP_LAST depth (1000 holds a 1 kHz "
+                  "topic through a 1 s stall)", 1, 1_000_000),
+        NodeParam("chunk_size", 1024 * 1024, "MCAP chunk size: at most this much is lost "
+                  "on SIGKILL", 4096, 1 << 30, "bytes"),
+        NodeParam("flush_period", 1.0, "time after which a partial chunk is written anyway "
+                  "(bounds loss on SIGKILL in time)", 0.01, 3600.0, "s"),
+        NodeParam("compression", "none", "MCAP chunk compression",
+                  choices=("none", "zstd", "lz4")),
+        NodeParam("custom_data", (), "'key=value' pairs stored in metadata.yaml custom_data "
+                  "(the report reads label, case, configuration)"),
+        NodeParam("poll_period", 0.005, "time between drains of the subscriptions",
+                  0.0005, 0.5, "s"),
+        NodeParam("diagnostics_period", 1.0, "time between /diagnostics messages",
+                  0.05, 3600.0, "s"),
+    )
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("bag_recorder", **kwargs)
-        p = self._declare_parameters()
+        super().__init__(**kwargs)
+        p = self.node_values
         self.poll_period: float = p["poll_period"]
         self.queue_depth: int = p["queue_depth"]
         self.include_hidden: bool = p["include_hidden"]
         self.exclude = {self._resolve(t) for t in p["exclude"]}
-        self.exclude_regex = re.compile(p["exclude_regex"]) if p["exclude_regex"] else None
+        try:
+            self.exclude_regex = re.compile(p["exclude_regex"]) if p["exclude_regex"] else None
+        except re.error as exc:
+            raise ParameterError(f"exclude_regex: {p['exclude_regex']!r} is not a regular "
+                                 f"expression ({exc})") from None
         self.requested = [self._resolve(t) for t in p["topics"]]
         output = p["output"] or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         custom = {}
         for item in p["custom_data"]:
             key, sep, value = item.partition("=")
             if not sep or not key.strip():
-                raise ValueError(f"custom_data entry {item!r} is not key=value")
+                raise ParameterError(f"custom_data: entry {item!r} is not key=value")
             custom[key.strip()] = value.strip()
         self.writer = BagWriter(Path(output).expanduser(), chunk_size=p["chunk_size"],
                                 flush_period=p["flush_period"], compression=p["compression"],
@@ -103,47 +130,6 @@ class BagRecorder(Node):
             f"recording to {self.writer.path} "
             + (f"topics {self.requested}" if self.requested else "(all topics)"))
         self.discover()
-
-    # -- parameters ----------------------------------------------------------------
-    def _declare_parameters(self) -> dict[str, Any]:
-        specs: list[ParamSpec] = [
-            ("output", "", describe("bag directory to create; refused if it exists "
-                                    "(default rosbag2_<date>-<time> in the cwd)",
-                                    read_only=True)),
-            ("topics", Parameter.Type.STRING_ARRAY,
-             describe("topics to record (relative names resolve in this node's namespace); "
-                      "empty: every topic in the graph, discovered periodically",
-                      read_only=True)),
-            ("exclude", Parameter.Type.STRING_ARRAY,
-             describe("topics never recorded when recording all", read_only=True)),
-            ("exclude_regex", "", describe("regular expression of topics never recorded",
-                                           read_only=True)),
-            ("include_hidden", False, describe("also record hidden topics (a name part "
-                                               "starting with '_')", read_only=True)),
-            ("discovery_period", 0.25, describe("seconds between graph scans for new topics",
-                                                lo=0.01, hi=60.0)),
-            ("queue_depth", 1000, describe("subscription KEEP_LAST depth (1000 holds a "
-                                           "1 kHz topic through a 1 s stall)",
-                                           lo=1, hi=1_000_000, integer=True,
-                                           read_only=True)),
-            ("chunk_size", 1024 * 1024, describe("MCAP chunk size in bytes: at most this "
-                                                 "much is lost on SIGKILL",
-                                                 lo=4096, hi=1 << 30, integer=True,
-                                                 read_only=True)),
-            ("flush_period", 1.0, describe("seconds after which a partial chunk is written "
-                                           "anyway (bounds loss on SIGKILL in time)",
-                                           lo=0.01, hi=3600.0, read_only=True)),
-            ("compression", "none", describe("MCAP chunk compression: none, zstd or lz4",
-                                             read_only=True)),
-            ("custom_data", Parameter.Type.STRING_ARRAY,
-             describe("'key=value' pairs stored in metadata.yaml custom_data (the report "
-                      "reads label, case, configuration)", read_only=True)),
-            ("poll_period", 0.005, describe("seconds between drains of the subscriptions",
-                                            lo=0.0005, hi=0.5, read_only=True)),
-            ("diagnostics_period", 1.0, describe("seconds between /diagnostics messages",
-                                                 lo=0.05, hi=3600.0, read_only=True)),
-        ]
-        return declare_all(self, specs)
 
     def _resolve(self, topic: str) -> str:
         return self.resolve_topic_name(topic)
@@ -238,7 +224,7 @@ class BagRecorder(Node):
                 rec.lost = 0
         rec.last_seq = seq
 
-    def finish(self) -> None:
+    def close_bag(self) -> None:
         """Write everything still queued, then the summary and metadata.yaml."""
         if self.writer.closed:
             return
@@ -247,6 +233,21 @@ class BagRecorder(Node):
         self.get_logger().info(
             f"bag {self.writer.path} closed: {meta.message_count} messages, "
             f"{len(meta.topics)} topics, {self.writer.bytes_written} bytes")
+
+    def run(self) -> int:
+        """Drain every `poll_period` until a signal; the bag is finished however run() ends."""
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        try:
+            while not self.done and not STOP and rclpy.ok(context=self.context):
+                executor.spin_once(timeout_sec=self.poll_period)
+                self.drain()
+            if STOP.signal_name:
+                self.get_logger().info(f"{STOP.signal_name}: finishing the bag")
+        finally:
+            executor.remove_node(self)
+            self.close_bag()
+        return self.exit_code
 
     # -- diagnostics ---------------------------------------------------------------
     def status(self) -> DiagnosticStatus:
@@ -286,33 +287,10 @@ def _never_called(_msg: Any) -> None:  # pragma: no cover - DrainedGroup keeps e
     raise AssertionError("recorder subscriptions are drained, not spun")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point `bag_recorder`; returns 0 after a clean finish, 1 on a bad output."""
-    args = list(sys.argv if argv is None else argv)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopFlag(second_sigint_exits=False).install()
-    node: BagRecorder | None = None
-    try:
-        try:
-            node = BagRecorder()
-        except (BagError, ValueError, re.error) as exc:
-            rclpy.logging.get_logger("bag_recorder").error(str(exc))
-            return 1
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop and rclpy.ok():
-            executor.spin_once(timeout_sec=node.poll_period)
-            node.drain()
-        if stop.signal_name:
-            node.get_logger().info(f"{stop.signal_name}: finishing the bag")
-        return 0
-    finally:
-        if node is not None:
-            node.finish()
-            node.destroy_node()
-        stop.restore()
-        rclpy.try_shutdown()
+def main(argv: Sequence[str] | None = None) -> None:
+    """Entry point `bag_recorder`: 0 after a clean finish, 1 on a bad parameter or output."""
+    raise SystemExit(run_node(BagRecorder, argv))
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -1,21 +1,17 @@
 """rclpy glue shared by bag_recorder and bag_player (the bag/ core has no rclpy).
 
 Why these exist: the PyPI wheels have no rosidl_runtime_py, so message classes
-come from importlib; QoS has to be converted between rclpy and rosbag2's
-stored form; and both nodes must finish their bag on SIGINT *and* SIGTERM,
-which means replacing rclpy's own SIGINT handler.
+come from importlib; and QoS has to be converted between rclpy and rosbag2's
+stored form. (Their parameters are NodeParams of the one schema, nodes/params.py;
+their start-up and signals are process.run_node's.)
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Sequence
-from typing import Any
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -127,30 +123,4 @@ def offer_qos(recorded: Sequence[QosProfile], depth: int) -> QoSProfile:
     return profile
 
 
-def describe(text: str, *, lo: float | None = None, hi: float | None = None,
-             integer: bool = False, read_only: bool = False) -> ParameterDescriptor:
-    """ParameterDescriptor with a description and, for numbers, an inclusive range."""
-    d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None and hi is not None:
-        if integer:
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo),
-                                                         to_value=float(hi), step=0.0)]
-    return d
-
-
-#: (name, default, descriptor); a default of Parameter.Type.STRING_ARRAY declares
-#: an empty string-array parameter (rclpy cannot infer the type from [])
-ParamSpec = tuple[str, Any, ParameterDescriptor]
-
-
-def declare_all(node: Node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
-    """Declare every spec on `node`; their values, string arrays as lists."""
-    values: dict[str, Any] = {}
-    for name, default, descriptor in specs:
-        value = node.declare_parameter(name, default, descriptor).value
-        if default is Parameter.Type.STRING_ARRAY:
-            value = list(value or [])
-        values[name] = value
-    return values
+__all__ = ["adapted_qos", "message_class", "offer_qos", "qos_from_rclpy"]

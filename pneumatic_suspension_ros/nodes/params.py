@@ -15,13 +15,7 @@ import math
 from collections.abc import Collection, Mapping
 from typing import Any
 
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    ParameterValue,
-)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.parameter import Parameter
 
 from ..model.params import FieldSpec, ParameterError
@@ -72,10 +66,13 @@ class NodeParam:
         return self.spec.check("", self.name, value)
 
     def ros_value(self, value: Any) -> Any:
-        """What declare_parameter takes for the checked `value` (its type made explicit)."""
+        """What declare_parameter takes for the checked `value`.
+
+        An empty string array is declared by its type (rclpy would infer a
+        byte array from []); its value then reads as not set.
+        """
         if self.is_string_array:
-            return ParameterValue(type=ParameterType.PARAMETER_STRING_ARRAY,
-                                  string_array_value=list(value))
+            return list(value) if value else Parameter.Type.STRING_ARRAY
         return float(value) if isinstance(self.default, float) else value
 
     def descriptor(self) -> ParameterDescriptor:
