@@ -125,6 +125,48 @@ def test_fallback_when_the_private_api_is_missing(node: Any) -> None:
         hot.close()
 
 
+def test_fallback_hands_gid_callbacks_the_message_alone_and_says_so(node: Any) -> None:
+    """A `with_gid` subscription on the public path: its callback still gets every
+    sample (sender None: no GID can be had there), and the one log line names it."""
+    pub = node.create_publisher(Imu, "hot_gid", QOS_SAMPLES)
+    got: list[tuple[Any, Any]] = []
+    sub = node.create_subscription(Imu, "hot_gid", lambda m, sender=None: got.append(
+        (m, sender)), QOS_SAMPLES)
+    sub.with_gid = True
+    hot = HotLoop(node, [sub], private=False, quiet_gc=False)
+    try:
+        end = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < end:
+            time.sleep(0.01)
+        for k in range(3):
+            msg = Imu()
+            msg.linear_acceleration.z = float(k)
+            pub.publish(msg)
+        end = time.monotonic() + 10.0
+        while len(got) < 3 and time.monotonic() < end:
+            hot.spin(0.05)
+        assert [(m.linear_acceleration.z, s) for m, s in got] == [(0.0, None), (1.0, None),
+                                                                   (2.0, None)]
+        lines = [text for _, text in node.test_log.lines if "HotLoop" in text]
+        assert len(lines) == 1 and "no publisher GIDs on /hot_gid" in lines[0], lines
+    finally:
+        hot.close()
+
+
+def test_fallback_still_services_timers(node: Any) -> None:
+    """The public path spins the whole node: its timers (diagnostics) keep firing."""
+    ticks: list[int] = []
+    node.create_timer(0.01, lambda: ticks.append(1))
+    hot, _ = _roundtrip(node, False, True)
+    try:
+        end = time.monotonic() + 10.0
+        while len(ticks) < 5 and time.monotonic() < end:
+            hot.spin(0.02)
+        assert len(ticks) >= 5
+    finally:
+        hot.close()
+
+
 def test_private_path_logs_nothing(node: Any) -> None:
     hot, _ = _roundtrip(node, True, True)
     hot.close()

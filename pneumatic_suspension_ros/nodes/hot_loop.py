@@ -39,21 +39,23 @@ class HotLoop:
 
     Why: SingleThreadedExecutor.spin_once rebuilds its wait set (and a timeout
     timer) over every entity of the node on each call, which costs about as
-    much as the whole 1 ms tick. Measured (scripts/bench_hotloop.py: two
-    processes ping-pong Imu/JointState bytes through HotLoop, private=True and
-    False alternating, 3 s each, 7 pairs on this 2-core machine at load 10-11
-    from other work): the private wait set made 490-12261 round trips/s, the
-    spin_once path 286-1671; pairwise 3.7x faster in the median (0.5x to 11x),
-    RTT p50 0.06-0.55 ms against 0.43-2.1 ms. Everything else of the node (parameter
-    services, diagnostics timers, the use_sim_time /clock subscription) is
-    serviced by a regular executor every `service_period` seconds.
+    much as the whole 1 ms tick. Measured with scripts/bench_hotloop.py (two
+    processes ping-pong raw Imu/JointState through HotLoop, private=True and
+    False alternating, 3 s each, on this 2-core VM busy with other work): the
+    private wait set makes 3.4x the round trips/s of spin_once in the median
+    (5 pairs at load 8.5: 2.6x-6.7x, 1654-3978 against 564-1164 round trips/s,
+    RTT p50 0.10-0.14 ms against 0.49-0.62 ms; before, 7 pairs at load 10-11:
+    3.7x, 0.5x-11x). Everything else of the node (parameter services,
+    diagnostics timers, the use_sim_time /clock subscription) is serviced by
+    a regular executor every `service_period` seconds.
 
     A subscription created with raw=True is taken raw: its callback gets the
     CDR bytes; one given the attribute `with_gid = True` gets (message,
     publisher GID) (nodes/publisher_gid.py: the plant's one commander on the
     valve). Where rclpy's private wait set API is missing (another rclpy),
     or with `private=False`, the executor's spin_once is used instead, and
-    that is logged once (`fallback` says why).
+    that is logged once (`fallback` says why); a `with_gid` callback then
+    gets the message alone (sender None), and the log line says so.
 
     The garbage collector is kept out of the tick (`quiet_gc`, on by
     default): at start everything alive is collected and frozen (gc.freeze),
@@ -97,9 +99,11 @@ class HotLoop:
                 self._ws = None
                 self.fallback = f"{type(exc).__name__}: {exc}"
         if self._ws is None:
+            no_gid = [sub.topic_name for sub in self.subs if getattr(sub, "with_gid", False)]
             node.get_logger().info(
                 f"HotLoop: rclpy's private wait set is not used ({self.fallback}); "
-                "waiting through SingleThreadedExecutor.spin_once (slower)")
+                "waiting through SingleThreadedExecutor.spin_once (slower)"
+                + (f"; no publisher GIDs on {', '.join(no_gid)}" if no_gid else ""))
         self._gc = GcQuiet() if quiet_gc else None
 
     def spin(self, timeout: float) -> None:
