@@ -14,8 +14,11 @@
 # Nodes start with `ros2 run pneumatic_suspension_ros <exe>` when ros2 is on PATH,
 # else as the installed executables (install/pneumatic_suspension_ros/lib/...,
 # found through AMENT_PREFIX_PATH or this repo's install/). ROS_DOMAIN_ID is
-# picked unique when unset. Every node is stopped (SIGINT, then TERM, KILL) at
-# the end or on Ctrl-C. --sched-priority N runs plant, pi_controller and road_profile
+# picked unique when unset. The graph (which node gets which parameters, which
+# writer waits for how many readers) and starting/stopping the nodes are
+# `python -m pneumatic_suspension_ros.launch` (pneumatic_suspension_ros/launch/),
+# the code the tests and benchmarks use too. Every node is stopped (SIGINT, then
+# TERM, KILL) at the end or on Ctrl-C. --sched-priority N runs plant, pi_controller and road_profile
 # at SCHED_FIFO N (root/CAP_SYS_NICE); realtime runs default to 20 where allowed,
 # --sched-priority 0 runs them at normal priority.
 # Exit status: 0 when every node exited cleanly, else 1.
@@ -153,8 +156,10 @@ if ! command -v ros2 >/dev/null 2>&1; then
     done
     [ -n "$lib_dir" ] || die "no ros2 on PATH and no installed $PKG executables (run: make setup)"
 fi
-node_cmd() {  # node_cmd EXE -> the command words that start it
-    if [ -z "$lib_dir" ]; then echo "ros2 run $PKG $1"; else echo "$lib_dir/$1"; fi
+exe_dir_args=()   # the launcher starts nodes from lib_dir, else with `ros2 run`
+if [ -n "$lib_dir" ]; then exe_dir_args=(--exe-dir "$lib_dir"); fi
+launch() {  # launch ARGS...: python -m $PKG.launch (pneumatic_suspension_ros/launch/__main__.py)
+    PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -m "$PKG.launch" "$@"
 }
 
 params_given=1
@@ -204,43 +209,6 @@ write_params() {
 source_params="$params"
 needs_actuator=$(write_params)
 
-# Rig mode: every node gets the params file and node-scoped overrides
-# (-p node:name:=value): rcl lets a file's node section beat a plain -p.
-overrides() {  # overrides NODE -> -p words
-    local node=$1
-    echo "-p $node:mode:=$mode -p $node:configuration:=$config"
-    if [ -n "$duration" ]; then echo "-p $node:duration:=$duration"; fi
-    case "$node" in plant|pi_controller|road_profile)
-        if [ "$prio" != 0 ]; then echo "-p $node:sched_priority:=$prio"; fi ;;
-    esac
-}
-
-declare -a pids=() names=()
-start() {  # start NAME EXE ARGS... : own session (process group), log in the run dir
-    local name=$1 exe=$2; shift 2
-    # shellcheck disable=SC2046
-    setsid $(node_cmd "$exe") "$@" > "$run_dir/$name.log" 2>&1 < /dev/null &
-    pids+=("$!"); names+=("$name")
-}
-alive() { kill -0 "$1" 2>/dev/null; }
-
-stop_others() {  # stop_others PID...: SIGINT every other node and wait; non-zero exits set status=1
-    local i pid rc skip
-    for i in "${!pids[@]}"; do
-        pid=${pids[$i]}
-        for skip in "$@"; do [ "$pid" = "$skip" ] && continue 2; done
-        kill -INT -- "-$pid" 2>/dev/null || true
-    done
-    for i in "${!pids[@]}"; do
-        pid=${pids[$i]}
-        for skip in "$@"; do [ "$pid" = "$skip" ] && continue 2; done
-        rc=0
-        for _ in $(seq 150); do alive "$pid" || break; sleep 0.1; done
-        wait "$pid" || rc=$?
-        if [ "$rc" != 0 ]; then echo "run_suite: ${names[$i]} exited with $rc" >&2; status=1; fi
-    done
-}
-
 print_summary() {  # the metrics table, + the plant's timing when a plant ran; status=1 if incomplete
     if [ -f "$run_dir/metrics.json" ]; then
         PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" - "$run_dir" <<'EOF' || status=1
@@ -269,29 +237,27 @@ EOF
     fi
 }
 
-stop_all() {  # SIGINT every group, then TERM, then KILL; wait for all
-    local sig pid i deadline
-    for sig in INT TERM KILL; do
-        local any=0
-        for pid in "${pids[@]}"; do
-            if kill -0 -- "-$pid" 2>/dev/null; then kill "-$sig" -- "-$pid" 2>/dev/null || true; any=1; fi
-        done
-        [ "$any" = 1 ] || break
-        deadline=$((SECONDS + 10))
-        while [ $SECONDS -lt $deadline ]; do
-            any=0
-            for pid in "${pids[@]}"; do kill -0 -- "-$pid" 2>/dev/null && any=1; done
-            [ "$any" = 1 ] || break
-            sleep 0.1
-        done
-    done
-    for i in "${!pids[@]}"; do wait "${pids[$i]}" 2>/dev/null || true; done
+launcher=""
+run_nodes() {  # run_nodes ARGS...: the launcher in the background (so a trap can run), status
+    launch "$@" &
+    launcher=$!
+    local rc=0
+    wait "$launcher" || rc=$?
+    launcher=""
+    if [ "$rc" = 130 ]; then   # it was interrupted (and has stopped every node)
+        echo "run_suite: interrupted, stopping the nodes" >&2
+        exit 130
+    fi
+    if [ "$rc" != 0 ]; then status=1; fi
 }
 cleanup_done=0
-cleanup() {
+cleanup() {  # the launcher stops every node it started (SIGINT, TERM, KILL) when told to
     [ "$cleanup_done" = 1 ] && return
     cleanup_done=1
-    stop_all
+    if [ -n "$launcher" ]; then
+        kill -INT "$launcher" 2>/dev/null || true
+        wait "$launcher" 2>/dev/null || true
+    fi
 }
 interrupted=0
 trap 'interrupted=1; echo "run_suite: interrupted, stopping the nodes" >&2; cleanup; exit 130' INT TERM
@@ -302,77 +268,18 @@ if [ "$rig" = 1 ]; then
     params="$run_dir/params.yaml"
     echo "run_suite: rig mode, no plant: sensors from $rig_ns, valve command to $rig_ns/valve_cmd"
     echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir, params $params"
-    ctrl_remaps=(-r "valve_voltage:=$rig_ns/valve_cmd")
-    ends() {  # ends NODE -> the end conditions that do not depend on the rig
-        echo "-p $1:start_timeout:=$rig_start_timeout -p $1:idle_timeout:=$rig_idle_timeout"
-    }
-    metrics_remaps=()
-    sensed=(sprung_accel sprung_displacement air_spring_pressure)
-    if [ "$rig_adapter" = 1 ]; then
-        adapter_args=(--ros-args --params-file "$params")
-        if [ -n "$rig_adapter_params" ]; then adapter_args+=(--params-file "$rig_adapter_params"); fi
-        # rms_metrics pairs accel with displacement (source sprung_topics)
-        adapter_args+=(-p rig_adapter:displacement_enabled:=true)
-        if [ "$rig_rebase" = 1 ]; then adapter_args+=(-p rig_adapter:rebase_stamps:=true); fi
-        # shellcheck disable=SC2207
-        adapter_args+=($(ends rig_adapter) -p rig_adapter:mode:=realtime)
-        if [ -n "$duration" ]; then adapter_args+=(-p "rig_adapter:duration:=$duration"); fi
-        adapter_args+=(-r "rig/imu:=$rig_ns/imu" -r "rig/pressure:=$rig_ns/pressure"
-                       -r "rig/displacement:=$rig_ns/displacement")
-        rig_topics=("$rig_ns/imu" "$rig_ns/pressure" "$rig_ns/displacement")
-        if [ "$needs_actuator" = 1 ]; then
-            # the law reads actuator_state: the rig's ride-height sensor and dP transducer
-            adapter_args+=(-p rig_adapter:actuator_enabled:=true
-                           -r "rig/ride_height:=$rig_ns/ride_height" -r "rig/delta_p:=$rig_ns/delta_p")
-            rig_topics+=("$rig_ns/ride_height" "$rig_ns/delta_p")
-            sensed+=(actuator_state)
-        fi
-        start rig_adapter rig_adapter "${adapter_args[@]}"
-    else
-        ctrl_remaps+=(-r "sprung_accel:=$rig_ns/sprung_accel")
-        if [ "$needs_actuator" = 1 ]; then
-            ctrl_remaps+=(-r "actuator_state:=$rig_ns/actuator_state")
-        fi
-        metrics_remaps=(-r "sprung_accel:=$rig_ns/sprung_accel"
-                        -r "sprung_displacement:=$rig_ns/sprung_displacement")
-        sensed=("$rig_ns/sprung_accel" "$rig_ns/sprung_displacement" "$rig_ns/air_spring_pressure")
-        rig_topics=()
-    fi
-    # shellcheck disable=SC2046
-    start rms_metrics rms_metrics --ros-args --params-file "$params" $(overrides rms_metrics) \
-        $(ends rms_metrics) -p rms_metrics:source:=sprung_topics -p "rms_metrics:summary_path:=$run_dir/metrics.json" \
-        -p rms_metrics:label:=rig "${metrics_remaps[@]}"
-    metrics_pid=${pids[${#pids[@]}-1]}
-    # shellcheck disable=SC2046
-    start pi_controller pi_controller --ros-args --params-file "$params" \
-        $(overrides pi_controller) $(ends pi_controller) "${ctrl_remaps[@]}"
-    if [ "$record" = 1 ]; then
-        topics=""
-        for t in "${rig_topics[@]}" "${sensed[@]}" "$rig_ns/valve_cmd" suspension_metrics /diagnostics; do
-            topics="$topics${topics:+,}'$t'"
-        done
-        start bag_recorder bag_recorder --ros-args -p "output:=$run_dir/bag" -p "topics:=[$topics]" \
-            -p "custom_data:=['label=rig','configuration=integrated','mode=realtime']"
-    fi
+    rig_args=(--run-dir "$run_dir" --needs-actuator "$needs_actuator" --record "$record"
+              --rig-ns "$rig_ns" --start-timeout "$rig_start_timeout"
+              --idle-timeout "$rig_idle_timeout" --prio "$prio"
+              --run-seconds "${duration:-$(file_setting duration)}")
+    if [ -n "$duration" ]; then rig_args+=(--duration "$duration"); fi
+    if [ "$rig_adapter" = 0 ]; then rig_args+=(--no-adapter); fi
+    if [ -n "$rig_adapter_params" ]; then rig_args+=(--adapter-params "$rig_adapter_params"); fi
+    if [ "$rig_rebase" = 1 ]; then rig_args+=(--rebase); fi
     status=0
-    # rms_metrics exits after the final sample, or by its own end conditions; the bound
-    # here holds even if it cannot (a node wedged in the middleware)
-    run_s="${duration:-$(file_setting duration)}"
-    limit=$("$py" -c 'import sys; print(int(sum(map(float, sys.argv[1:]))) + 20)' \
-        "$run_s" "$rig_start_timeout" "$rig_idle_timeout")
-    deadline=$((SECONDS + limit))
-    while alive "$metrics_pid" && [ $SECONDS -lt $deadline ]; do sleep 0.2; done
-    if alive "$metrics_pid"; then
-        echo "run_suite: rms_metrics still running after $limit s: stopping the rig run" >&2
-        kill -INT -- "-$metrics_pid" 2>/dev/null || true
-        for _ in $(seq 100); do alive "$metrics_pid" || break; sleep 0.1; done
-        status=1
-    fi
-    rc=0
-    wait "$metrics_pid" || rc=$?
-    if [ "$rc" != 0 ]; then echo "run_suite: rms_metrics exited with $rc" >&2; status=1; fi
-    stop_others "$metrics_pid"
-    cleanup
+    # rms_metrics ends the run (final sample, or its own start/idle timeouts), bounded by
+    # duration + both timeouts + 20 s even if it cannot; then the rest are stopped
+    run_nodes rig "${rig_args[@]}" "${exe_dir_args[@]}"
     print_summary
     if [ "$record" = 1 ]; then echo "bag: $run_dir/bag"; fi
     echo "logs: $run_dir/*.log"
@@ -381,33 +288,14 @@ if [ "$rig" = 1 ]; then
 fi
 # ---- END --rig mode ------------------------------------------------------------------------
 
-subscribers=1
-if [ "$record" = 1 ]; then subscribers=2; fi   # + the recorder
-accel_subscribers=0
-if [ "$config" = integrated ]; then accel_subscribers=1; fi
-if [ "$record" = 1 ]; then accel_subscribers=$((accel_subscribers + 1)); fi
-# lockstep writers hold their first sample until every reader is matched (docs/NODES.md)
-sensor_subscribers=$record
-valve_subscribers=$record
-if [ "$config" = integrated ]; then valve_subscribers=$((record + 1)); fi
-# actuator_state: the controller when its law reads it, + the recorder (integrated runs)
-actuator_subscribers=$needs_actuator
-if [ "$config" = integrated ]; then actuator_subscribers=$((needs_actuator + record)); fi
-recorded="'road_height','sprung_accel','sprung_displacement','air_spring_pressure','suspension_state','valve_voltage'"
-if [ "$config" = integrated ]; then recorded="$recorded,'actuator_state'"; fi
-node_sets=("rms_metrics.summary_path=$run_dir/metrics.json"
-           "rms_metrics.label=case${case_no}_${case_name}_${config}"
-           "pi_controller.wait_valve_subscribers=$valve_subscribers"
-           "road_profile.wait_subscribers=$subscribers"
-           "plant.stats_path=$run_dir/plant_stats.json"
-           "plant.wait_state_subscribers=$subscribers"
-           "plant.wait_accel_subscribers=$accel_subscribers"
-           "plant.wait_sensor_subscribers=$sensor_subscribers"
-           "plant.wait_actuator_subscribers=$actuator_subscribers")
-if [ "$prio" != 0 ]; then
-    node_sets+=("plant.sched_priority=$prio" "pi_controller.sched_priority=$prio"
-                "road_profile.sched_priority=$prio")
-fi
+label="case${case_no}_${case_name}_${config}"
+graph_args=(--configuration "$config" --mode "$mode" --record "$record"
+            --needs-actuator "$needs_actuator" --prio "$prio" --run-dir "$run_dir"
+            --label "$label" --case-name "$case_name")
+# the graph's node parameters (summary/stats paths, how many readers each lockstep
+# writer waits for, sched priorities) go into the run's params.yaml
+sets_text=$(launch sets "${graph_args[@]}") || die "cannot compute the node graph (see above)"
+mapfile -t node_sets <<< "$sets_text"
 write_params "${node_sets[@]}" > /dev/null
 params="$run_dir/params.yaml"
 
@@ -415,33 +303,10 @@ echo "run_suite: case $case_no ($case_name), $config, $mode, params $source_para
 echo "run_suite: effective parameters (what the nodes get): $params"
 echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir"
 
-start rms_metrics rms_metrics --ros-args --params-file "$params"
-start pi_controller pi_controller --ros-args --params-file "$params"
-if [ "$record" = 1 ]; then
-    start bag_recorder bag_recorder --ros-args -p "output:=$run_dir/bag" \
-        -p "topics:=[$recorded,'suspension_metrics','/diagnostics']" \
-        -p "custom_data:=['label=case${case_no}_${case_name}_${config}','case=${case_name}','configuration=${config}','mode=${mode}']"
-fi
-start road_profile road_profile --ros-args --params-file "$params"
-start plant plant --ros-args --params-file "$params"
-
+# rms_metrics, pi_controller, [bag_recorder], road_profile, plant; the run ends with the
+# plant, rms_metrics exits by itself after the final sample; the rest get SIGINT, exit 0
 status=0
-plant_pid=${pids[${#pids[@]}-1]}
-metrics_pid=${pids[0]}
-wait "$plant_pid" || status=$?
-if [ "$status" != 0 ]; then echo "run_suite: plant exited with $status" >&2; fi
-# rms_metrics exits by itself after the final sample; give it a moment
-for _ in $(seq 100); do alive "$metrics_pid" || break; sleep 0.1; done
-metrics_rc=0
-if alive "$metrics_pid"; then
-    kill -INT -- "-$metrics_pid" 2>/dev/null || true
-fi
-wait "$metrics_pid" || metrics_rc=$?
-if [ "$metrics_rc" != 0 ]; then echo "run_suite: rms_metrics exited with $metrics_rc" >&2; status=1; fi
-
-# the rest run until stopped: SIGINT, and they must exit 0
-stop_others "$plant_pid" "$metrics_pid"
-cleanup
+run_nodes suite "${graph_args[@]}" "${exe_dir_args[@]}"
 print_summary
 if [ "$record" = 1 ]; then
     if [ -d "$run_dir/bag" ]; then echo "bag: $run_dir/bag"; else echo "run_suite: no bag written" >&2; status=1; fi

@@ -30,10 +30,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import functools
-import itertools
 import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 import time
@@ -46,6 +44,14 @@ from pneumatic_suspension_ros.domain_ids import (  # noqa: F401 (test_packaging 
     DOMAIN_ID_MIN,
 )
 from pneumatic_suspension_ros.domain_ids import reserve_domain_id as acquire_domain_id
+from pneumatic_suspension_ros.launch.procs import (
+    LoggedProcess,
+    ProcessGroup,
+    StopDeadlines,
+    ros_environ,
+    sourced_environ,
+    tail as _tail,
+)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'pneumatic_suspension_ros'
@@ -80,21 +86,15 @@ def require_install() -> None:
 
 
 @functools.lru_cache(maxsize=1)
-def _sourced_environ() -> tuple[tuple[str, str], ...]:
-    """os.environ after ``. scripts/env.sh``, computed by bash itself."""
-    out = subprocess.run(
-        ['bash', '-c', '. scripts/env.sh >/dev/null && env -0'],
-        cwd=REPO_ROOT, env=dict(os.environ), check=True,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60,
-    ).stdout.decode()
-    pairs = (item.split('=', 1) for item in out.split('\0') if '=' in item)
-    return tuple((key, value) for key, value in pairs if key not in ('_', 'SHLVL', 'PWD', 'OLDPWD'))
+def _session_environ() -> tuple[tuple[str, str], ...]:
+    """os.environ at the first call after ``. scripts/env.sh``: once per session (bash is slow)."""
+    return tuple(sourced_environ(REPO_ROOT).items())
 
 
 def install_environ() -> dict[str, str]:
     """A fresh copy of the environment for running installed executables."""
     require_install()
-    return dict(_sourced_environ())
+    return dict(_session_environ())
 
 
 def install_exe(name: str) -> Path:
@@ -126,17 +126,7 @@ def ros_environment(log_dir: Path) -> tuple[dict[str, str], int]:
     """The env of :func:`ros_env` and the lock fd that holds its domain ID (close it after)."""
     env = install_environ()
     domain_id, lock_fd = acquire_domain_id()
-    for key in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS', 'FASTRTPS_DEFAULT_PROFILES_FILE',
-                'FASTDDS_DEFAULT_PROFILES_FILE', 'ROS_DISCOVERY_SERVER'):
-        env.pop(key, None)
-    env.update(
-        ROS_DOMAIN_ID=str(domain_id),
-        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-        RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
-        ROS_LOG_DIR=str(log_dir / 'ros_log'),
-        PYTHONUNBUFFERED='1',
-    )
-    return env, lock_fd
+    return ros_environ(env, domain_id, log_dir, rmw='rmw_fastrtps_cpp'), lock_fd
 
 
 @pytest.fixture
@@ -191,49 +181,28 @@ def exited(proc: subprocess.Popen, log: Callable[[], str] | None = None) -> Call
 
 # ------------------------------------------------------------- process groups
 
-class ProcessGroups:
-    """Start processes in their own process group; stop whole groups.
+class ProcessGroups(ProcessGroup):
+    """pneumatic_suspension_ros.launch.procs.ProcessGroup, with pytest failures.
 
-    Each process is the leader of a new session, so everything it starts is
-    stopped with it: SIGINT first (rclpy shuts down cleanly, bag writers
-    finalize), then SIGTERM, then SIGKILL. stdout and stderr go to
-    ``<tmp_path>/<name>.log`` (no pipe to fill up and block the process).
+    Each process leads its own session, so everything it starts is stopped
+    with it: SIGINT first (rclpy shuts down cleanly, bag writers finalize),
+    then SIGTERM, then SIGKILL. stdout and stderr go to ``<tmp_path>/<name>.log``.
     """
 
     def __init__(self, log_dir: Path, default_env: dict[str, str]):
-        self._log_dir = log_dir
-        self._default_env = default_env
-        self._procs: list[subprocess.Popen] = []
-        self._names = itertools.count()
-
-    def __call__(self, cmd, *, name: str | None = None, env: dict[str, str] | None = None,
-                 cwd=None, **popen_kwargs) -> subprocess.Popen:
-        """Start ``cmd``; the returned Popen has ``.log_path`` and ``.name``."""
-        cmd = [os.fspath(part) for part in cmd]
-        name = name or f'{Path(cmd[0]).name}-{next(self._names)}'
-        log_path = self._log_dir / f'{name}.log'
-        with open(log_path, 'wb') as log:
-            proc = subprocess.Popen(
-                cmd, env=self._default_env if env is None else env, cwd=cwd,
-                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                start_new_session=True, **popen_kwargs)
-        proc.log_path = log_path
-        proc.name = name
-        self._procs.append(proc)
-        return proc
-
-    start = __call__
+        super().__init__(log_dir, default_env, StopDeadlines(interrupt=10.0, terminate=5.0,
+                                                             kill=5.0))
 
     @staticmethod
-    def output(proc: subprocess.Popen) -> str:
+    def output(proc: LoggedProcess) -> str:
         """Everything the process wrote so far (stdout and stderr)."""
-        return proc.log_path.read_text(errors='replace')
+        return proc.output()
 
-    def wait_for_output(self, proc: subprocess.Popen, text: str, timeout: float) -> str:
+    def wait_for_output(self, proc: LoggedProcess, text: str, timeout: float) -> str:
         """Wait until ``text`` appears in the process output; fail on exit or timeout."""
         deadline = time.monotonic() + timeout
         while True:
-            out = self.output(proc)
+            out = proc.output()
             if text in out:
                 return out
             if proc.poll() is not None:
@@ -242,65 +211,20 @@ class ProcessGroups:
             if time.monotonic() > deadline:
                 pytest.fail(f'{proc.name} did not print {text!r} within {timeout} s:\n'
                             f'{_tail(out)}', pytrace=False)
-            time.sleep(0.05)
+            time.sleep(0.02)
 
-    @staticmethod
-    def _signal_group(proc: subprocess.Popen, sig: int) -> bool:
-        """Send sig to the process group; False if the group is gone."""
-        try:
-            os.killpg(proc.pid, sig)
-            return True
-        except ProcessLookupError:
-            return False
+    def stop(self, proc: LoggedProcess, timeout: float = 10.0) -> int:  # type: ignore[override]
+        """Stop the process and its group; the leader's exit code (SIGINT gets ``timeout`` s)."""
+        return super().stop(proc, interrupt=timeout)
 
-    @staticmethod
-    def _group_alive(proc: subprocess.Popen) -> bool:
-        try:
-            os.killpg(proc.pid, 0)
-            return True
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
-
-    def stop(self, proc: subprocess.Popen, timeout: float = 10.0) -> int:
-        """Stop the process and its group; return the leader's exit code.
-
-        SIGINT, then SIGTERM after ``timeout`` s, then SIGKILL after 5 s more.
-        A process that already exited just has its leftover group killed.
-        """
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-            if proc.poll() is not None and not self._group_alive(proc):
-                break
-            if not self._signal_group(proc, sig):
-                break
-            deadline = time.monotonic() + wait
-            while time.monotonic() < deadline:
-                if proc.poll() is not None and not self._group_alive(proc):
-                    break
-                time.sleep(0.05)
-        try:
-            return proc.wait(timeout=5.0)
-        finally:
-            if proc in self._procs:
-                self._procs.remove(proc)
-
-    def stop_all(self) -> None:
-        # Signal every group first, so they shut down in parallel.
-        for proc in self._procs:
-            if proc.poll() is None:
-                self._signal_group(proc, signal.SIGINT)
-        for proc in list(self._procs):
-            self.stop(proc, timeout=5.0)
+    def stop_all(self, interrupt: float | None = 5.0) -> dict[str, int]:
+        """Stop every process still running, in parallel (SIGINT gets 5 s)."""
+        return super().stop_all(interrupt=interrupt)
 
     def dump_logs(self) -> None:
-        for proc in self._procs:
+        for proc in self.procs:
             print(f'----- {proc.name} (pid {proc.pid}, {" ".join(proc.args)}) -----')
-            print(_tail(self.output(proc)))
-
-
-def _tail(text: str, lines: int = 60) -> str:
-    return '\n'.join(text.splitlines()[-lines:])
+            print(_tail(proc.output()))
 
 
 @pytest.hookimpl(wrapper=True, tryfirst=True)

@@ -1,21 +1,28 @@
 """Helpers of the node-suite tests (test_nodes_*.py); not a test module.
 
-`run_suite(...)` starts road_profile, plant, pi_controller and rms_metrics as
-separate installed executables (each its own process group, via conftest's
-`spawn`), waits for the plant and the metrics node to finish, stops the rest
-with SIGINT and returns the metrics JSON, the plant's timing statistics and
-every exit code.
+`run_suite(...)` runs the graph run_suite.sh runs without a recorder
+(pneumatic_suspension_ros.launch.graph.suite_graph: rms_metrics,
+pi_controller, road_profile, plant, each its own process group, via
+conftest's `spawn`), waits for the plant and the metrics node to finish,
+stops the rest with SIGINT and returns the metrics JSON, the plant's timing
+statistics and every exit code.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import io
 import json
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pytest
+
+from pneumatic_suspension_ros.launch.graph import EndRule, suite_graph
+from pneumatic_suspension_ros.launch.run import run_graph
 from pneumatic_suspension_ros.model.config_io import load_suite_config, save_suite_config
+from pneumatic_suspension_ros.model.laws import LAWS
 from pneumatic_suspension_ros.model.params import SuiteConfig
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -42,32 +49,48 @@ class SuiteRun:
     logs: dict[str, str]
 
 
+def _param_args(params: dict[str, object], extra: list[str]) -> list[str]:
+    """-p key:=value for the graph's parameters the test's own -p words do not set."""
+    given = {extra[i + 1].split(":=", 1)[0] for i, w in enumerate(extra[:-1]) if w == "-p"}
+    words = []
+    for key, value in params.items():
+        if key not in given:
+            words += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
+    return words + extra
+
+
 def run_suite(spawn, install_exe, tmp_path: Path, cfg: SuiteConfig, label: str,
               timeout: float = 90.0, extra: dict[str, list[str]] | None = None) -> SuiteRun:
+    """run_suite.sh's graph for ``cfg`` (no recorder); ``extra``: more args per node.
+
+    The plant gets ``timeout`` s to finish (then the test fails), rms_metrics 20 s more.
+    """
     params = write_params(cfg, tmp_path / f"{label}.yaml")
+    needs = cfg.run.configuration == "integrated" and LAWS[cfg.controller.law].needs_actuator_state
+    graph = suite_graph(configuration=cfg.run.configuration, mode=cfg.run.mode, record=False,
+                        needs_actuator=needs, params=params, run_dir=tmp_path, label=label,
+                        prio=0)
+    graph = dataclasses.replace(graph, ends=(EndRule("plant", timeout, overdue_fails=True),
+                                             EndRule("rms_metrics", 20.0)))
     summary = tmp_path / f"{label}_metrics.json"
     stats = tmp_path / f"{label}_stats.json"
-    args = {
-        "rms_metrics": ["-p", f"summary_path:={summary}", "-p", f"label:={label}"],
-        "plant": ["-p", f"stats_path:={stats}"],
-    }
-    for node, more in (extra or {}).items():
-        args[node] = args.get(node, []) + more
-    procs = {}
-    for node in ("rms_metrics", "pi_controller", "road_profile", "plant"):
-        procs[node] = spawn([install_exe(node), "--ros-args", "--params-file", str(params),
-                             *args.get(node, [])], name=f"{label}-{node}")
-    codes = {"plant": procs["plant"].wait(timeout)}
-    try:  # it exits by itself after the final sample
-        codes["rms_metrics"] = procs["rms_metrics"].wait(20.0 if codes["plant"] == 0 else 1.0)
-    except subprocess.TimeoutExpired:
-        codes["rms_metrics"] = spawn.stop(procs["rms_metrics"])
-    for node in ("pi_controller", "road_profile"):
-        codes[node] = spawn.stop(procs[node])
-    logs = {node: spawn.output(p) for node, p in procs.items()}
+    node_params = {name: dict(p) for name, p in graph.node_params.items()}
+    node_params["rms_metrics"]["summary_path"] = str(summary)
+    node_params["plant"]["stats_path"] = str(stats)
+    args = {name: _param_args(node_params.get(name, {}), list((extra or {}).get(name, [])))
+            for name in graph.names()}
+    err = io.StringIO()
+    result = run_graph(graph, spawn, lambda exe: [str(install_exe(exe))], extra_args=args,
+                       err=err, prefix="", log_prefix=f"{label}-")
+    logs = {node: (tmp_path / f"{label}-{node}.log").read_text(errors="replace")
+            for node in graph.names()}
     doc = json.loads(summary.read_text()) if summary.exists() else {}
     st = json.loads(stats.read_text()) if stats.exists() else {}
-    return SuiteRun(doc, st, codes, logs)
+    run = SuiteRun(doc, st, result.codes, logs)
+    if result.overdue:
+        pytest.fail(f"{result.overdue} did not finish within {timeout} s:\n{describe(run)}",
+                    pytrace=False)
+    return run
 
 
 def describe(run: SuiteRun) -> str:

@@ -1,0 +1,104 @@
+"""run_suite.sh's launch part: ``python -m pneumatic_suspension_ros.launch CMD ...``.
+
+  sets  --configuration C --mode M --record 0|1 --needs-actuator 0|1 --prio N
+        --run-dir D --label L
+      print the node parameters the graph decides (``node.key=value``, one a line),
+      for ``run_params --set``
+  suite (the same options) --case-name NAME [--exe-dir DIR]
+      run the simulated loop on <run-dir>/params.yaml; exit 0 / 1 / 130
+  rig   --run-dir D --needs-actuator 0|1 --record 0|1 --run-seconds S [--duration S]
+        [--rig-ns NS] [--no-adapter] [--adapter-params F] [--rebase]
+        [--start-timeout S] [--idle-timeout S] [--prio N] [--exe-dir DIR]
+      run the loop on a rig (docs/HIL.md); exit 0 / 1 / 130
+
+Without --exe-dir nodes start with ``ros2 run``. Node logs: <run-dir>/<node>.log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .graph import CONFIGURATIONS, MODES, RigOptions, rig_graph, suite_graph
+from .run import launch
+
+
+def _flag(text: str) -> bool:
+    if text not in ("0", "1"):
+        raise argparse.ArgumentTypeError(f"expected 0 or 1, not {text!r}")
+    return text == "1"
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f"seconds must be >= 0, not {text!r}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m pneumatic_suspension_ros.launch",
+                                description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    for name in ("sets", "suite"):
+        s = sub.add_parser(name)
+        s.add_argument("--configuration", required=True, choices=CONFIGURATIONS)
+        s.add_argument("--mode", required=True, choices=MODES)
+        s.add_argument("--record", required=True, type=_flag)
+        s.add_argument("--needs-actuator", required=True, type=_flag)
+        s.add_argument("--prio", type=int, default=0)
+        s.add_argument("--run-dir", required=True, type=Path)
+        s.add_argument("--label", required=True)
+        s.add_argument("--case-name", default="")
+        s.add_argument("--exe-dir", type=Path)
+    r = sub.add_parser("rig")
+    r.add_argument("--run-dir", required=True, type=Path)
+    r.add_argument("--needs-actuator", required=True, type=_flag)
+    r.add_argument("--record", required=True, type=_flag)
+    r.add_argument("--run-seconds", required=True, type=_seconds)
+    r.add_argument("--duration")
+    r.add_argument("--rig-ns", default="/rig")
+    r.add_argument("--no-adapter", action="store_true")
+    r.add_argument("--adapter-params", type=Path)
+    r.add_argument("--rebase", action="store_true")
+    r.add_argument("--start-timeout", type=_seconds, default=60.0)
+    r.add_argument("--idle-timeout", type=_seconds, default=5.0)
+    r.add_argument("--prio", type=int, default=0)
+    r.add_argument("--exe-dir", type=Path)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    params = args.run_dir / "params.yaml"
+    try:
+        if args.cmd == "rig":
+            graph = rig_graph(
+                params=params, run_dir=args.run_dir, needs_actuator=args.needs_actuator,
+                record=args.record, duration=args.duration, run_seconds=args.run_seconds,
+                prio=args.prio, rig=RigOptions(
+                    ns=args.rig_ns, adapter=not args.no_adapter,
+                    adapter_params=args.adapter_params, rebase=args.rebase,
+                    start_timeout=args.start_timeout, idle_timeout=args.idle_timeout))
+        else:
+            graph = suite_graph(configuration=args.configuration, mode=args.mode,
+                                record=args.record, needs_actuator=args.needs_actuator,
+                                params=params, run_dir=args.run_dir, label=args.label,
+                                case_name=args.case_name, prio=args.prio)
+    except ValueError as exc:
+        print(f"launch: error: {exc}", file=sys.stderr)
+        return 2
+    if args.cmd == "sets":
+        print("\n".join(graph.sets()))
+        return 0
+    return launch(graph, args.run_dir, args.exe_dir)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

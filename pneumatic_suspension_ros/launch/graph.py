@@ -1,0 +1,266 @@
+"""The suite's process graph, in one place: which node runs with which parameters and
+arguments, which writer waits for how many readers, and how a run ends.
+
+Why here: run_suite.sh (through ``python -m pneumatic_suspension_ros.launch``),
+the node tests (test/nodes_support.py) and the benchmarks start the same
+graph; a reader added to one copy and not the others made lockstep writers
+wait for a subscriber that never comes, or start before one that does (the
+first samples lost). Lockstep writers hold their first sample until every
+reader counted here is matched (docs/NODES.md). ROS-free: plain data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+CONFIGURATIONS = ("passive", "pneumatic", "integrated")
+MODES = ("lockstep", "realtime")
+#: the nodes a realtime loop runs at SCHED_FIFO when asked (--sched-priority)
+LOOP_NODES = ("plant", "pi_controller", "road_profile")
+#: the 1 kHz sample topics of a simulated run (actuator_state: integrated only)
+SAMPLE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
+                 "suspension_state", "valve_voltage")
+#: how long rms_metrics may take to exit by itself after the plant's final sample
+METRICS_GRACE_S = 10.0
+#: how long a node stopped at the end of a run gets after SIGINT
+STOP_GRACE_S = 15.0
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One process of the graph: the installed executable and its arguments."""
+
+    name: str
+    exe: str
+    args: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class EndRule:
+    """How the run waits for one node to end by itself.
+
+    ``timeout`` None: as long as it takes. Overdue, the node is stopped
+    (``message`` printed); ``overdue_fails`` makes that a failed run.
+    """
+
+    node: str
+    timeout: float | None
+    overdue_fails: bool = False
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class Graph:
+    """The nodes in start order (readers before writers) and the order they end in."""
+
+    nodes: tuple[NodeSpec, ...]
+    ends: tuple[EndRule, ...]
+    #: node parameters the graph decides: {node: {key: value}} (the params file gets them)
+    node_params: Mapping[str, Mapping[str, object]] = field(default_factory=dict)
+
+    def sets(self) -> list[str]:
+        """``node.key=value`` words for ``run_params --set`` (the run folder's params.yaml)."""
+        return [f"{node}.{key}={_yaml_word(value)}"
+                for node, params in self.node_params.items() for key, value in params.items()]
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(n.name for n in self.nodes)
+
+
+def _yaml_word(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def _check(configuration: str, mode: str, prio: int) -> None:
+    if configuration not in CONFIGURATIONS:
+        raise ValueError(f"configuration must be one of {CONFIGURATIONS}, not {configuration!r}")
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+    if not isinstance(prio, int) or not 0 <= prio <= 99:
+        raise ValueError(f"sched priority must be an int 0..99, not {prio!r}")
+
+
+def subscriber_counts(configuration: str, record: bool,
+                      needs_actuator: bool) -> dict[str, dict[str, int]]:
+    """How many readers each lockstep writer waits for, by node and parameter.
+
+    road_height and suspension_state: the plant / rms_metrics, + the recorder;
+    sprung_accel: the controller (integrated), + the recorder; the plant's
+    other sensor topics: the recorder only; valve_voltage: the plant
+    (integrated), + the recorder; actuator_state: the controller when its law
+    reads it, + the recorder (integrated runs).
+    """
+    _check(configuration, "lockstep", 0)
+    rec = int(bool(record))
+    integrated = configuration == "integrated"
+    return {
+        "pi_controller": {"wait_valve_subscribers": rec + int(integrated)},
+        "road_profile": {"wait_subscribers": 1 + rec},
+        "plant": {
+            "wait_state_subscribers": 1 + rec,
+            "wait_accel_subscribers": int(integrated) + rec,
+            "wait_sensor_subscribers": rec,
+            "wait_actuator_subscribers": int(bool(needs_actuator)) + (rec if integrated else 0),
+        },
+    }
+
+
+def recorded_topics(configuration: str) -> list[str]:
+    """What bag_recorder records in a simulated run."""
+    topics = list(SAMPLE_TOPICS)
+    if configuration == "integrated":
+        topics.append("actuator_state")
+    return topics + ["suspension_metrics", "/diagnostics"]
+
+
+def _topic_list(topics: list[str]) -> str:
+    """A ROS string-array parameter value: ['a','b']."""
+    return "[" + ",".join(f"'{t}'" for t in topics) + "]"
+
+
+def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: bool,
+                params: Path, run_dir: Path, label: str, case_name: str = "",
+                prio: int = 0) -> Graph:
+    """The simulated loop: rms_metrics, pi_controller, [bag_recorder], road_profile, plant.
+
+    Every node reads ``params`` (the run folder's params.yaml, which must hold
+    :meth:`Graph.sets`). The run ends when the plant does (its final sample),
+    then rms_metrics within :data:`METRICS_GRACE_S`; the rest are stopped.
+    """
+    _check(configuration, mode, prio)
+    run_dir = Path(run_dir)
+    node_params: dict[str, dict[str, object]] = {
+        "rms_metrics": {"summary_path": str(run_dir / "metrics.json"), "label": label},
+        "plant": {"stats_path": str(run_dir / "plant_stats.json")},
+    }
+    for node, counts in subscriber_counts(configuration, record, needs_actuator).items():
+        node_params.setdefault(node, {}).update(counts)
+    if prio:
+        for node in LOOP_NODES:
+            node_params[node]["sched_priority"] = prio
+    file_args = ("--ros-args", "--params-file", str(params))
+    nodes = [NodeSpec("rms_metrics", "rms_metrics", file_args),
+             NodeSpec("pi_controller", "pi_controller", file_args)]
+    if record:
+        custom = [f"label={label}", f"case={case_name}", f"configuration={configuration}",
+                  f"mode={mode}"]
+        nodes.append(NodeSpec("bag_recorder", "bag_recorder", (
+            "--ros-args", "-p", f"output:={run_dir / 'bag'}",
+            "-p", f"topics:={_topic_list(recorded_topics(configuration))}",
+            "-p", f"custom_data:={_topic_list(custom)}")))
+    nodes += [NodeSpec("road_profile", "road_profile", file_args),
+              NodeSpec("plant", "plant", file_args)]
+    return Graph(tuple(nodes), (EndRule("plant", None), EndRule("rms_metrics", METRICS_GRACE_S)),
+                 node_params)
+
+
+@dataclass(frozen=True)
+class RigOptions:
+    """run_suite.sh --rig's choices (docs/HIL.md)."""
+
+    ns: str = "/rig"
+    adapter: bool = True
+    adapter_params: Path | None = None
+    rebase: bool = False
+    start_timeout: float = 60.0
+    idle_timeout: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("start_timeout", "idle_timeout"):
+            value = getattr(self, name)
+            if not value > 0.0:
+                raise ValueError(f"rig {name} must be a positive number of seconds, not {value!r}")
+        if not self.ns.startswith("/") or self.ns.endswith("/") and self.ns != "/":
+            raise ValueError(f"rig namespace must look like /name, not {self.ns!r}")
+
+
+def _seconds(value: float) -> str:
+    """A timeout as the shell passed it (60, not 60.0, for a whole number)."""
+    return str(int(value)) if float(value).is_integer() else repr(float(value))
+
+
+def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: bool,
+              record: bool, duration: str | None, run_seconds: float,
+              mode: Literal["realtime"] = "realtime", configuration: str = "integrated",
+              prio: int = 0) -> Graph:
+    """The loop on a rig: rms_metrics, pi_controller, [bag_recorder], [rig_adapter]; no plant.
+
+    Every node gets ``params`` and node-scoped overrides (``-p node:key:=value``:
+    rcl lets a file's node section beat a plain -p). The run ends when
+    rms_metrics does (final sample or its own start/idle timeouts), bounded by
+    run + both timeouts + 20 s, which fails the run; the rest are stopped.
+    """
+    _check(configuration, mode, prio)
+    run_dir, ns = Path(run_dir), rig.ns
+
+    def overrides(node: str) -> list[str]:
+        words = ["-p", f"{node}:mode:={mode}", "-p", f"{node}:configuration:={configuration}"]
+        if duration:
+            words += ["-p", f"{node}:duration:={duration}"]
+        if node in LOOP_NODES and prio:
+            words += ["-p", f"{node}:sched_priority:={prio}"]
+        return words
+
+    def ends(node: str) -> list[str]:
+        return ["-p", f"{node}:start_timeout:={_seconds(rig.start_timeout)}",
+                "-p", f"{node}:idle_timeout:={_seconds(rig.idle_timeout)}"]
+
+    nodes: list[NodeSpec] = []
+    adapter: NodeSpec | None = None
+    ctrl_remaps = ["-r", f"valve_voltage:={ns}/valve_cmd"]
+    metrics_remaps: list[str] = []
+    sensed = ["sprung_accel", "sprung_displacement", "air_spring_pressure"]
+    rig_topics: list[str] = []
+    if rig.adapter:
+        args = ["--ros-args", "--params-file", str(params)]
+        if rig.adapter_params is not None:
+            args += ["--params-file", str(rig.adapter_params)]
+        # rms_metrics pairs accel with displacement (source sprung_topics)
+        args += ["-p", "rig_adapter:displacement_enabled:=true"]
+        if rig.rebase:
+            args += ["-p", "rig_adapter:rebase_stamps:=true"]
+        args += ends("rig_adapter") + ["-p", "rig_adapter:mode:=realtime"]
+        if duration:
+            args += ["-p", f"rig_adapter:duration:={duration}"]
+        args += ["-r", f"rig/imu:={ns}/imu", "-r", f"rig/pressure:={ns}/pressure",
+                 "-r", f"rig/displacement:={ns}/displacement"]
+        rig_topics = [f"{ns}/imu", f"{ns}/pressure", f"{ns}/displacement"]
+        if needs_actuator:  # the law reads actuator_state: ride-height sensor and dP transducer
+            args += ["-p", "rig_adapter:actuator_enabled:=true",
+                     "-r", f"rig/ride_height:={ns}/ride_height", "-r", f"rig/delta_p:={ns}/delta_p"]
+            rig_topics += [f"{ns}/ride_height", f"{ns}/delta_p"]
+            sensed.append("actuator_state")
+        adapter = NodeSpec("rig_adapter", "rig_adapter", tuple(args))
+    else:  # the rig publishes the suite's sensor topics itself
+        ctrl_remaps += ["-r", f"sprung_accel:={ns}/sprung_accel"]
+        if needs_actuator:
+            ctrl_remaps += ["-r", f"actuator_state:={ns}/actuator_state"]
+        metrics_remaps = ["-r", f"sprung_accel:={ns}/sprung_accel",
+                          "-r", f"sprung_displacement:={ns}/sprung_displacement"]
+        sensed = [f"{ns}/sprung_accel", f"{ns}/sprung_displacement", f"{ns}/air_spring_pressure"]
+    file_args = ["--ros-args", "--params-file", str(params)]
+    nodes.append(NodeSpec("rms_metrics", "rms_metrics", tuple(
+        file_args + overrides("rms_metrics") + ends("rms_metrics")
+        + ["-p", "rms_metrics:source:=sprung_topics",
+           "-p", f"rms_metrics:summary_path:={run_dir / 'metrics.json'}",
+           "-p", "rms_metrics:label:=rig"] + metrics_remaps)))
+    nodes.append(NodeSpec("pi_controller", "pi_controller", tuple(
+        file_args + overrides("pi_controller") + ends("pi_controller") + ctrl_remaps)))
+    if record:
+        topics = rig_topics + sensed + [f"{ns}/valve_cmd", "suspension_metrics", "/diagnostics"]
+        nodes.append(NodeSpec("bag_recorder", "bag_recorder", (
+            "--ros-args", "-p", f"output:={run_dir / 'bag'}", "-p", f"topics:={_topic_list(topics)}",
+            "-p", "custom_data:=['label=rig','configuration=integrated','mode=realtime']")))
+    if adapter is not None:  # the writer last: its readers are up when the rig's samples flow
+        nodes.append(adapter)
+    # rms_metrics ends after the final sample or by its own end conditions; this bound
+    # holds even if it cannot (a node wedged in the middleware)
+    limit = int(run_seconds + rig.start_timeout + rig.idle_timeout) + 20
+    return Graph(tuple(nodes), (EndRule(
+        "rms_metrics", float(limit), overdue_fails=True,
+        message=f"rms_metrics still running after {limit} s: stopping the rig run"),))

@@ -1,0 +1,141 @@
+"""Run a :class:`~.graph.Graph`: start its nodes, wait for the ones that end the run, stop the rest.
+
+One run's rules (run_suite.sh's, the node tests' and the benchmarks'): the
+nodes start in the graph's order, each in its own session with a log in the
+run folder; the :class:`~.graph.EndRule` nodes are waited for in turn (an
+overdue one is stopped; once one failed, the next get 1 s at most); then
+every other node gets SIGINT and must exit 0.
+A node that exits non-zero fails the run and is named on stderr. SIGINT or
+SIGTERM to this process stops every node (SIGINT, TERM, KILL) and ends with
+130. Whatever happens, no node outlives the run.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import TextIO
+
+from .graph import STOP_GRACE_S, Graph
+from .procs import LoggedProcess, ProcessGroup, StopDeadlines, wait_any
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM arrived while the run was going."""
+
+
+@dataclass
+class RunResult:
+    """Every node's exit code (shell style: 128 + signal when killed) and the verdict."""
+
+    codes: dict[str, int] = field(default_factory=dict)
+    failed: list[str] = field(default_factory=list)
+    overdue: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def shell_code(code: int) -> int:
+    """Popen's -N for 'killed by signal N' as a shell reports it (128 + N)."""
+    return 128 - code if code < 0 else code
+
+
+def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[str]],
+              *, stop_grace: float = STOP_GRACE_S, err: TextIO = sys.stderr,
+              prefix: str = "run_suite: ", extra_args: Mapping[str, list[str]] | None = None,
+              interrupted: Callable[[], bool] = lambda: False, log_prefix: str = "") -> RunResult:
+    """Start ``graph`` in ``group`` and run it to its end; stops everything it started.
+
+    ``command(exe)`` gives the words that start an executable; ``extra_args``
+    appends per-node arguments; ``log_prefix`` + node name names each process
+    (its log file). ``interrupted()`` is polled while waiting:
+    True stops every node at once and raises :class:`Interrupted`.
+    """
+    result = RunResult()
+    procs: dict[str, LoggedProcess] = {}
+
+    def note(name: str, code: int) -> None:
+        result.codes[name] = code
+        if code != 0:
+            print(f"{prefix}{name} exited with {code}", file=err, flush=True)
+            result.failed.append(name)
+
+    def wait(proc: LoggedProcess, timeout: float | None) -> bool:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if interrupted():
+                raise Interrupted
+            left = 0.2 if deadline is None else min(0.2, deadline - time.monotonic())
+            if wait_any([proc], max(left, 0.0)):
+                return True
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+
+    try:
+        for spec in graph.nodes:
+            procs[spec.name] = group.start(command(spec.exe) + list(spec.args)
+                                           + list((extra_args or {}).get(spec.name, [])),
+                                           name=log_prefix + spec.name)
+        for rule in graph.ends:
+            proc = procs[rule.node]
+            # after a failure nothing waits long for the rest (a reader of a dead writer)
+            timeout = rule.timeout if not result.failed else min(rule.timeout or 1.0, 1.0)
+            if not wait(proc, timeout):
+                if rule.message:
+                    print(f"{prefix}{rule.message}", file=err, flush=True)
+                if rule.overdue_fails:
+                    result.overdue.append(rule.node)
+                    result.failed.append(rule.node)
+            note(rule.node, shell_code(group.stop_many([proc], interrupt=10.0)[proc.name]))
+        rest = [p for name, p in procs.items() if name not in result.codes]
+        codes = group.stop_many(rest, interrupt=stop_grace)
+        for name, proc in procs.items():  # in start order, as the shell named them
+            if proc in rest:
+                note(name, shell_code(codes[proc.name]))
+    finally:  # only what this run started: the group may hold the caller's processes
+        group.stop_many([p for p in procs.values() if p in group.procs])
+    return result
+
+
+class SignalFlag:
+    """SIGINT/SIGTERM set a flag the run polls (no work inside a signal handler)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self.signum = signum
+
+    def __call__(self) -> bool:
+        return self.signum is not None
+
+
+def exe_command(exe_dir: Path | None) -> Callable[[str], list[str]]:
+    """``exe_dir/exe``, or ``ros2 run pneumatic_suspension_ros exe`` without a dir."""
+    if exe_dir is None:
+        return lambda exe: ["ros2", "run", "pneumatic_suspension_ros", exe]
+    return lambda exe: [str(Path(exe_dir) / exe)]
+
+
+def launch(graph: Graph, log_dir: Path, exe_dir: Path | None,
+           env: Mapping[str, str] | None = None) -> int:
+    """The CLI's run: 0 when every node exited cleanly, 1 if not, 130 when interrupted."""
+    flag = SignalFlag()
+    flag.install()
+    group = ProcessGroup(log_dir, env, StopDeadlines(interrupt=10.0, terminate=10.0, kill=10.0))
+    try:
+        result = run_graph(graph, group, exe_command(exe_dir), interrupted=flag)
+    except Interrupted:
+        return 130
+    return 0 if result.ok else 1

@@ -1,0 +1,274 @@
+"""pneumatic_suspension_ros.launch: process start/stop, the suite graph, running a graph.
+
+No ROS: the "nodes" here are small Python processes that behave like the
+suite's (exit by themselves, wait for SIGINT, ignore it, leave a child), so
+each stop rule and end rule is checked in well under a second of CPU.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pneumatic_suspension_ros.launch import __main__ as launch_cli
+from pneumatic_suspension_ros.launch.graph import (
+    EndRule,
+    Graph,
+    NodeSpec,
+    RigOptions,
+    recorded_topics,
+    rig_graph,
+    subscriber_counts,
+    suite_graph,
+)
+from pneumatic_suspension_ros.launch.procs import ProcessGroup, StopDeadlines, ros_environ
+from pneumatic_suspension_ros.launch.run import Interrupted, run_graph, shell_code
+
+PY = sys.executable
+#: prints "up", then waits for SIGINT and exits 0 (a node stopped at the end of a run)
+WAITS = ("import signal, sys, time\n"
+         "signal.signal(signal.SIGINT, lambda *a: sys.exit(0))\n"
+         "print('up', flush=True)\n"
+         "while True: time.sleep(0.01)\n")
+#: ignores SIGINT (a node wedged in the middleware): only SIGTERM ends it
+DEAF = ("import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "print('up', flush=True)\nwhile True: time.sleep(0.01)\n")
+#: ignores SIGINT and SIGTERM: only SIGKILL ends it
+STUBBORN = ("import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+            "print('up', flush=True)\nwhile True: time.sleep(0.01)\n")
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is dead for our purposes
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def wait_printed(proc, text: str, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while text not in proc.output():
+        assert proc.poll() is None, proc.output()
+        assert time.monotonic() < deadline, f"{proc.name} never printed {text!r}"
+        time.sleep(0.01)
+
+
+# ------------------------------------------------------------------ procs
+
+def test_stop_escalates_sigint_sigterm_sigkill_within_the_deadlines(tmp_path):
+    group = ProcessGroup(tmp_path, deadlines=StopDeadlines(interrupt=0.5, terminate=0.5,
+                                                           kill=2.0))
+    polite = group.start([PY, "-c", WAITS], name="polite")
+    deaf = group.start([PY, "-c", DEAF], name="deaf")
+    stubborn = group.start([PY, "-c", STUBBORN], name="stubborn")
+    for proc in (polite, deaf, stubborn):
+        wait_printed(proc, "up")
+    t0 = time.monotonic()
+    codes = group.stop_all()
+    took = time.monotonic() - t0
+    assert codes == {"polite": 0, "deaf": -signal.SIGTERM, "stubborn": -signal.SIGKILL}
+    # in parallel: one SIGINT wait and one SIGTERM wait, not one per process
+    assert took < 0.5 + 0.5 + 1.5, took
+    assert group.procs == []
+    assert (tmp_path / "polite.log").read_text() == "up\n"
+
+
+def test_a_leader_that_exited_has_its_leftover_group_killed(tmp_path):
+    group = ProcessGroup(tmp_path)
+    leader = group.start([PY, "-c", "import subprocess, sys\n"
+                          f"p = subprocess.Popen([sys.executable, '-c', {STUBBORN!r}])\n"
+                          "print(p.pid, flush=True)\n"], name="leader")
+    assert leader.wait(20) == 0
+    child = int(leader.output().split()[0])
+    assert alive(child)
+    assert group.stop(leader) == 0
+    deadline = time.monotonic() + 5
+    while alive(child) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not alive(child), "the leader's child outlived stop()"
+
+
+def test_the_context_manager_stops_everything_even_on_error(tmp_path):
+    with pytest.raises(RuntimeError, match="boom"):
+        with ProcessGroup(tmp_path) as group:
+            proc = group.start([PY, "-c", WAITS], name="n")
+            wait_printed(proc, "up")
+            raise RuntimeError("boom")
+    assert proc.returncode == 0
+
+
+def test_a_second_process_of_one_name_gets_its_own_log(tmp_path):
+    group = ProcessGroup(tmp_path)
+    a = group.start([PY, "-c", "print('a')"], name="node")
+    b = group.start([PY, "-c", "print('b')"], name="node")
+    assert (a.name, b.name) == ("node", "node-2")
+    assert a.wait(20) == b.wait(20) == 0
+    assert (a.output(), b.output()) == ("a\n", "b\n")
+    with pytest.raises(ValueError, match="empty command"):
+        group.start([], name="x")
+
+
+def test_ros_environ_isolates_a_domain_on_this_host():
+    base = {"ROS_LOCALHOST_ONLY": "1", "ROS_STATIC_PEERS": "10.0.0.2", "PATH": "/bin",
+            "FASTDDS_DEFAULT_PROFILES_FILE": "/x.xml", "ROS_DOMAIN_ID": "0"}
+    env = ros_environ(base, 42, Path("/tmp/t"))
+    assert env["ROS_DOMAIN_ID"] == "42" and env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert not {"ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "FASTDDS_DEFAULT_PROFILES_FILE"} & set(env)
+    assert env["RMW_IMPLEMENTATION"] == "rmw_fastrtps_cpp" and env["PATH"] == "/bin"
+    assert env["ROS_LOG_DIR"] == "/tmp/t/ros_log" and env["PYTHONUNBUFFERED"] == "1"
+    networked = ros_environ(base, 7, network=True, rmw="rmw_cyclonedds_cpp")
+    assert networked["ROS_STATIC_PEERS"] == "10.0.0.2" and "ROS_LOG_DIR" not in networked
+    assert networked["RMW_IMPLEMENTATION"] == "rmw_cyclonedds_cpp"
+    with pytest.raises(ValueError, match="233"):
+        ros_environ(base, 233)
+    with pytest.raises(ValueError, match="interrupt"):
+        StopDeadlines(interrupt=-1.0)
+
+
+# ------------------------------------------------------------------ graph
+
+@pytest.mark.parametrize(("configuration", "record", "needs", "want"), [
+    # (valve, road, state, accel, sensor, actuator): run_suite.sh's table before it moved here
+    ("passive", False, False, (0, 1, 1, 0, 0, 0)),
+    ("passive", True, False, (1, 2, 2, 1, 1, 0)),
+    ("pneumatic", True, False, (1, 2, 2, 1, 1, 0)),
+    ("integrated", False, False, (1, 1, 1, 1, 0, 0)),
+    ("integrated", True, False, (2, 2, 2, 2, 1, 1)),
+    ("integrated", False, True, (1, 1, 1, 1, 0, 1)),
+    ("integrated", True, True, (2, 2, 2, 2, 1, 2)),
+])
+def test_every_lockstep_writer_waits_for_each_of_its_readers(configuration, record, needs, want):
+    c = subscriber_counts(configuration, record, needs)
+    got = (c["pi_controller"]["wait_valve_subscribers"], c["road_profile"]["wait_subscribers"],
+           c["plant"]["wait_state_subscribers"], c["plant"]["wait_accel_subscribers"],
+           c["plant"]["wait_sensor_subscribers"], c["plant"]["wait_actuator_subscribers"])
+    assert got == want
+
+
+def test_the_suite_graph_starts_readers_first_and_ends_with_plant_then_metrics(tmp_path):
+    g = suite_graph(configuration="integrated", mode="realtime", record=True,
+                    needs_actuator=False, params=tmp_path / "p.yaml", run_dir=tmp_path,
+                    label="case2_random_integrated", case_name="random", prio=20)
+    assert g.names() == ("rms_metrics", "pi_controller", "bag_recorder", "road_profile", "plant")
+    assert [(r.node, r.timeout) for r in g.ends] == [("plant", None), ("rms_metrics", 10.0)]
+    sets = g.sets()
+    assert f"rms_metrics.summary_path={tmp_path / 'metrics.json'}" in sets
+    assert "plant.wait_accel_subscribers=2" in sets and "pi_controller.sched_priority=20" in sets
+    assert not any(s.startswith("rms_metrics.sched_priority") for s in sets)
+    words = " ".join(g.nodes[2].args)
+    assert "'actuator_state'" in words and "'/diagnostics'" in words and "case=random" in words
+    assert "actuator_state" not in recorded_topics("pneumatic")
+    with pytest.raises(ValueError, match="'active'"):
+        suite_graph(configuration="active", mode="lockstep", record=False, needs_actuator=False,
+                    params=tmp_path, run_dir=tmp_path, label="x")
+
+
+def test_the_rig_graph_remaps_to_the_rig_and_bounds_the_run(tmp_path):
+    g = rig_graph(params=tmp_path / "p.yaml", run_dir=tmp_path, needs_actuator=True, record=True,
+                  duration="2.0", run_seconds=2.0, prio=20,
+                  rig=RigOptions(ns="/bench", start_timeout=4.0, idle_timeout=1.5))
+    assert g.names() == ("rms_metrics", "pi_controller", "bag_recorder", "rig_adapter")
+    (end,) = g.ends
+    assert (end.node, end.timeout, end.overdue_fails) == ("rms_metrics", 27.0, True)
+    args = {n.name: " ".join(n.args) for n in g.nodes}
+    assert "-r valve_voltage:=/bench/valve_cmd" in args["pi_controller"]
+    assert "pi_controller:sched_priority:=20" in args["pi_controller"]
+    assert "sched_priority" not in args["rms_metrics"]
+    assert "-r rig/ride_height:=/bench/ride_height" in args["rig_adapter"]
+    assert "rig_adapter:start_timeout:=4 " in args["rig_adapter"]
+    assert "idle_timeout:=1.5" in args["rms_metrics"]
+    assert "'/bench/delta_p'" in args["bag_recorder"] and "'actuator_state'" in args["bag_recorder"]
+    bare = rig_graph(params=tmp_path, run_dir=tmp_path, needs_actuator=False, record=False,
+                     duration=None, run_seconds=10.0, rig=RigOptions(adapter=False))
+    args = {n.name: " ".join(n.args) for n in bare.nodes}
+    assert set(args) == {"rms_metrics", "pi_controller"}
+    assert "-r sprung_accel:=/rig/sprung_accel" in args["pi_controller"]
+    assert "duration" not in args["pi_controller"]
+    assert bare.ends[0].timeout == 10 + 60 + 5 + 20
+    with pytest.raises(ValueError, match="idle_timeout"):
+        RigOptions(idle_timeout=0.0)
+
+
+def test_the_cli_prints_the_graphs_node_parameters(tmp_path, capsys):
+    assert launch_cli.main(["sets", "--configuration", "pneumatic", "--mode", "lockstep",
+                            "--record", "0", "--needs-actuator", "0", "--run-dir", str(tmp_path),
+                            "--label", "L"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "road_profile.wait_subscribers=1" in lines and "rms_metrics.label=L" in lines
+    with pytest.raises(SystemExit):
+        launch_cli.main(["sets", "--configuration", "pneumatic", "--mode", "lockstep",
+                         "--record", "2", "--needs-actuator", "0", "--run-dir", "x", "--label", "L"])
+
+
+# ------------------------------------------------------------------ run_graph
+
+def fake_graph(scripts: dict[str, str], ends: tuple[EndRule, ...]) -> tuple[Graph, dict]:
+    return Graph(tuple(NodeSpec(n, n) for n in scripts), ends), scripts
+
+
+def run_fake(tmp_path, scripts, ends, **kw):
+    graph, scripts = fake_graph(scripts, ends)
+    group = ProcessGroup(tmp_path, deadlines=StopDeadlines(1.0, 1.0, 2.0))
+    err = io.StringIO()
+    result = run_graph(graph, group, lambda exe: [PY, "-c", scripts[exe]], err=err,
+                       stop_grace=1.0, **kw)
+    assert group.procs == []
+    return result, err.getvalue()
+
+
+def test_a_run_waits_for_its_end_nodes_then_stops_the_rest(tmp_path):
+    result, err = run_fake(tmp_path, {
+        "metrics": "import time; time.sleep(0.3)", "controller": WAITS, "deaf": DEAF,
+        "plant": "import time; time.sleep(0.1)"},
+        (EndRule("plant", None), EndRule("metrics", 10.0)))
+    assert result.codes == {"plant": 0, "metrics": 0, "controller": 0, "deaf": 143}
+    assert result.failed == ["deaf"] and not result.ok
+    assert err == "run_suite: deaf exited with 143\n"
+    assert shell_code(-9) == 137
+
+
+def test_after_a_failed_node_the_next_end_node_gets_one_second(tmp_path):
+    t0 = time.monotonic()
+    result, err = run_fake(tmp_path, {"metrics": WAITS, "plant": "raise SystemExit(1)"},
+                           (EndRule("plant", None), EndRule("metrics", 30.0)))
+    assert time.monotonic() - t0 < 10.0
+    assert result.codes == {"plant": 1, "metrics": 0} and result.failed == ["plant"]
+    assert "plant exited with 1" in err
+
+
+def test_an_overdue_end_node_is_stopped_and_fails_the_run(tmp_path):
+    result, err = run_fake(tmp_path, {"metrics": WAITS},
+                           (EndRule("metrics", 0.5, overdue_fails=True, message="too long"),))
+    assert result.overdue == ["metrics"] and result.codes == {"metrics": 0} and not result.ok
+    assert err == "run_suite: too long\n"
+
+
+def test_an_interrupt_stops_every_node(tmp_path):
+    calls = iter(range(10**6))
+    graph, scripts = fake_graph({"a": WAITS, "b": STUBBORN}, (EndRule("a", None),))
+    group = ProcessGroup(tmp_path, deadlines=StopDeadlines(0.5, 0.5, 2.0))
+    with pytest.raises(Interrupted):
+        run_graph(graph, group, lambda exe: [PY, "-c", scripts[exe]],
+                  interrupted=lambda: next(calls) > 3)
+    assert group.procs == []
+    assert not [p for p in Path("/proc").iterdir() if p.name.isdigit()
+                and _is_ours(p, scripts["b"])], "a node outlived the interrupted run"
+
+
+def _is_ours(proc_dir: Path, script: str) -> bool:
+    try:
+        return script.encode() in (proc_dir / "cmdline").read_bytes() and \
+            (proc_dir / "stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
