@@ -10,9 +10,10 @@ Laws (u in volts, clamped to [u_min, u_max]; integrators frozen while the
 output is saturated in the direction they push, as in controller.py):
   pi              u = kp (e + I_e / Ti + Td e'),  e = a_ref - a,  I_e = sum e dt
   pi_ride_height  u = pi + k_h (s + I_s / Ti_h),  I_s = sum s dt
-  skyhook         u = k_f (e_F + W_F / Ti_F) + k_r s' + k_h (s + I_s / Ti_h)
+  skyhook         u = k_f (e_F + W_F / Ti_F) + k_r s' + h,  h = k_h (s + I_s / Ti_h)
                   e_F = -c_sky v - c_rel s' - F_A  (force error to the target force)
-                  W_F,k = exp(-dt / T_F) W_F,k-1 + e_F dt  (leaky force integral;
+                  W_F,k = exp(-dt / T_F) W_F,k-1 + (e_F + h / k_f) dt  (leaky integral
+                  of the whole force error, the ride-height force h / k_f included;
                   Ti_F = inf, the default, leaves the P force loop)
                   v_k = exp(-dt / T_v) v_{k-1} + (a_k - b_k) dt  (leaky body velocity)
                   b_k = m b_{k-1} + (1 - m) a_k, m = exp(-dt / T_b), b_0 = a_0
@@ -240,17 +241,24 @@ class SkyhookLaw(ControlLaw):
         error = -p.sky_damping * v - p.relative_damping * reading.travel_rate \
             - reading.actuator_force
         ki_f = p.force_gain * _inv(p.force_Ti)
-        force_integral = math.exp(-dt / p.force_leak) * self.force_integral + error * dt \
-            if ki_f else 0.0
-        integral = self.travel_integral + s * dt
+        ki_h = p.height_gain * _inv(p.height_Ti)
         base = p.force_gain * error + p.travel_rate_gain * reading.travel_rate \
             + p.height_gain * s
-        ki_h = p.height_gain * _inv(p.height_Ti)
-        u = base + ki_h * integral + ki_f * force_integral
+
+        def output(travel: float) -> tuple[float, float, float]:
+            """(u, W_F, its input) with the travel integral `travel`."""
+            if not ki_f:
+                return base + ki_h * travel, 0.0, 0.0
+            total = error + (p.height_gain * s + ki_h * travel) / p.force_gain
+            w = math.exp(-dt / p.force_leak) * self.force_integral + total * dt
+            return base + ki_h * travel + ki_f * w, w, total
+
+        integral = self.travel_integral + s * dt
+        u, force_integral, total = output(integral)
         if not self._may_integrate(u, ki_h * s):
-            u -= ki_h * (integral - self.travel_integral)
             integral = self.travel_integral
-        if ki_f and not self._may_integrate(u, ki_f * error):
+            u, force_integral, total = output(integral)
+        if ki_f and not self._may_integrate(u, ki_f * total):
             u -= ki_f * (force_integral - self.force_integral)
             force_integral = self.force_integral
         self.travel_integral, self.force_integral = integral, force_integral
@@ -269,14 +277,18 @@ class SkyhookLaw(ControlLaw):
         a = np.array([[leak, 0.0, -dt * m], [0.0, 1.0, 0.0], [0.0, 0.0, m]])
         b = np.zeros((3, 4))
         b[0, 0], b[1, 1], b[2, 0] = dt * m, dt, 1.0 - m
-        kf = p.force_gain + ki_f * dt
-        c = kf * ex + np.array([0.0, p.height_gain * kh, 0.0])
-        d = kf * ey + np.array([0.0, p.height_gain * (1.0 + kh * dt), p.travel_rate_gain, 0.0])
+        # h = hx . x_{k-1} + hy . y_k (I_s,k substituted)
+        hx = np.array([0.0, p.height_gain * kh, 0.0])
+        hy = np.array([0.0, p.height_gain * (1.0 + kh * dt), 0.0, 0.0])
+        c = p.force_gain * ex + hx
+        d = p.force_gain * ey + hy + np.array([0.0, 0.0, p.travel_rate_gain, 0.0])
         if ki_f:
             lf = math.exp(-dt / p.force_leak)
-            a = np.block([[a, np.zeros((3, 1))], [dt * ex[None, :], np.array([[lf]])]])
-            b = np.vstack([b, dt * ey[None, :]])
-            c = np.append(c, ki_f * lf)
+            wx, wy = ex + hx / p.force_gain, ey + hy / p.force_gain
+            a = np.block([[a, np.zeros((3, 1))], [dt * wx[None, :], np.array([[lf]])]])
+            b = np.vstack([b, dt * wy[None, :]])
+            c = np.append(c + ki_f * dt * wx, ki_f * lf)
+            d = d + ki_f * dt * wy
         return a, b, c[None, :], d[None, :]
 
 
