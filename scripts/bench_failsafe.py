@@ -55,6 +55,12 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
+    LoggedProcess,
+    ProcessGroup,
+    ros_environ,
+    sourced_environ,
+)
 from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory  # noqa: E402
 
 PACKAGE = "pneumatic_suspension_ros"
@@ -74,10 +80,7 @@ def install_environ() -> dict[str, str]:
     """os.environ after `. scripts/env.sh` (what the tests use)."""
     if not (LIB / "pi_controller").exists():
         raise SystemExit(f"bench_failsafe: {LIB / 'pi_controller'} missing: run `make setup`")
-    out = subprocess.run(["bash", "-c", ". scripts/env.sh >/dev/null && env -0"], cwd=ROOT,
-                         check=True, stdout=subprocess.PIPE, timeout=60).stdout.decode()
-    pairs = (item.split("=", 1) for item in out.split("\0") if "=" in item)
-    return {k: v for k, v in pairs if k not in ("_", "SHLVL", "PWD", "OLDPWD")}
+    return sourced_environ(ROOT)
 
 
 def transport_env(base: dict[str, str], transport: str, domain_id: int,
@@ -85,44 +88,12 @@ def transport_env(base: dict[str, str], transport: str, domain_id: int,
     """The nodes' environment: own domain, this host only, the transport under test."""
     if transport not in TRANSPORTS:
         raise ValueError(f"transport: {transport!r} is not one of {', '.join(TRANSPORTS)}")
-    env = dict(base)
-    for key in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "FASTRTPS_DEFAULT_PROFILES_FILE",
-                "FASTDDS_DEFAULT_PROFILES_FILE", "ROS_DISCOVERY_SERVER",
-                "FASTDDS_BUILTIN_TRANSPORTS"):
-        env.pop(key, None)
-    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               RMW_IMPLEMENTATION="rmw_fastrtps_cpp", ROS_LOG_DIR=str(log_dir),
-               PYTHONUNBUFFERED="1")
+    env = ros_environ({k: v for k, v in base.items() if k != "FASTDDS_BUILTIN_TRANSPORTS"},
+                      domain_id, rmw="rmw_fastrtps_cpp")
+    env["ROS_LOG_DIR"] = str(log_dir)
     if transport == "udp":  # every process: FASTDDS_BUILTIN_TRANSPORTS alone is not enough
         avoid_shared_memory(env)
     return env
-
-
-def _start(cmd: list[str], env: dict[str, str], log: Path,
-           stdin: int = subprocess.DEVNULL) -> subprocess.Popen:
-    with open(log, "ab") as out:
-        return subprocess.Popen([str(c) for c in cmd], env=env, stdin=stdin,
-                                stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
-
-
-def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> int | None:
-    """SIGINT the process group, then TERM, then KILL; the leader's exit code."""
-    for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-        if proc.poll() is not None:
-            break
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(wait)
-        except subprocess.TimeoutExpired:
-            continue
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)  # whatever the leader left behind
-    except ProcessLookupError:
-        pass
-    return proc.poll()
 
 
 # -- the feeder (a plant stand-in, run as its own process) ------------------------------
@@ -285,37 +256,36 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
     env = transport_env(install_environ() if base_env is None else base_env, transport,
                         domain_id, work / "ros_log")
     rng = random.Random(seed)
-    procs: list[subprocess.Popen] = []
+    # every process in its own session, stopped SIGINT -> TERM -> KILL (launch.procs)
+    group = ProcessGroup(work, env)
     result = TrialSet(transport, stale_ticks)
     ctrl_log = work / f"pi_controller_{transport}.log"
     probe: Probe | None = None
     try:
         common = ["--ros-args", "--params-file", CONFIG, "-p", "mode:=realtime",
                   "-p", "duration:=3600.0"]
-        ctrl = _start([*(controller or [LIB / "pi_controller"]), *common,
-                       "-p", f"stale_ticks:={stale_ticks}", *extra_params], env, ctrl_log)
-        procs.append(ctrl)
+        ctrl = group.start([*(controller or [LIB / "pi_controller"]), *common,
+                            "-p", f"stale_ticks:={stale_ticks}", *extra_params],
+                           name=ctrl_log.stem)
         if road:
-            procs.append(_start([LIB / "road_profile", *common, "-p", "wait_subscribers:=1"],
-                                env, work / f"road_profile_{transport}.log"))
+            group.start([LIB / "road_profile", *common, "-p", "wait_subscribers:=1"],
+                        name=f"road_profile_{transport}")
         listeners = 2  # the controller and the probe
         if recorder:
             topics = "['sprung_accel','valve_voltage','/diagnostics']"
-            procs.append(_start([LIB / "bag_recorder", "--ros-args", "-p",
-                                 f"output:={work / ('bag_' + transport)}", "-p",
-                                 f"topics:={topics}", "-p", "flush_period:=0.2"],
-                                env, work / f"bag_recorder_{transport}.log"))
+            group.start([LIB / "bag_recorder", "--ros-args", "-p",
+                         f"output:={work / ('bag_' + transport)}", "-p",
+                         f"topics:={topics}", "-p", "flush_period:=0.2"],
+                        name=f"bag_recorder_{transport}")
             listeners += 1
         probe = Probe(env)
 
-        def start_feeder() -> subprocess.Popen:
-            proc = _start([sys.executable, Path(__file__), "--feeder", "--subscribers",
-                           str(listeners), "--feeder-priority", str(feeder_priority)], env,
-                          work / f"feeder_{transport}.log", stdin=subprocess.PIPE)
-            procs.append(proc)
-            return proc
+        def start_feeder() -> LoggedProcess:
+            return group.start([sys.executable, Path(__file__), "--feeder", "--subscribers",
+                                str(listeners), "--feeder-priority", str(feeder_priority)],
+                               name=f"feeder_{transport}", stdin=subprocess.PIPE)
 
-        ahead: subprocess.Popen | None = None
+        ahead: LoggedProcess | None = None
         previous_stamp = -1
         for i in range(trials):
             trial = Trial(transport, i, rng.uniform(min_run_s, max_run_s))
@@ -335,11 +305,11 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
                 lambda: probe.last_accel and probe.last_accel[1] > previous_stamp, 60.0)
             if not first:
                 trial.error = "the feeder never published"
-                _stop(feed)
+                group.stop(feed)
                 continue
             probe.spin(trial.run_s)
             probe.zeros.clear()
-            os.killpg(feed.pid, signal.SIGKILL)
+            feed.signal_group(signal.SIGKILL)
             trial.killed_at = time.time()
             feed.wait(5.0)
             probe.spin(0.05)  # the last samples in flight
@@ -373,7 +343,7 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
                 trial.error = "the probe never received the 0 V"
             probe.last_accel = None
             probe.zeros.clear()
-            procs.remove(feed)
+            group.stop(feed)  # reaped, its log closed (already dead: nothing to wait for)
             if progress:
                 print(f"  {transport} #{i:3d}: run {trial.run_s:4.2f} s, 0 V sent "
                       f"{trial.sent_ms:7.2f} ms, probe {trial.probe_ms:7.2f} ms, killed at "
@@ -382,8 +352,7 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
     finally:
         if probe is not None:
             probe.close()
-        for proc in reversed(procs):
-            _stop(proc)
+        group.stop_all()
         os.close(lock_fd)
         result.controller_log = ctrl_log.read_text(errors="replace") if ctrl_log.exists() else ""
     return result

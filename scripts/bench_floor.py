@@ -48,6 +48,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
+    ProcessGroup,
+    StopDeadlines,
+    sourced_environ,
+)
 
 VARIANTS = ("raw", "object")
 #: --message: (ping type, pong type) as "package/msg/Name"
@@ -266,10 +271,7 @@ def percentiles(values: list[int], qs: tuple[float, ...]) -> list[float]:
 # -- the bench (parent) -------------------------------------------------------------
 def ros_environ() -> dict[str, str]:
     """os.environ after `. scripts/env.sh` (the environment run_suite.sh gives the nodes)."""
-    out = subprocess.run(["bash", "-c", ". scripts/env.sh >/dev/null && env -0"], cwd=ROOT,
-                         check=True, stdout=subprocess.PIPE, timeout=60).stdout.decode()
-    pairs = (item.split("=", 1) for item in out.split("\0") if "=" in item)
-    return {k: v for k, v in pairs if k not in ("_", "SHLVL", "PWD", "OLDPWD")}
+    return sourced_environ(ROOT)
 
 
 def transport_text(env: dict[str, str]) -> str:
@@ -278,24 +280,6 @@ def transport_text(env: dict[str, str]) -> str:
     profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE") or env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
     return f"{env.get('RMW_IMPLEMENTATION', 'rmw default')}, FASTDDS_BUILTIN_TRANSPORTS=" \
         f"{text}" + (f", profile {profile}" if profile else "")
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    """SIGINT the process group, then SIGKILL it after 5 s."""
-    for sig, wait in ((signal.SIGINT, 5.0), (signal.SIGKILL, 5.0)):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(wait)
-        except subprocess.TimeoutExpired:
-            continue
-        try:  # the leader is gone; anything left of its group goes too
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        break
 
 
 def _python(env: dict[str, str]) -> str:
@@ -316,30 +300,24 @@ def measure_variant(variant: str, seconds: float, env: dict[str, str], work: Pat
     base = [_python(env), str(Path(__file__).resolve()), "--variant", variant,
             "--message", message, "--prefix", prefix]
     lifetime = seconds + warmup_s + 2 * START_TIMEOUT_S
-    procs: list[subprocess.Popen] = []
-    logs = {role: work / f"{variant}_{role}.log" for role in ("echo", "ping")}
-    try:
-        for role, extra in (("echo", ["--lifetime", str(lifetime)]),
-                            ("ping", ["--seconds", str(seconds), "--warmup", str(warmup_s)])):
-            with open(logs[role], "wb") as fh:
-                procs.append(subprocess.Popen(
-                    [*base, "--role", role, *extra], env=env, stdin=subprocess.DEVNULL,
-                    stdout=fh, stderr=subprocess.STDOUT, start_new_session=True))
-        ping = procs[1]
+    # both in their own sessions, stopped SIGINT -> TERM -> KILL (launch.procs)
+    with ProcessGroup(work, env, StopDeadlines(interrupt=5.0, terminate=2.0,
+                                               kill=5.0)) as group:
+        group.start([*base, "--role", "echo", "--lifetime", str(lifetime)],
+                    name=f"{variant}_echo")
+        ping = group.start([*base, "--role", "ping", "--seconds", str(seconds),
+                            "--warmup", str(warmup_s)], name=f"{variant}_ping")
         try:
             ping.wait(lifetime)
         except subprocess.TimeoutExpired:
             pass
-        out = logs["ping"].read_text(errors="replace")
+        out = ping.output()
         lines = [ln for ln in out.splitlines() if ln.startswith("{")]
         if ping.returncode != 0 or not lines:
-            echo = logs["echo"].read_text(errors="replace")
+            echo = group.get(f"{variant}_echo").output()
             raise RuntimeError(f"bench_floor: {variant} ping failed (exit {ping.returncode}):\n"
                                f"{out[-2000:]}\n-- echo:\n{echo[-2000:]}")
         return json.loads(lines[-1])
-    finally:
-        for proc in procs:
-            _stop(proc)
 
 
 def measure_floor(seconds: float = 5.0, variants: tuple[str, ...] = VARIANTS,

@@ -33,6 +33,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 from bench_floor import percentiles, ros_environ  # noqa: E402
 
 from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+from pneumatic_suspension_ros.launch.procs import ProcessGroup, StopDeadlines  # noqa: E402
 
 START_TIMEOUT_S = 20.0
 
@@ -133,26 +134,26 @@ def measure(private: bool, seconds: float, work: Path) -> dict[str, Any]:
     py = str(ROOT / ".venv" / "bin" / "python")
     base = [py if Path(py).exists() else sys.executable, str(Path(__file__).resolve()),
             "--prefix", prefix, "--private", "1" if private else "0"]
-    log = work / f"ping_{int(private)}.log"
-    echo = subprocess.Popen([*base, "--role", "echo", "--lifetime",
-                             str(seconds + 2 * START_TIMEOUT_S)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    # both in their own sessions, stopped SIGINT -> TERM -> KILL (launch.procs), before
+    # the domain id is released
     try:
-        with open(log, "wb") as fh:
-            ping = subprocess.run([*base, "--role", "ping", "--seconds", str(seconds)],
-                                  env=env, stdout=fh, stderr=subprocess.STDOUT,
-                                  timeout=seconds + 3 * START_TIMEOUT_S)
-        lines = [ln for ln in log.read_text().splitlines() if ln.startswith("{")]
-        if ping.returncode != 0 or not lines:
-            raise SystemExit(f"bench_hotloop: ping failed:\n{log.read_text()[-2000:]}")
-        return json.loads(lines[-1])
+        with ProcessGroup(work, env, StopDeadlines(interrupt=5.0, terminate=2.0,
+                                                   kill=5.0)) as group:
+            group.start([*base, "--role", "echo", "--lifetime",
+                         str(seconds + 2 * START_TIMEOUT_S)], name=f"echo_{int(private)}")
+            ping = group.start([*base, "--role", "ping", "--seconds", str(seconds)],
+                               name=f"ping_{int(private)}")
+            try:
+                ping.wait(seconds + 3 * START_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                raise SystemExit(f"bench_hotloop: ping still running after "
+                                 f"{seconds + 3 * START_TIMEOUT_S} s:\n"
+                                 f"{ping.output()[-2000:]}") from None
+            lines = [ln for ln in ping.output().splitlines() if ln.startswith("{")]
+            if ping.returncode != 0 or not lines:
+                raise SystemExit(f"bench_hotloop: ping failed:\n{ping.output()[-2000:]}")
+            return json.loads(lines[-1])
     finally:
-        echo.terminate()
-        try:
-            echo.wait(5)
-        except subprocess.TimeoutExpired:
-            echo.kill()
         os.close(fd)
 
 

@@ -24,7 +24,6 @@ import json
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -35,6 +34,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from pneumatic_suspension_ros.bag import BagReader  # noqa: E402
 from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+from pneumatic_suspension_ros.launch.graph import recorded_topics, subscriber_counts  # noqa: E402
+from pneumatic_suspension_ros.launch.procs import LoggedProcess, ProcessGroup  # noqa: E402
+from pneumatic_suspension_ros.model.config_io import load_suite_config  # noqa: E402
 
 INSTALLED = ROOT / "install" / "pneumatic_suspension_ros" / "lib" / "pneumatic_suspension_ros"
 TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
@@ -144,12 +146,6 @@ def _env(domain: int) -> dict[str, str]:
     return env
 
 
-def _start(cmd: list[str], env: dict[str, str], log: Path) -> subprocess.Popen:
-    with open(log, "wb") as f:
-        return subprocess.Popen(cmd, env=env, stdout=f, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-
-
 def _wait_log(path: Path, text: str, proc: subprocess.Popen, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while text not in path.read_text(errors="replace"):
@@ -184,16 +180,14 @@ def bench(duration: float, rate: float, keep: Path | None) -> dict:
     domain, lock_fd = reserve_domain_id()
     env = _env(domain)
     ready, done = work / "ready", work / "done"
-    procs: list[subprocess.Popen] = []
+    group = ProcessGroup(work, env)  # own sessions; stopped SIGINT -> TERM -> KILL
     try:
-        rec = _start([*recorder_cmd(), "--ros-args", "-p", f"output:={bag}",
-                      "-p", "topics:=[" + ", ".join(f"'{t}'" for t in TOPICS) + "]"],
-                     env, work / "recorder.log")
-        procs.append(rec)
-        pub = _start([sys.executable, __file__, "--publish", "--duration", str(duration),
-                      "--rate", str(rate), "--ready", str(ready), "--done", str(done)],
-                     env, work / "publisher.log")
-        procs.append(pub)
+        rec = group.start([*recorder_cmd(), "--ros-args", "-p", f"output:={bag}",
+                           "-p", "topics:=[" + ", ".join(f"'{t}'" for t in TOPICS) + "]"],
+                          name="recorder")
+        pub = group.start([sys.executable, __file__, "--publish", "--duration", str(duration),
+                           "--rate", str(rate), "--ready", str(ready), "--done", str(done)],
+                          name="publisher")
         monitor, pub_monitor = CpuMonitor(rec.pid), CpuMonitor(pub.pid)
         deadline = time.monotonic() + 60
         while not done.exists():
@@ -208,25 +202,17 @@ def bench(duration: float, rate: float, keep: Path | None) -> dict:
         pub.wait(timeout=30)
         time.sleep(0.5)  # the last drain
         monitor.sample()
-        os.killpg(rec.pid, signal.SIGINT)
-        rc = rec.wait(timeout=60)
+        rc = group.stop(rec, interrupt=60.0)
         n = json.loads(done.read_text())["published"]
         r = _result(bag, rc, monitor, {"/" + t: n for t in TOPICS}, duration, rate, {})
         t0, t1 = float(ready.read_text()), time.time()
         r["publisher_cpu_share"] = pub_monitor.share(t0, t1)
         return r
     finally:
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+        group.stop_all()
         os.close(lock_fd)
         if keep is None:
             shutil.rmtree(work, ignore_errors=True)
-
-
-SUITE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
-                "suspension_state", "valve_voltage")
 
 
 def bench_suite(duration: float, keep: Path | None, params: Path, mode: str) -> dict:
@@ -237,25 +223,32 @@ def bench_suite(duration: float, keep: Path | None, params: Path, mode: str) -> 
     env = _env(domain)
     common = ["--params-file", str(params), "-p", f"duration:={duration}",
               "-p", f"mode:={mode}"]
-    procs: dict[str, subprocess.Popen] = {}
+    # the suite's graph (launch.graph): the recorder on its sample topics, and every
+    # lockstep writer waiting for its readers, the recorder among them
+    configuration = load_suite_config(params).run.configuration
+    topics = [t for t in recorded_topics(configuration) if t not in ("suspension_metrics",
+                                                                     "/diagnostics")]
+    counts = subscriber_counts(configuration, True, False)
+
+    def waits(node: str) -> list[str]:
+        return [w for k, v in counts.get(node, {}).items() for w in ("-p", f"{k}:={v}")]
+
+    group = ProcessGroup(work, env)  # own sessions; stopped SIGINT -> TERM -> KILL
+    procs: dict[str, LoggedProcess] = {}
     try:
-        procs["recorder"] = _start(
+        procs["recorder"] = group.start(
             [*recorder_cmd(), "--ros-args", "-p", f"output:={bag}",
-             "-p", "topics:=[" + ", ".join(f"'{t}'" for t in SUITE_TOPICS) + "]"],
-            env, work / "recorder.log")
+             "-p", "topics:=[" + ", ".join(f"'{t}'" for t in topics) + "]"], name="recorder")
         monitor = CpuMonitor(procs["recorder"].pid)
-        for name, extra in (("pi_controller", ["-p", "wait_valve_subscribers:=2"]),
-                            ("rms_metrics", []),
-                            ("road_profile", ["-p", "wait_subscribers:=2"])):
-            procs[name] = _start([*exe_cmd(name, f"pneumatic_suspension_ros.nodes.{name}"),
-                                  "--ros-args", *common, *extra], env, work / f"{name}.log")
+        for name in ("pi_controller", "rms_metrics", "road_profile"):
+            procs[name] = group.start(
+                [*exe_cmd(name, f"pneumatic_suspension_ros.nodes.{name}"), "--ros-args",
+                 *common, *waits(name)], name=name)
         for topic in ("road_height", "valve_voltage"):
             _wait_log(work / "recorder.log", f"subscribed to /{topic}", procs["recorder"], 60)
-        procs["plant"] = _start(
+        procs["plant"] = group.start(
             [*exe_cmd("plant", "pneumatic_suspension_ros.nodes.plant"), "--ros-args", *common,
-             "-p", "wait_state_subscribers:=2", "-p", "wait_accel_subscribers:=2",
-             "-p", "wait_sensor_subscribers:=1",
-             "-p", f"stats_path:={work / 'plant_stats.json'}"], env, work / "plant.log")
+             *waits("plant"), "-p", f"stats_path:={work / 'plant_stats.json'}"], name="plant")
         deadline = time.monotonic() + duration + 90
         while procs["plant"].poll() is None:
             if time.monotonic() > deadline:
@@ -266,14 +259,11 @@ def bench_suite(duration: float, keep: Path | None, params: Path, mode: str) -> 
             raise RuntimeError((work / "plant.log").read_text()[-3000:])
         time.sleep(1.0)  # the last answers and drains
         monitor.sample()
-        for name in ("pi_controller", "road_profile", "rms_metrics"):
-            if procs[name].poll() is None:
-                os.killpg(procs[name].pid, signal.SIGINT)
-                procs[name].wait(timeout=30)
-        os.killpg(procs["recorder"].pid, signal.SIGINT)
-        rc = procs["recorder"].wait(timeout=60)
+        group.stop_many([procs[n] for n in ("pi_controller", "road_profile", "rms_metrics")],
+                        interrupt=30.0)
+        rc = group.stop(procs["recorder"], interrupt=60.0)
         n = round(duration * 1000) + 1
-        expected = {"/" + t: n for t in SUITE_TOPICS}
+        expected = {"/" + t: n for t in topics}
         # valve_voltage: what pi_controller published (answers + 0 V fail-safe/final)
         published = re.search(r"published (\d+) valve commands",
                               (work / "pi_controller.log").read_text(errors="replace"))
@@ -284,10 +274,7 @@ def bench_suite(duration: float, keep: Path | None, params: Path, mode: str) -> 
                        {"plant_overruns": stats.get("overruns"),
                         "plant_late_ticks": stats.get("late_ticks")})
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+        group.stop_all()
         os.close(lock_fd)
         if keep is None:
             shutil.rmtree(work, ignore_errors=True)

@@ -34,8 +34,6 @@ import json
 import math
 import os
 import re
-import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -47,6 +45,14 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+from pneumatic_suspension_ros.launch.graph import subscriber_counts  # noqa: E402
+from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
+    LoggedProcess,
+    StopDeadlines,
+    ros_environ,
+    sourced_environ,
+    stop_processes,
+)
 
 PACKAGE = "pneumatic_suspension_ros"
 LIB = ROOT / "install" / PACKAGE / "lib" / PACKAGE
@@ -60,10 +66,7 @@ def install_environ() -> dict[str, str]:
     """os.environ after `. scripts/env.sh` (what the tests use)."""
     if not (LIB / "plant").exists():
         sys.exit(f"bench_soak: {LIB / 'plant'} missing: run `make setup` first")
-    out = subprocess.run(["bash", "-c", ". scripts/env.sh >/dev/null && env -0"], cwd=ROOT,
-                         check=True, stdout=subprocess.PIPE, timeout=60).stdout.decode()
-    pairs = (item.split("=", 1) for item in out.split("\0") if "=" in item)
-    return {k: v for k, v in pairs if k not in ("_", "SHLVL", "PWD", "OLDPWD")}
+    return sourced_environ(ROOT)
 
 
 def rss_kib(pid: int) -> int | None:
@@ -79,10 +82,15 @@ def rss_kib(pid: int) -> int | None:
 # -- the nodes ---------------------------------------------------------------------
 @dataclass
 class NodeProc:
+    """A node (launch.procs: own session, log file) and its RSS over the soak."""
+
     name: str
-    proc: subprocess.Popen
-    log: Path
+    proc: LoggedProcess
     rss: list[tuple[float, int]] = field(default_factory=list)  # (t since start, KiB)
+
+    @property
+    def log(self) -> Path:
+        return self.proc.log_path
 
     def sample(self, t: float) -> None:
         kib = rss_kib(self.proc.pid)
@@ -90,26 +98,13 @@ class NodeProc:
             self.rss.append((t, kib))
 
     def stop(self, timeout: float = 10.0) -> int | None:
-        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGKILL, 5.0)):
-            if self.proc.poll() is not None:
-                break
-            try:
-                os.killpg(self.proc.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                self.proc.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        return self.proc.poll()
+        """SIGINT, then TERM, then KILL (the group); the exit code."""
+        return stop_processes([self.proc], StopDeadlines(timeout, 5.0, 5.0))[self.proc.name]
 
 
 def start(name: str, args: list[str], env: dict[str, str], work: Path) -> NodeProc:
-    log = work / f"{name}.log"
-    with open(log, "wb") as fh:
-        proc = subprocess.Popen([str(LIB / name), *args], env=env, stdin=subprocess.DEVNULL,
-                                stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
-    return NodeProc(name, proc, log)
+    return NodeProc(name, LoggedProcess([str(LIB / name), *args], name=name,
+                                        log_path=work / f"{name}.log", env=env))
 
 
 class DiagnosticsListener:
@@ -191,10 +186,7 @@ def run(args: argparse.Namespace) -> int:
         domain_id, lock_fd = reserve_domain_id()
     except RuntimeError as exc:
         sys.exit(f"bench_soak: {exc}")
-    for key in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER"):
-        env.pop(key, None)
-    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               RMW_IMPLEMENTATION="rmw_fastrtps_cpp", PYTHONUNBUFFERED="1")
+    env = ros_environ(env, domain_id, rmw="rmw_fastrtps_cpp")
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "RMW_IMPLEMENTATION")})
     work = Path(args.work or tempfile.mkdtemp(prefix="psr-soak-"))
@@ -208,7 +200,9 @@ def run(args: argparse.Namespace) -> int:
     diag = DiagnosticsListener()
     nodes: dict[str, NodeProc] = {}
     try:
-        wait_state = 2 if args.bag else 1
+        # the graph's reader count (launch.graph): the metrics node, + the recorder
+        wait_state = subscriber_counts("integrated", args.bag, False)["plant"][
+            "wait_state_subscribers"]
         nodes["pi_controller"] = start("pi_controller", common, env, work)
         nodes["rms_metrics"] = start("rms_metrics", common + [
             "-p", f"summary_path:={work / 'metrics.json'}"], env, work)
