@@ -2,11 +2,14 @@
 
 Road: the paper's sine (0.05 m) at 3 rad/s instead of 1 rad/s, 3 s, pneumatic
 and integrated. The default test checks behaviour only: every node exits 0,
-the plant ticks every sample, the metrics node gets every one, the
-controller's voltages reach the plant (integrated) and none is applied
-without a valve (pneumatic). How well the loop kept time (drift, the share of
-answers in time, closeness to the offline core) depends on this machine's
-load: that is the `realtime` test (`make test-realtime`, on a quiet machine).
+the plant ticks every sample, the metrics node accounts for what it got (each
+sample it counted was one the plant sent, in order, gaps counted as missing,
+complete only with the final one), the controller's voltages reach the plant
+(integrated) and none is applied without a valve (pneumatic). Whether a
+normal-priority metrics node received every sample, and how well the loop
+kept time (drift, the share of answers in time, closeness to the offline
+core), depend on this machine's load: that is the `realtime` test (`make
+test-realtime`, on a quiet machine).
 
 The offline counterpart of a realtime run is the core at the same actuation
 delay d = 1 (RunParams.delay_ticks: a realtime answer acts from the next
@@ -37,19 +40,32 @@ def sine_config(configuration: str) -> SuiteConfig:
     return cfg.replace(road=cfg.road.replace(frequency=3.0))
 
 
-def run_realtime(spawn, install_exe, tmp_path) -> dict[str, SuiteRun]:
-    """Both configurations as four realtime processes each; checks they completed."""
+def run_realtime(spawn, install_exe, tmp_path, every_sample: bool = False) -> dict[str, SuiteRun]:
+    """Both configurations as four realtime processes each; checks they completed.
+
+    ``every_sample``: the metrics node (normal priority) must also have received
+    every sample, which only a machine with time to spare guarantees.
+    """
     runs = {}
     for configuration in CONFIGURATIONS:
         cfg = sine_config(configuration)
+        n = cfg.n_steps + 1
         run = run_suite(spawn, install_exe, tmp_path, cfg, f"rt_{configuration}",
                         extra={"plant": RT, "pi_controller": RT, "road_profile": RT})
         assert run.codes == {"plant": 0, "rms_metrics": 0, "pi_controller": 0,
                              "road_profile": 0}, describe(run)
-        # catch-up, never a skipped tick: every sample was stepped and reached the metrics
-        assert run.stats["samples"] == cfg.n_steps + 1, run.stats
-        assert run.metrics["complete"] and run.metrics["missing"] == 0, describe(run)
-        assert run.metrics["samples"] == cfg.n_steps + 1, run.metrics
+        # catch-up, never a skipped tick: every sample was stepped (and published)
+        assert run.stats["samples"] == n, run.stats
+        # the metrics node's account of them: no more than were sent, each counted once in
+        # order (a gap counted as missing), complete exactly when the final one came
+        doc = run.metrics
+        assert doc["samples_expected"] == n, doc
+        assert 0 < doc["samples"] <= n and doc["samples"] + doc["missing"] <= n, doc
+        if doc["complete"]:
+            assert doc["samples"] + doc["missing"] == n, doc
+        if every_sample:
+            assert doc["complete"] and doc["missing"] == 0, describe(run)
+            assert doc["samples"] == n, doc
         runs[configuration] = run
     return runs
 
@@ -68,8 +84,9 @@ def test_realtime_loop_closes(spawn, install_exe, tmp_path):
     # a run that held nothing (every answer and road sample in time; how often that
     # happens is the machine's speed) is the offline core at d = 1, to rounding
     for configuration, run in runs.items():
-        st = run.stats
-        if st["late_answers"] == 0 and st["road_held"] == 0:
+        st, doc = run.stats, run.metrics
+        if st["late_answers"] == 0 and st["road_held"] == 0 and doc["samples"] == doc[
+                "samples_expected"]:
             offline = run_closed_loop(sine_config(configuration), record=False).metrics
             assert run.metrics["metrics"]["sprung_accel_rms"] == pytest.approx(
                 offline["sprung_accel_rms"], rel=1e-9), (configuration, st)
@@ -78,7 +95,7 @@ def test_realtime_loop_closes(spawn, install_exe, tmp_path):
 @pytest.mark.realtime
 def test_realtime_loop_keeps_time_and_tracks_the_offline_core(spawn, install_exe, tmp_path):
     offline = {c: run_closed_loop(sine_config(c), record=False).metrics for c in CONFIGURATIONS}
-    runs = run_realtime(spawn, install_exe, tmp_path)
+    runs = run_realtime(spawn, install_exe, tmp_path, every_sample=True)
     for configuration, run in runs.items():
         st = run.stats
         print(f"realtime {configuration}: drift {st['drift_ms']:.2f} ms, "
