@@ -150,3 +150,60 @@ def test_undecodable_bytes_are_refused_and_counted(spawn, install_exe, probe):
     assert st.num("answered") == 2 and st.num("rejected_samples") == 0
     assert spawn.stop(ctrl) == 0
     assert spawn.output(ctrl).count("undecodable sample refused") == 1
+
+
+def test_realtime_answers_on_sprung_accel_with_the_newest_actuator_state(spawn, install_exe,
+                                                                        probe):
+    """Realtime pairing (loop.pairing, newest): sample k never waits for actuator_state k.
+
+    Without an actuator_state at most actuator_max_age_ticks old the sample is
+    answered at once with the held output and counted unpaired (it does not
+    feed the watchdog); with one, the law uses it, also when it is older than k.
+    """
+    from pneumatic_suspension_ros.model.laws import SensorReading, make_law
+    from pneumatic_suspension_ros.wire import ImuEncoder
+    from pneumatic_suspension_ros.wire_state import JointStateArrayEncoder
+
+    gains = {"law": "pi_ride_height", "kp": 0.5, "Ti": 0.2, "height_gain": 10.0,
+             "height_Ti": 10.0}
+    ctrl = spawn([install_exe("pi_controller"), "--ros-args", "-p", "mode:=realtime",
+                  *[x for k, v in gains.items() for x in ("-p", f"controller.{k}:={v}")],
+                  "-p", "stale_ticks:=100000", "-p", "actuator_max_age_ticks:=3"],
+                 name="pi_controller")
+    accel = probe.publisher(Imu, "sprung_accel")
+    actuator = probe.publisher(JointState, "actuator_state")
+    answers = probe.subscribe(JointState, "valve_voltage")
+    for pub in (accel, actuator):
+        probe.wait_for_subscribers(pub)
+    probe.wait_for_matched_publishers("valve_voltage")
+    imu = ImuEncoder("sprung_mass")
+    act = JointStateArrayEncoder("sprung_mass", ("suspension_actuator",), 1, 1, 1)
+    law = make_law(ControllerParams(**gains), 1e-3)
+    expected: list[tuple[int, float]] = []
+
+    def sample(k: int, a: float, reading: tuple[float, float, float] | None) -> None:
+        accel.publish(imu.encode(0, k * MS, a))
+        u = law.output if reading is None else law.update(SensorReading(a, *reading))
+        expected.append((k * MS, u))
+        probe.spin_until(lambda: len(answers) >= len(expected), 10.0, f"the answer to {k}")
+
+    def reading(k: int, values: tuple[float, float, float]) -> None:
+        actuator.publish(act.encode(0, k * MS, values))
+        probe.spin(0.3)  # delivered before the next sprung_accel (another topic, no order)
+
+    sample(1, 0.5, None)                    # no actuator_state yet: held (0 V), not waited for
+    reading(2, (0.01, 0.1, 5.0))
+    sample(2, 1.0, (0.01, 0.1, 5.0))        # its own
+    sample(4, -1.0, (0.01, 0.1, 5.0))       # 2 ticks older
+    sample(6, 2.0, None)                    # 4 ticks: too old, held
+    reading(7, (0.02, -0.1, 1.0))
+    sample(7, 0.25, (0.02, -0.1, 1.0))
+    got = [(stamp_ns(r.msg.header.stamp), r.msg.effort[0]) for r in answers]
+    assert [t for t, _ in got] == [t for t, _ in expected]
+    assert [u for _, u in got] == pytest.approx([u for _, u in expected], rel=1e-12,
+                                                abs=1e-15)
+    st = probe.wait_status("pi_controller", lambda s: s.num("answered") >= 5, 5.0)
+    assert st.values["pairing"] == "newest"
+    assert st.num("unpaired_sprung_accel") == 2 and st.num("held_answers") == 2
+    assert [st.num(f"actuator_age_{i}_ticks") for i in range(4)] == [2, 0, 1, 0]
+    assert spawn.stop(ctrl) == 0

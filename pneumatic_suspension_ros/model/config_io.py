@@ -64,7 +64,7 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     # the input guards (docs/HIL.md)
     "pi_controller": {"sched_priority", "stale_ticks", "max_abs_accel",
                       "failsafe_period", "wait_valve_subscribers", "start_timeout",
-                      "idle_timeout"},
+                      "idle_timeout", "actuator_pairing", "actuator_max_age_ticks"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete",
                     "start_timeout", "idle_timeout"},
     # nodes/bag_recorder.py, bag_player.py

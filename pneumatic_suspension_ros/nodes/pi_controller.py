@@ -3,9 +3,12 @@
 One valve_voltage answer per sprung_accel sample, stamped with that sample's
 stamp, so the lockstep plant can match answer to sample. A law that reads
 the suspension travel or the actuator force (pi_ride_height, skyhook) also
-takes actuator_state and answers sample k once both topics' sample k are
-there, paired by stamp (a bounded buffer; samples left without a partner are
-counted in /diagnostics). Gains and limits are parameters that may change
+takes actuator_state, paired with sprung_accel by loop.pairing: in lockstep
+sample k is answered once both topics' sample k are there (bit-exact with
+the offline core); in realtime sample k is answered on arrival with the
+newest actuator_state not newer than k and at most `actuator_max_age_ticks`
+older, and without one it is a bad reading (held output; stale_ticks of them
+trip the fail-safe). docs/CONTROL.md has the rule and why. Gains and limits are parameters that may change
 while running; the law validates them (law.set_gains).
 
 Fail-safe (docs/HIL.md), judged by model.safety.SampleGate: a non-finite or
@@ -40,6 +43,7 @@ from ..wire import JointStateEncoder, decode_imu
 from ..wire_state import decode_joint_state_heads
 from ..model.laws import SensorReading, make_law
 from ..model.params import ControllerParams, ParameterError
+from ..loop.pairing import ActuatorPairing
 from ..loop.watchdog import Action, Feed, StalenessWatchdog
 from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
 from .diagnostics import ERROR, OK, WARN, Diagnostics
@@ -58,8 +62,6 @@ _FIRST_ANSWER_WAIT = 5.0
 _MAX_POLL = 0.05
 #: what main() did to the middleware's transports, logged by the node
 _TRANSPORT_NOTE = ""
-#: samples of one topic kept while waiting for the other topic's sample of the same stamp
-_PAIR_BUFFER = 1000
 
 
 class PiControllerNode(SuspensionNode):
@@ -81,6 +83,15 @@ class PiControllerNode(SuspensionNode):
         NodeParam("wait_valve_subscribers", -1,
                   "lockstep: hold the first answer until valve_voltage has this many "
                   "subscribers (-1: 1 if integrated, else 0; +1 with a recorder)", -1, 100),
+        NodeParam("actuator_pairing", "auto",
+                  "laws that read actuator_state: exact = answer sample k once actuator_state k "
+                  "is there too (waits); newest = answer on arrival with the newest "
+                  "actuator_state within actuator_max_age_ticks (docs/CONTROL.md); auto = exact "
+                  "in lockstep, newest in realtime", choices=("auto", "exact", "newest")),
+        NodeParam("actuator_max_age_ticks", 10,
+                  "realtime, laws that read actuator_state: answer sample k with the newest "
+                  "actuator_state not newer than k and at most this much older; none: a bad "
+                  "reading (held output)", 0, 1000, "ticks"),
         *end_params(),
     )
 
@@ -90,17 +101,19 @@ class PiControllerNode(SuspensionNode):
         assert isinstance(params, ControllerParams)
         self.law = make_law(params, self.run_params.dt)
         self.pairing = self.law.needs_actuator_state
-        # stamp -> (accel stamp sec, nanosec, accel) / (travel, travel rate, actuator force)
-        self._pending_accel: dict[int, tuple[int, int, float]] = {}
-        self._pending_actuator: dict[int, tuple[float, float, float]] = {}
-        self.unpaired = {"sprung_accel": 0, "actuator_state": 0}
+        self.realtime = self.run_params.mode == "realtime"
+        # sprung_accel (sec, nanosec, accel) with actuator_state (travel, rate, force)
+        self.pairs: ActuatorPairing[tuple[int, int, float], tuple[float, float, float]] = \
+            ActuatorPairing(self._exact_pairing(), self.dt_ns,
+                            self.param("actuator_max_age_ticks"))
+        self.unpaired = self.pairs.unpaired
+        self._actuator_sub = None  # realtime: drained before each answer (_take_actuator)
         self.actuator_rejected = 0
         self.undecodable = {"sprung_accel": 0, "actuator_state": 0}
         self.answered = 0
         self.zero_commands = 0  # fail-safe and final 0 V commands (not answers)
         self.held = 0
         self.saturated = 0
-        self.realtime = self.run_params.mode == "realtime"
         # lockstep judges staleness in sim time, which only the plant advances, and only
         # an integrated plant waits for this controller (otherwise it may run ahead of it)
         judged = self.realtime or self.run_params.configuration == "integrated"
@@ -136,6 +149,11 @@ class PiControllerNode(SuspensionNode):
             self.get_logger().info(_TRANSPORT_NOTE)
         self._log_gains("gains")
 
+    def _exact_pairing(self) -> bool:
+        """auto: exact in lockstep (bit-exact, the plant waits), newest in realtime."""
+        rule = self.param("actuator_pairing")
+        return rule == "exact" or (rule == "auto" and not self.realtime)
+
     def _log_gains(self, what: str) -> None:
         p = self.law.params
         extra = (f", height_gain={p.height_gain:g} V/m, height_Ti={p.height_Ti:g} s"
@@ -167,8 +185,21 @@ class PiControllerNode(SuspensionNode):
         if not self.pairing:
             self._answer(sec, nanosec, t, a, None)
             return
-        self._buffer(self._pending_accel, "sprung_accel", t, (sec, nanosec, a))
-        self._pair()
+        if self._actuator_sub is not None:
+            self._take_actuator()
+        for _, (s, ns, acc), reading in self.pairs.sample(t, (sec, nanosec, a)):
+            self._answer(s, ns, s * 1_000_000_000 + ns, acc, reading)
+
+    def _take_actuator(self) -> None:
+        """Realtime: take the actuator_state samples that have arrived, newest last.
+
+        Why: the plant sends actuator_state k right after sprung_accel k; when
+        it arrives while sprung_accel k is being taken, it is sample k's own.
+        """
+        sub = self._actuator_sub
+        with sub.handle:
+            while (taken := sub.handle.take_message(JointState, True)) is not None:
+                self._on_actuator(taken[0])
 
     def _on_actuator(self, data: bytes) -> None:
         """actuator_state sample (raw CDR: stamp, position[0], velocity[0], effort[0])."""
@@ -181,45 +212,27 @@ class PiControllerNode(SuspensionNode):
             self.actuator_rejected += 1
             return
         t = sec * 1_000_000_000 + nanosec
-        self._buffer(self._pending_actuator, "actuator_state", t, (travel, rate, force))
-        self._pair()
-
-    def _buffer(self, pending: dict, topic: str, t: int, item: object) -> None:
-        pending[t] = item
-        if len(pending) > _PAIR_BUFFER:  # the other topic stopped: forget the oldest
-            del pending[min(pending)]
-            self.unpaired[topic] += 1
-
-    def _pair(self) -> None:
-        """Answer every stamp both topics have; drop what can no longer find a partner.
-
-        Each topic arrives in order, so a sample older than the newest one
-        the other topic has delivered will never be matched.
-        """
-        acc, act = self._pending_accel, self._pending_actuator
-        while acc and act:
-            t = min(acc)
-            if t in act:
-                sec, nanosec, a = acc.pop(t)
-                self._answer(sec, nanosec, t, a, act.pop(t))
-                continue
-            ta = min(act)
-            if ta < t:
-                del act[ta]
-                self.unpaired["actuator_state"] += 1
-            else:
-                del acc[t]
-                self.unpaired["sprung_accel"] += 1
+        for _, (s, ns, acc), reading in self.pairs.reading(t, (travel, rate, force)):
+            self._answer(s, ns, s * 1_000_000_000 + ns, acc, reading)
 
     def _answer(self, sec: int, nanosec: int, t: int, a: float,
                 actuator: tuple[float, float, float] | None) -> None:
-        """Judge one reading (sprung_accel k, with actuator_state k if the law needs it)."""
+        """Judge one reading (sprung_accel k, with its actuator_state if the law needs it).
+
+        A law that needs actuator_state and got none (realtime: none recent
+        enough, loop.pairing) has no reading: judged as non-finite, like a
+        non-finite actuator_state.
+        """
         # lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock
         now = time.monotonic_ns() if self.realtime else t
         self.run_end.sample(now)
-        bad_actuator = actuator is not None and not all(math.isfinite(v) for v in actuator)
-        if bad_actuator:  # the reading is bad as a whole: judged (and counted) as non-finite
+        if actuator is None:
+            bad_actuator = self.pairing  # counted by the pairing as unpaired
+        elif not all(math.isfinite(v) for v in actuator):
+            bad_actuator = True  # the reading is bad as a whole: judged as non-finite
             self.actuator_rejected += 1
+        else:
+            bad_actuator = False
         verdict = self.gate.offer(math.nan if bad_actuator else a, t, now)
         if verdict is Verdict.DUPLICATE or verdict is Verdict.OUT_OF_ORDER:
             return  # never answered twice, never out of order
@@ -372,7 +385,10 @@ class PiControllerNode(SuspensionNode):
             **({"unpaired_sprung_accel": self.unpaired["sprung_accel"],
                 "unpaired_actuator_state": self.unpaired["actuator_state"],
                 "rejected_actuator_state": self.actuator_rejected,
-                "undecodable_actuator_state": self.undecodable["actuator_state"]}
+                "undecodable_actuator_state": self.undecodable["actuator_state"],
+                "pairing": "exact" if self.pairs.exact else "newest",
+                **{f"actuator_age_{i}_ticks": n
+                   for i, n in enumerate(self.pairs.age_counts)}}
                if self.pairing else {}),
             "kp": p.kp, "Ti": p.Ti, "Td": p.Td,
             "u_min": p.u_min, "u_max": p.u_max, "last_voltage": self.law.output,
@@ -382,10 +398,14 @@ class PiControllerNode(SuspensionNode):
     def run(self) -> int:
         inputs = [(Imu, "sprung_accel", self._on_accel)]
         if self.pairing:
-            inputs.append((JointState, "actuator_state", self._on_actuator))
+            # realtime: actuator_state first, so a wake-up with both ready takes it first
+            at = 1 if self.pairs.exact else 0
+            inputs.insert(at, (JointState, "actuator_state", self._on_actuator))
         raw = ("sprung_accel", "actuator_state")  # decoded here (wire, wire_state)
-        return self.spin_hot_until_done(self.open_sample_inputs(inputs, raw=raw),
-                                        poll=self._poll_timeout, between=self._between)
+        subs = self.open_sample_inputs(inputs, raw=raw)
+        if subs is not None and self.pairing and not self.pairs.exact:
+            self._actuator_sub = subs[0]
+        return self.spin_hot_until_done(subs, poll=self._poll_timeout, between=self._between)
 
     def on_shutdown(self) -> None:
         """Leave the valve at 0 V: a last command, acknowledged before the process goes."""
@@ -403,7 +423,9 @@ class PiControllerNode(SuspensionNode):
             f"{self.answered + self.zero_commands} valve commands ({self.zero_commands} of "
             "them 0 V fail-safe/final)"
             + (f"; unpaired sprung_accel {self.unpaired['sprung_accel']}, actuator_state "
-               f"{self.unpaired['actuator_state']}" if self.pairing else ""))
+               f"{self.unpaired['actuator_state']}; actuator_state paired ("
+               f"{'exact' if self.pairs.exact else 'newest'}) 0/1/2/3+ ticks old: "
+               + "/".join(str(n) for n in self.pairs.age_counts) if self.pairing else ""))
 
 
 def main(argv: list[str] | None = None) -> None:
