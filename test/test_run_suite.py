@@ -7,7 +7,8 @@
   of the run behind and still leaves a readable bag and the partial metrics;
 - every run folder keeps the effective params.yaml the nodes ran with:
   `pneumatic-suspension simulate --params <run>/params.yaml` reproduces a
-  lockstep run's metrics to 1e-9;
+  lockstep run's metrics to 1e-9 (the same run as the first test: one run,
+  two tests);
 - a 30 s realtime random run with the defaults (the d = 1 rig law) stays
   bounded (slow: over 40 s of wall time).
 """
@@ -63,14 +64,21 @@ def run_folder(out: Path) -> Path:
     return run
 
 
-def test_lockstep_run_records_and_matches_the_reference(spawn, ros_env, tmp_path):
-    out = tmp_path / "runs"
-    suite = spawn(["bash", SCRIPT, "--case", "step", "--config", "integrated", "--mode",
-                   "lockstep", "--duration", "1.0", "--out", out], name="run_suite")
-    assert suite.wait(150) == 0, spawn.output(suite)[-4000:]
-    text = spawn.output(suite)
+@pytest.fixture(scope="module")
+def lockstep_run(module_spawn, tmp_path_factory):
+    """One recorded lockstep run of case 3 (1 s), read by two tests: (exit, output, folder, env)."""
+    out = tmp_path_factory.mktemp("lockstep") / "runs"
+    suite = module_spawn(["bash", SCRIPT, "--case", "step", "--config", "integrated", "--mode",
+                          "lockstep", "--duration", "1.0", "--out", out], name="run_suite")
+    code = suite.wait(150)
+    return code, module_spawn.output(suite), out, module_spawn.env
+
+
+def test_lockstep_run_records_and_matches_the_reference(lockstep_run):
+    code, text, out, env = lockstep_run
+    assert code == 0, text[-4000:]
     assert "| case3_step_integrated |" in text  # the metrics table
-    assert not domain_processes(ros_env), "nodes left behind"
+    assert not domain_processes(env), "nodes left behind"
     run = run_folder(out)
     assert run.name.endswith("_step_integrated_lockstep"), run.name
     doc = json.loads((run / "metrics.json").read_text())
@@ -126,24 +134,21 @@ METRIC_KEYS = ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms"
                "sprung_displacement_max", "valve_voltage_rms", "actuator_force_rms")
 
 
-def test_the_run_folder_params_file_is_the_runs_offline_prediction(spawn, ros_env, tmp_path):
-    out = tmp_path / "runs"
-    suite = spawn(["bash", SCRIPT, "--case", "sine", "--config", "integrated", "--mode",
-                   "lockstep", "--duration", "0.7", "--no-record", "--out", out],
-                  name="run_suite")
-    assert suite.wait(150) == 0, spawn.output(suite)[-4000:]
+def test_the_run_folder_params_file_is_the_runs_offline_prediction(lockstep_run, tmp_path):
+    code, text, out, _ = lockstep_run
+    assert code == 0, text[-4000:]
     run = run_folder(out)
     cfg = load_suite_config(run / "params.yaml")  # the file the nodes got, overrides merged
-    assert (cfg.run.duration, cfg.run.mode, cfg.run.delay_ticks) == (0.7, "lockstep", 0)
-    assert cfg.road.profile == "sine" and cfg.controller.law == "pi"
+    assert (cfg.run.duration, cfg.run.mode, cfg.run.delay_ticks) == (1.0, "lockstep", 0)
+    assert cfg.road.profile == "step" and cfg.controller.law == "pi"
     text = (run / "params.yaml").read_text()
     assert f"summary_path: {run / 'metrics.json'}" in text  # node overrides are in it too
     doc = json.loads((run / "metrics.json").read_text())
-    assert doc["complete"] and doc["samples"] == 701
+    assert doc["complete"] and doc["samples"] == 1001
     offline = tmp_path / "offline"
     assert cli.main(["simulate", "--params", str(run / "params.yaml"), "--out",
                      str(offline)]) == 0
-    ref = json.loads((offline / "integrated_sine_metrics.json").read_text())
+    ref = json.loads((offline / "integrated_step_metrics.json").read_text())
     for key in METRIC_KEYS:
         assert doc["metrics"][key] == pytest.approx(ref[key], rel=1e-9), key
 

@@ -43,13 +43,16 @@ class EndRule:
     """How the run waits for one node to end by itself.
 
     ``timeout`` None: as long as it takes. Overdue, the node is stopped
-    (``message`` printed); ``overdue_fails`` makes that a failed run.
+    (``message`` printed); ``overdue_fails`` makes that a failed run. Once it
+    ended, the ``then_stop`` nodes get SIGINT at once (they have no more work:
+    the loop closed), while the next rule waits; their exit codes count as usual.
     """
 
     node: str
     timeout: float | None
     overdue_fails: bool = False
     message: str = ""
+    then_stop: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -155,8 +158,11 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
             "-p", f"custom_data:={_topic_list(custom)}")))
     nodes += [NodeSpec("road_profile", "road_profile", file_args),
               NodeSpec("plant", "plant", file_args)]
-    return Graph(tuple(nodes), (EndRule("plant", None), EndRule("rms_metrics", METRICS_GRACE_S)),
-                 node_params)
+    # the plant's end is the loop's: controller and road stop while rms_metrics finishes
+    # (the recorder stays until then: it records the metrics node's final summary)
+    ends = (EndRule("plant", None, then_stop=("pi_controller", "road_profile")),
+            EndRule("rms_metrics", METRICS_GRACE_S))
+    return Graph(tuple(nodes), ends, node_params)
 
 
 @dataclass(frozen=True)

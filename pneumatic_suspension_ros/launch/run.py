@@ -94,6 +94,9 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
                     result.overdue.append(rule.node)
                     result.failed.append(rule.node)
             note(rule.node, shell_code(group.stop_many([proc], interrupt=10.0)[proc.name]))
+            for name in rule.then_stop:
+                if name in procs and procs[name].poll() is None:
+                    procs[name].signal_group(signal.SIGINT)
         rest = [p for name, p in procs.items() if name not in result.codes]
         codes = group.stop_many(rest, interrupt=stop_grace)
         for name, proc in procs.items():  # in start order, as the shell named them
