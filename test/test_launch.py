@@ -272,3 +272,20 @@ def _is_ours(proc_dir: Path, script: str) -> bool:
             (proc_dir / "stat").read_text().split()[2] != "Z"
     except OSError:
         return False
+
+
+def test_then_stop_nodes_get_sigint_when_their_end_node_ended(tmp_path):
+    """The suite's rule: controller and road stop with the plant, not after rms_metrics."""
+    stamp = ("import signal, sys, time\n"
+             "def bye(*a):\n"
+             "    print('stopped', time.time(), flush=True); sys.exit(0)\n"
+             "signal.signal(signal.SIGINT, bye)\n"
+             "while True: time.sleep(0.01)\n")
+    late = "import time; time.sleep(1.5); print('ended', time.time(), flush=True)"
+    result, _ = run_fake(tmp_path, {"metrics": late, "controller": stamp, "plant": "pass"},
+                         (EndRule("plant", None, then_stop=("controller",)),
+                          EndRule("metrics", 20.0)))
+    assert result.ok and result.codes == {"plant": 0, "metrics": 0, "controller": 0}
+    stopped = float((tmp_path / "controller.log").read_text().split()[1])
+    ended = float((tmp_path / "metrics.log").read_text().split()[1])
+    assert stopped < ended, (stopped, ended)
