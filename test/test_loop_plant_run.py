@@ -43,7 +43,12 @@ from pneumatic_suspension_ros.model.params import SuiteConfig
 from pneumatic_suspension_ros.model.plant import PlantDivergedError, PlantSample
 from pneumatic_suspension_ros.model.road import make_road
 from pneumatic_suspension_ros.model.simulate import run_closed_loop, sensor_reading
-from pneumatic_suspension_ros.wire import PointStampedEncoder, decode_imu, decode_point_stamped
+from pneumatic_suspension_ros.wire import (
+    JointStateEncoder,
+    PointStampedEncoder,
+    decode_imu,
+    decode_point_stamped,
+)
 
 SETTINGS = PlantSettings(
     clock_every=10, wait_state_subscribers=1, wait_accel_subscribers=-1,
@@ -375,6 +380,22 @@ def test_an_intruder_is_refused_counted_and_named_in_an_error() -> None:
     level, text, values = run.status()
     assert level == ERROR and "/car/stray (2 refused)" in text
     assert values["commander"] == "/car/pi_controller" and values["commander_refused"] == 2
+
+
+def test_valve_bytes_are_decoded_and_undecodable_ones_counted_and_logged_once() -> None:
+    cfg = short("step", "integrated", 0.01)
+    run, io, log = make(cfg)
+    enc = JointStateEncoder()
+    run.on_valve(enc.encode(0, 3_000_000, 1.5), GID)  # sample 3
+    run.on_valve(b"\x00\x01\x00\x00short", GID)
+    run.on_valve(enc.encode(0, 4_000_000, 2.0)[:-4], GID)  # effort cut off
+    assert run.inputs.answers.has(3) and run.inputs.answers.take(3).voltage == 1.5
+    assert run.valve_undecodable == 2 and run.inputs.valve_gate.rejected == 0
+    assert [w for w in log.of("warning") if "undecodable" in w] == [
+        "valve_voltage: undecodable command ignored (sensor_msgs/JointState: 9 bytes "
+        "(00 01 00 00) is too short for a header)"]
+    _, _, values = run.status()
+    assert values["undecodable_valve_voltage"] == 2
 
 
 def test_passive_plant_ignores_valve_commands() -> None:

@@ -146,3 +146,37 @@ def test_the_cores_report_levels_are_diagnostic_msgs_levels() -> None:
 
     assert (plant_run.OK, plant_run.WARN, plant_run.ERROR) == (
         diagnostics.OK, diagnostics.WARN, diagnostics.ERROR)
+
+
+@pytest.mark.parametrize("names,positions,velocities,efforts", [
+    ([], [], [], [2.5]),                                         # the least a command can be
+    (["servo_valve"], [], [], [-1.25]),                          # the controller's
+    (["a", "odd_len", ""], [1.0, 2.0, 3.0], [4.0], [7e-3, 9.0]),  # effort after everything
+    (["v"], [0.5], [], []),                                      # no effort: NaN, refused
+])
+def test_the_plants_raw_valve_input_reads_what_the_message_held(
+        names: list[str], positions: list[float], velocities: list[float],
+        efforts: list[float]) -> None:
+    """loop.plant_run decodes valve_voltage's bytes (rclpy's serialization) as the node read
+    the deserialized message before: index_of(header.stamp), effort[0] (NaN if none)."""
+    from test_loop_plant_run import GID, make, short
+
+    from pneumatic_suspension_ros.nodes.stamps import index_of
+
+    cfg = short("step", "integrated", 0.1)
+    for k, frame in ((0, ""), (7, "valve"), (99, "a_longer_frame_id")):
+        msg = JointState(name=names, position=positions, velocity=velocities, effort=efforts)
+        msg.header.frame_id = frame
+        # a stamp off by less than dt/2 is still sample k
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000 + 400_000,
+                                                                1_000_000_000)
+        raw, _, _ = make(cfg)
+        raw.on_valve(serialize_message(msg), GID)
+        old, _, _ = make(cfg)
+        old.on_valve_command(index_of(msg.header.stamp, old.dt_ns),
+                             msg.effort[0] if len(msg.effort) else math.nan, GID)
+        for run in (raw, old):
+            assert run.inputs.answers.answered_through(k) and not run.inputs.answers.has(k + 1)
+        assert raw.inputs.valve_gate.summary() == old.inputs.valve_gate.summary()
+        assert raw.inputs.answers.take(k) == old.inputs.answers.take(k)
+        assert raw.inputs.stats == old.inputs.stats and raw.valve_undecodable == 0

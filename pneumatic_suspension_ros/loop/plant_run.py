@@ -28,7 +28,7 @@ from ..model.params import Configuration, SuiteConfig
 from ..model.plant import PlantDivergedError, PlantSample
 from ..model.safety import Verdict
 from ..model.simulate import build_plant
-from ..wire import ImuEncoder, PointStampedEncoder, decode_point_stamped
+from ..wire import ImuEncoder, PointStampedEncoder, decode_joint_state, decode_point_stamped
 from ..wire_state import FluidPressureEncoder, JointStateArrayEncoder
 from .commander import NameOf, name_matches
 from .handshake import Handshake, LockstepLoop
@@ -199,6 +199,7 @@ class PlantRun:
         self.state_text = "waiting for peers"
         self.level = OK
         self.road_undecodable = 0  # road_height messages that were not a PointStamped
+        self.valve_undecodable = 0  # valve_voltage messages that were not a JointState
         s = settings
         accel = s.wait_accel_subscribers if s.wait_accel_subscribers >= 0 else int(self.active)
         self.waited = {ACCEL: accel, ACTUATOR: s.wait_actuator_subscribers,
@@ -247,6 +248,18 @@ class PlantRun:
             return
         k = self._index(sec, nanosec)
         self._refused("road", k, h, self.inputs.offer_road(k, h, now), now)
+
+    def on_valve(self, data: bytes, sender: bytes | None = None) -> None:
+        """A valve_voltage message (CDR; stamp and effort[0] read) from publisher `sender`
+        (its GID; None: unknown)."""
+        try:
+            sec, nanosec, u = decode_joint_state(data)
+        except ValueError as exc:  # not a JointState: counted and logged once, never applied
+            if self.valve_undecodable == 0:
+                self.log.warning(f"valve_voltage: undecodable command ignored ({exc})")
+            self.valve_undecodable += 1
+            return
+        self.on_valve_command(self._index(sec, nanosec), u, sender)
 
     def on_valve_command(self, k: int, u: float, sender: bytes | None = None) -> None:
         """The answer `u` to sample k from publisher `sender`."""
@@ -387,6 +400,8 @@ class PlantRun:
             level, text = ERROR, f"{text}; {intruders}"
         values: dict[str, object] = {"sample": self.k, "sim_time": self.k * self.cfg.run.dt}
         values.update(inputs.values(now))
+        if self.valve_undecodable:
+            values["undecodable_valve_voltage"] = self.valve_undecodable
         return level, text if self.level == OK else self.state_text, values
 
     def summary(self) -> dict[str, Any]:

@@ -5,8 +5,9 @@ fake clock): waiting for peers, lockstep (the plant owns /clock; a run equals
 model.simulate's to the bit) or realtime ticks, the inputs' guards, which
 topics are sent, the reports. This module is the rclpy side of its PlantIO:
 parameters, publishers (pre-serialized bytes), the graph, the hot loop
-(nodes/hot_loop.py), /diagnostics. road_height is taken raw; valve_voltage
-with its publisher's GID (nodes/publisher_gid.py: one commander on the valve).
+(nodes/hot_loop.py), /diagnostics. road_height and valve_voltage are taken
+raw (wire decodes the stamp and the one value used), valve_voltage with its
+publisher's GID (nodes/publisher_gid.py: one commander on the valve).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from .params import NodeParam
 from .process import EXIT_ERROR, STOP, run_node
 from .qos import QOS_CLOCK, QOS_SAMPLES
 from .scheduling import cpu_affinity_param, pin_process, sched_priority_param
-from .stamps import index_of, stamp_of
+from .stamps import stamp_of
 from .suspension_node import SuspensionNode
 from .publisher_gid import GraphNames
 
@@ -134,25 +135,22 @@ class PlantNode(SuspensionNode):
         for pub in self.pubs.values():
             pub.wait_for_all_acked(Duration(seconds=5.0))
 
-    # -- inputs and the run ------------------------------------------------------
-    def _on_valve(self, msg: JointState, sender: bytes | None = None) -> None:
-        """A valve command from publisher `sender` (its GID, from HotLoop's take)."""
-        u = msg.effort[0] if len(msg.effort) else float("nan")
-        self.core.on_valve_command(index_of(msg.header.stamp, self.dt_ns), u, sender)
-
+    # -- the run ---------------------------------------------------------------------
     def run(self) -> int:
+        # both raw (CDR bytes, decoded by wire in the core); valve_voltage with its GID
         road = (PointStamped, "road_height", self.core.on_road)
-        valve = (JointState, "valve_voltage", self._on_valve)
+        valve = (JointState, "valve_voltage", self.core.on_valve)
         active = self.core.active  # valve waited for; otherwise heard to count what is ignored
         subs = self.open_sample_inputs([road, valve] if active else [road],
-                                       self.param("wait_timeout"), raw={"road_height"})
+                                       self.param("wait_timeout"),
+                                       raw={"road_height", "valve_voltage"})
         if subs is None:
             self.on_shutdown()
             return self.exit_code
         if not active:
-            subs.append(self.create_subscription(*valve, QOS_SAMPLES))
+            subs.append(self.create_subscription(*valve, QOS_SAMPLES, raw=True))
         sub_road, self.sub_valve = subs
-        self.sub_valve.with_gid = True  # HotLoop: _on_valve(msg, publisher GID)
+        self.sub_valve.with_gid = True  # HotLoop: core.on_valve(bytes, publisher GID)
         pin_process("plant", self.param("cpu_affinity"), self.run_params.mode, self.get_logger())
         self.hot = HotLoop(self, [self.sub_valve, sub_road])  # also: gc off until close()
         try:

@@ -6,7 +6,9 @@ is the identity DDS gives each message. Jazzy's rclpy does not expose it:
 `take_message` returns source/received timestamps and sequence numbers only
 (`publisher_gid` was added to rclpy's MessageInfo in rolling, ros2/rclpy#1466,
 June 2025). So the message is taken serialized with `rcl_take_serialized_message` through ctypes (which
-fills the whole rmw_message_info_t) and deserialized by rclpy.
+fills the whole rmw_message_info_t) and deserialized by rclpy, or, for a
+subscription created with raw=True (the plant's valve_voltage), handed over
+as the CDR bytes for pneumatic_suspension_ros.wire to decode.
 
 Cost, measured (800 JointState messages taken in a row, 3 rounds, this
 2-core machine at load 8.6-10 from other work): rclpy's take_message 18-57
@@ -92,7 +94,7 @@ class GidTaker:
 
     Use it only while the subscription's handle is held (HotLoop holds it for
     the run). `take()` returns (message, gid bytes) or None when nothing is
-    waiting. OSError (no librcl) or RuntimeError at construction: the caller
+    waiting; the message is the CDR bytes when the subscription is raw. OSError (no librcl) or RuntimeError at construction: the caller
     falls back to rclpy's take, without GIDs.
     """
 
@@ -108,6 +110,7 @@ class GidTaker:
             raise RuntimeError(f"rcutils_uint8_array_init failed ({ret})")
         self._info = _MessageInfo()
         self._pointer = subscription.handle.pointer
+        self.raw = bool(getattr(subscription, "raw", False))  # give the bytes, undecoded
 
     def take(self) -> tuple[Any, bytes] | None:
         """The next message and its publisher's GID; None: none waiting."""
@@ -121,7 +124,8 @@ class GidTaker:
             raise RuntimeError(f"rcl_take_serialized_message on "
                                f"{self.sub.topic_name} failed ({ret})")
         data = ctypes.string_at(self._msg.buffer, self._msg.buffer_length)
-        return deserialize_message(data, self.msg_type), bytes(self._info.publisher_gid.data)
+        gid = bytes(self._info.publisher_gid.data)
+        return (data if self.raw else deserialize_message(data, self.msg_type)), gid
 
     def close(self) -> None:
         if self._msg.buffer:
