@@ -94,8 +94,9 @@ class GidTaker:
 
     Use it only while the subscription's handle is held (HotLoop holds it for
     the run). `take()` returns (message, gid bytes) or None when nothing is
-    waiting; the message is the CDR bytes when the subscription is raw. OSError (no librcl) or RuntimeError at construction: the caller
-    falls back to rclpy's take, without GIDs.
+    waiting; the message is the CDR bytes when the subscription is raw.
+    OSError (no librcl) or RuntimeError at construction: the caller falls
+    back to rclpy's take, without GIDs.
     """
 
     def __init__(self, subscription: Any) -> None:
