@@ -20,6 +20,10 @@ sensor model and not against its own inverse:
                  (published before the ride height of the same sample)
 
 Stamps pass through unchanged (the rig samples when the plant does).
+Until the first sample it logs, on every change, how many readers each output
+has matched ("stand-in rig: matched readers imu=1 ..."): a test waits for
+that line instead of sleeping (a sample sent before its writer matched a
+reader never reaches that reader).
 """
 
 from __future__ import annotations
@@ -111,14 +115,27 @@ class StandinRig(Node):
         self.pub_rh.publish(out)
 
 
+    def readers(self) -> str:
+        """How many readers each rig output has matched (what a test waits for)."""
+        pubs = (("imu", self.pub_imu), ("pressure", self.pub_p), ("displacement", self.pub_d),
+                ("delta_p", self.pub_dp), ("ride_height", self.pub_rh))
+        return " ".join(f"{name}={pub.get_subscription_count()}" for name, pub in pubs)
+
+
 def main() -> int:
     rclpy.init(args=sys.argv)
     node = StandinRig()
     hot = HotLoop(node, node.subs)
     node.get_logger().info("stand-in rig ready")
+    readers = ""
     try:
         while rclpy.ok():
             hot.spin(0.05)
+            if node.count == 0:  # until the first sample: say when a reader matches
+                now = node.readers()
+                if now != readers:
+                    readers = now
+                    node.get_logger().info(f"stand-in rig: matched readers {now}")
     except KeyboardInterrupt:
         pass
     finally:

@@ -7,6 +7,13 @@ in kPa; a string potentiometer in mm on y. rig_adapter, configured with the
 numbers a user would derive from that description, must hand the controller
 and the metrics the plant's own SI signals, so a lockstep run through the rig
 path reproduces model.simulate.run_closed_loop.
+
+Synchronisation is on concrete conditions with a deadline, never a fixed
+sleep: the graph (who publishes and subscribes), the stand-in's and the
+adapter's own count of matched readers (a sample written before its writer
+matched a reader never reaches that reader), the adapter's diagnostics. What
+depends on this machine's speed (the share of answers in time, of samples
+the metrics saw) is asserted only by the tests marked `realtime`.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import time
@@ -70,14 +78,14 @@ def test_rig_adapter_converts_units_axes_and_rebases_stamps(spawn, install_exe,
     for pub in (imu_pub, p_pub, d_pub):
         probe.wait_for_subscribers(pub)
     for topic in ("sprung_accel", "air_spring_pressure", "sprung_displacement"):
-        probe.wait_for_publishers(topic)
-    probe.spin(0.3)
+        probe.wait_for_matched_publishers(topic)  # our readers matched the adapter's writers
     wall0 = 1_765_000_000 * 1_000_000_000  # a rig stamping with its wall clock
     p = FluidPressure()
     set_stamp(p, wall0 - MS)
     p.fluid_pressure = 300.0
     p_pub.publish(p)                       # before the first accelerometer sample: dropped
-    probe.spin(0.2)
+    probe.wait_status("rig_adapter", lambda s: s.values.get("pressure_age_ms", "nan") != "nan"
+                      and s.values.get("pressure_forwarded") == "0", 10.0)  # heard, not sent
     truth = [0.0, 1.5, -12.25, 24.0, math.nan, 3.0]
     imu = Imu()
     d = PointStamped()
@@ -106,12 +114,18 @@ def test_rig_adapter_converts_units_axes_and_rebases_stamps(spawn, install_exe,
     assert st.num("accel_forwarded") == 5
 
 
-def _wait_graph(probe, want: dict[str, tuple[int, int]], timeout: float = 20.0) -> None:
+def _wait_graph(probe, want: dict[str, tuple[int, int]], timeout: float = 20.0,
+                standin: tuple | None = None, adapter: dict[str, int] | None = None) -> None:
     """Wait until each topic has (publishers, subscribers) in the graph, then for matching.
 
     Why: the lockstep plant starts as soon as its own peers are there; a
     sample sent before the adapter and controller matched is lost (VOLATILE)
-    and the loop would stall on it.
+    and the loop would stall on it. The graph says who exists; `standin`
+    (spawn, its process, {output: readers}) waits until the stand-in's writers
+    have matched that many readers (its log line), `adapter` ({topic: readers})
+    the same for rig_adapter's writers (its /diagnostics readers_<topic>).
+    The nodes of the suite subscribe in lockstep only once their publisher is
+    known, so their readers are matched when they appear in the graph.
     """
     node = probe.node
 
@@ -119,7 +133,22 @@ def _wait_graph(probe, want: dict[str, tuple[int, int]], timeout: float = 20.0) 
         return all(node.count_publishers(t) >= p and node.count_subscribers(t) >= s
                    for t, (p, s) in want.items())
     probe.spin_until(ready, timeout, f"the rig chain {want}")
-    probe.spin(0.5)
+    if standin is not None:
+        spawn, proc, readers = standin
+        probe.spin_until(lambda: _standin_matched(spawn.output(proc), readers), timeout,
+                         f"the stand-in's writers matching {readers}")
+    if adapter:
+        probe.wait_status("rig_adapter", lambda s: all(
+            float(s.values.get(f"readers_{t}", "0")) >= n for t, n in adapter.items()), timeout)
+
+
+def _standin_matched(output: str, readers: dict[str, int]) -> bool:
+    """The stand-in's last "matched readers imu=1 ..." line has at least `readers`."""
+    lines = re.findall(r"matched readers (.*)", output)
+    if not lines:
+        return False
+    have = dict(item.split("=") for item in lines[-1].split())
+    return all(int(have.get(name, 0)) >= n for name, n in readers.items())
 
 
 def _loop(spawn, install_exe, probe, tmp_path, mode: str, duration: float):
@@ -128,7 +157,7 @@ def _loop(spawn, install_exe, probe, tmp_path, mode: str, duration: float):
               "-p", f"duration:={duration}"]
     summary = tmp_path / "metrics.json"
     stats = tmp_path / "plant.json"
-    spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
+    standin = spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
     spawn([install_exe("rig_adapter"), *common, *_p(*ADAPTER_PARAMS)], name="rig_adapter")
     ctrl = spawn([install_exe("pi_controller"), *common, "-r", "valve_voltage:=rig/valve_cmd"],
                  name="pi_controller")
@@ -137,7 +166,9 @@ def _loop(spawn, install_exe, probe, tmp_path, mode: str, duration: float):
                     name="rms_metrics")
     spawn([install_exe("road_profile"), *common], name="road_profile")
     _wait_graph(probe, {"rig/imu": (1, 1), "sprung_accel": (1, 2), "sprung_displacement": (1, 1),
-                        "rig/valve_cmd": (1, 0), "standin/accel": (0, 1)})
+                        "rig/valve_cmd": (1, 0), "standin/accel": (0, 1)},
+                standin=(spawn, standin, {"imu": 1, "pressure": 1, "displacement": 1}),
+                adapter={"sprung_accel": 2})
     plant = spawn([install_exe("plant"), *common, *_p("wait_state_subscribers:=0",
                                                       f"stats_path:={stats}"), *PLANT_AS_RIG],
                   name="plant_as_rig")
@@ -163,8 +194,8 @@ def test_lockstep_through_the_rig_path_reproduces_the_reference(spawn, install_e
     assert "answered 501" in spawn.output(ctrl)
 
 
-def test_realtime_loop_closes_through_the_rig_path(spawn, install_exe, probe,
-                                                   tmp_path) -> None:
+def _realtime_rig_run(spawn, install_exe, probe, tmp_path) -> tuple[dict, dict]:
+    """3 s realtime through the rig path: the plant's stats and the metrics summary."""
     ctrl, metrics, plant, summary, stats, _ = _loop(spawn, install_exe, probe, tmp_path,
                                                     "realtime", 3.0)
     assert plant.wait(60) == 0, spawn.output(plant)[-3000:]
@@ -172,19 +203,32 @@ def test_realtime_loop_closes_through_the_rig_path(spawn, install_exe, probe,
     print(f"rig path realtime: {st['latency_samples']}/{st['samples']} answers, p50/p99 "
           f"{st['latency_p50_ms']:.2f}/{st['latency_p99_ms']:.2f} ms, overruns "
           f"{st['overruns']}")
+    assert metrics.wait(20) == 0, spawn.output(metrics)[-3000:]
+    return st, json.loads(summary.read_text())
+
+
+def test_realtime_loop_closes_through_the_rig_path(spawn, install_exe, probe,
+                                                   tmp_path) -> None:
+    """Behaviour: every tick ran, the controller's answers reached the plant through the
+    rig path, none was refused, the metrics node ended with a summary of what it saw."""
+    st, got = _realtime_rig_run(spawn, install_exe, probe, tmp_path)
     assert st["samples"] == 3001
-    # the loop closes; how well depends on the load of 6 Python processes on this
-    # machine's cores (docs/HIL.md: 93-98 % of the answers arrive inside the run here)
-    assert st["latency_samples"] >= 0.75 * st["samples"]
+    assert st["latency_samples"] >= 1  # the loop closed (how often in time: below)
     assert st["rejected_voltages"] == 0
-    assert metrics.wait(20) == 0
-    assert json.loads(summary.read_text())["samples"] >= 0.9 * 3001
+    assert 1 <= got["samples"] <= 3001
 
 
-@pytest.mark.parametrize("config", ["rig_default.yaml", "rig_skyhook.yaml"])
-def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
-                                                     tmp_path, config) -> None:
-    """scripts/run_suite.sh --rig: no plant of its own; the stand-in rig is the plant.
+@pytest.mark.realtime
+def test_realtime_rig_path_answers_in_time(spawn, install_exe, probe, tmp_path) -> None:
+    """This machine's speed: with 6 Python processes on its cores, 93-98 % of the answers
+    arrived inside the run on a quiet 2-core machine (docs/HIL.md)."""
+    st, got = _realtime_rig_run(spawn, install_exe, probe, tmp_path)
+    assert st["latency_samples"] >= 0.75 * st["samples"]
+    assert got["samples"] >= 0.9 * 3001
+
+
+def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str) -> tuple[dict, str]:
+    """scripts/run_suite.sh --rig on the stand-in rig: the rig plant's stats, the suite's output.
 
     rig_skyhook.yaml's law reads actuator_state: run_suite then turns on the adapter's
     actuator channel (the stand-in's LVDT and dP transducer)."""
@@ -206,30 +250,52 @@ def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
     _wait_graph(probe, graph)
     common = ["--ros-args", "--params-file", str(cfg), "-p", "duration:=2.0"]
     stats = tmp_path / "rig_plant.json"
-    spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
+    standin = spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
     spawn([install_exe("road_profile"), *common], name="rig_road")
-    _wait_graph(probe, {"standin/accel": (0, 1), "/rig/imu": (1, 1)})
-    spawn([install_exe("plant"), *common, *_p("wait_state_subscribers:=0",
-                                              f"stats_path:={stats}"),
-           "-r", "valve_voltage:=/rig/valve_cmd", "-r", "sprung_accel:=standin/accel",
-           "-r", "air_spring_pressure:=standin/pressure",
-           "-r", "sprung_displacement:=standin/displacement",
-           "-r", "actuator_state:=standin/actuator_state"], name="rig_plant")
+    readers = {"imu": 2, **({"ride_height": 1, "delta_p": 1} if skyhook else {})}  # + recorder
+    _wait_graph(probe, {"standin/accel": (0, 1), "/rig/imu": (1, 1)},
+                standin=(spawn, standin, readers))
+    plant = spawn([install_exe("plant"), *common, *_p("wait_state_subscribers:=0",
+                                                      f"stats_path:={stats}"),
+                   "-r", "valve_voltage:=/rig/valve_cmd", "-r", "sprung_accel:=standin/accel",
+                   "-r", "air_spring_pressure:=standin/pressure",
+                   "-r", "sprung_displacement:=standin/displacement",
+                   "-r", "actuator_state:=standin/actuator_state"], name="rig_plant")
     assert suite.wait(90) == 0, spawn.output(suite)[-4000:]
     out = spawn.output(suite)
     assert "rig mode, no plant" in out and "complete True" in out
     assert "| rig |" in out  # the metrics table
+    assert plant.wait(60) == 0, spawn.output(plant)[-3000:]  # its stats are written at exit
     st = json.loads(stats.read_text())
-    print(f"run_suite --rig: {st['latency_samples']}/{st['samples']} valve answers reached the "
-          f"rig, p50/p99 {st['latency_p50_ms']:.2f}/{st['latency_p99_ms']:.2f} ms")
-    # the controller's commands reached the rig's valve input (how many in time depends on
-    # the load of 7 Python processes on this machine's cores: 84-94 % here, docs/HIL.md).
-    # The skyhook law waits for actuator_state, one more hop (stand-in LVDT and dP ->
-    # adapter -> pairing): 464 of 2001 in time, p50 265 ms, seen on a loaded machine; that
-    # share is a figure of the machine, so only "the loop closed" is asserted for it.
-    assert st["latency_samples"] >= (1 if skyhook else 0.5 * st["samples"])
     run = next((tmp_path / "runs").iterdir())
+    summary = re.search(r"summary: .*", (run / "pi_controller.log").read_text())
+    print(f"run_suite --rig {config}: {st['latency_samples']}/{st['samples']} valve answers "
+          f"reached the rig, p50/p99 {st['latency_p50_ms']:.2f}/{st['latency_p99_ms']:.2f} ms, "
+          f"plant drift {st['drift_ms']:.1f} ms; controller {summary and summary.group(0)}")
     assert (run / "bag" / "metadata.yaml").exists()
+    return st, out
+
+
+@pytest.mark.parametrize("config", ["rig_default.yaml", "rig_skyhook.yaml"])
+def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
+                                                     tmp_path, config) -> None:
+    """scripts/run_suite.sh --rig: no plant of its own; the stand-in rig is the plant.
+
+    Behaviour: the run completed, recorded, and the controller's commands reached the
+    rig's valve input; how many in time is the machine's (the realtime test below)."""
+    st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, config)
+    assert st["latency_samples"] >= 1
+    assert st["rejected_voltages"] == 0
+
+
+@pytest.mark.realtime
+def test_run_suite_rig_mode_answers_in_time(spawn, install_exe, probe, tmp_path) -> None:
+    """This machine's speed: 7 Python processes on its cores; 84-94 % of the answers in time
+    on a quiet 2-core machine with rig_default.yaml (docs/HIL.md). The skyhook law's rig
+    path (two more topics through the stand-in and the adapter) is printed by the test
+    above, not asserted: see docs/CONTROL.md, pairing."""
+    st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, "rig_default.yaml")
+    assert st["latency_samples"] >= 0.5 * st["samples"]
 
 
 # -- rig mode ends whatever the rig does ----------------------------------------------
@@ -278,21 +344,32 @@ def test_rig_mode_ends_when_the_rig_never_starts(spawn, tmp_path) -> None:
     _ended(spawn, suite, tmp_path, t0, START_TIMEOUT + 40.0, "no sample arrived")
 
 
+def _suite_listening(probe) -> None:
+    """The rig-mode suite is up: controller and metrics read the adapter's sprung_accel.
+
+    Why: the feeder starts once the adapter reads rig/*, but a metrics node that
+    subscribes after the fed samples sees none and waits for its start timeout."""
+    _wait_graph(probe, {"/rig/imu": (0, 1), "/rig/valve_cmd": (1, 0), "sprung_accel": (1, 2)},
+                adapter={"sprung_accel": 2})
+
+
 def _feed(spawn, samples: int):
     feeder = spawn([VENV_BIN / "python", FEEDER, "--samples", str(samples)], name="rig_feeder")
     spawn.wait_for_output(feeder, f"rig: published {samples}", timeout=60)
     return feeder
 
 
-def test_rig_mode_ends_when_the_rig_stops_publishing(spawn, tmp_path) -> None:
+def test_rig_mode_ends_when_the_rig_stops_publishing(spawn, probe, tmp_path) -> None:
     suite = _rig_suite(spawn, tmp_path)
+    _suite_listening(probe)
     _feed(spawn, 300)  # 0.3 s of a 2 s run, then silence (the rig stays up)
     t0 = time.monotonic()
     _ended(spawn, suite, tmp_path, t0, IDLE_TIMEOUT + 30.0, "samples stopped arriving")
 
 
-def test_rig_mode_ends_when_the_rig_disappears(spawn, tmp_path) -> None:
+def test_rig_mode_ends_when_the_rig_disappears(spawn, probe, tmp_path) -> None:
     suite = _rig_suite(spawn, tmp_path)
+    _suite_listening(probe)
     feeder = _feed(spawn, 300)
     os.killpg(feeder.pid, signal.SIGKILL)  # no goodbye: its readers and writers just vanish
     t0 = time.monotonic()
@@ -378,7 +455,7 @@ def test_lockstep_skyhook_through_ride_height_and_delta_p(spawn, install_exe, pr
 
     common = ["--ros-args", "--params-file", str(params)]
     summary = tmp_path / "metrics.json"
-    spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
+    standin = spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
     adapter = spawn([install_exe("rig_adapter"), *common, *_p(*ADAPTER_PARAMS, *ACTUATOR_PARAMS)],
                     name="rig_adapter")
     ctrl = spawn([install_exe("pi_controller"), *common, "-r", "valve_voltage:=rig/valve_cmd"],
@@ -389,7 +466,9 @@ def test_lockstep_skyhook_through_ride_height_and_delta_p(spawn, install_exe, pr
     _wait_graph(probe, {"rig/imu": (1, 1), "rig/ride_height": (1, 1), "rig/delta_p": (1, 1),
                         "sprung_accel": (1, 1), "actuator_state": (1, 1),
                         "rig/valve_cmd": (1, 0), "standin/accel": (0, 1),
-                        "standin/actuator_state": (0, 1)})
+                        "standin/actuator_state": (0, 1)},
+                standin=(spawn, standin, {"imu": 1, "ride_height": 1, "delta_p": 1}),
+                adapter={"sprung_accel": 1, "actuator_state": 1})
     # (rms_metrics subscribes suspension_state once the plant is there; the plant waits)
     plant = spawn([install_exe("plant"), *common, *_p("wait_actuator_subscribers:=1"),
                    *PLANT_AS_RIG, "-r", "actuator_state:=standin/actuator_state"],

@@ -366,6 +366,11 @@ class RigAdapterNode(SuspensionNode):
                 "travel_rate_late": ch.rate.late,
                 "travel_rate_restarts": ch.rate.restarts,
             })
+        # readers matched by the per-tick outputs: a sample sent before its reader matched
+        # never reaches it (VOLATILE), so a test or an operator can wait for these
+        values["readers_sprung_accel"] = self.pub_accel.get_subscription_count()
+        if ch is not None:
+            values["readers_actuator_state"] = self.pub_actuator.get_subscription_count()
         intruders = self._commander_status(now, values)
         if intruders is not None:
             return ERROR, "; ".join([intruders, *problems]), values
