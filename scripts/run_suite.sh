@@ -158,8 +158,11 @@ if ! command -v ros2 >/dev/null 2>&1; then
 fi
 exe_dir_args=()   # the launcher starts nodes from lib_dir, else with `ros2 run`
 if [ -n "$lib_dir" ]; then exe_dir_args=(--exe-dir "$lib_dir"); fi
-launch() {  # launch ARGS...: python -m $PKG.launch (pneumatic_suspension_ros/launch/__main__.py)
-    PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -m "$PKG.launch" "$@"
+launch() {  # launch ARGS...: $PKG.launch's main (pneumatic_suspension_ros/launch/__main__.py),
+    # this tree on sys.path of the launcher only: the nodes get the environment as it is
+    "$py" -c 'import sys; sys.path.insert(0, sys.argv.pop(1))
+from pneumatic_suspension_ros.launch.__main__ import main
+sys.argv[0] = "python -m pneumatic_suspension_ros.launch"; sys.exit(main())' "$ROOT" "$@"
 }
 
 params_given=1

@@ -289,3 +289,19 @@ def test_then_stop_nodes_get_sigint_when_their_end_node_ended(tmp_path):
     stopped = float((tmp_path / "controller.log").read_text().split()[1])
     ended = float((tmp_path / "metrics.log").read_text().split()[1])
     assert stopped < ended, (stopped, ended)
+
+
+def test_a_node_already_told_to_stop_gets_no_second_sigint(tmp_path):
+    """A second SIGINT means "leave now" to a node (no final 0 V): never sent by a stop."""
+    slow = ("import signal, sys, time\n"
+            "seen = []\n"
+            "def on_int(*a):\n"
+            "    if seen: sys.exit(3)\n"
+            "    seen.append(1)\n"
+            "signal.signal(signal.SIGINT, on_int)\n"
+            "while not seen: time.sleep(0.01)\n"
+            "time.sleep(1.0)\n")  # its last word takes a while
+    result, err = run_fake(tmp_path, {"metrics": "pass", "controller": slow, "plant": "pass"},
+                           (EndRule("plant", None, then_stop=("controller",)),
+                            EndRule("metrics", 20.0)))
+    assert result.codes == {"plant": 0, "metrics": 0, "controller": 0}, err

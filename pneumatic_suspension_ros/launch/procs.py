@@ -60,6 +60,8 @@ class LoggedProcess(subprocess.Popen):
                              **popen_kwargs)  # type: ignore[call-overload]
         self.name = name
         self.log_path = log_path
+        #: SIGINT was sent (signal_group): stopping it later waits instead of repeating it
+        self.interrupted = False
 
     def output(self) -> str:
         """Everything the process wrote so far."""
@@ -72,6 +74,7 @@ class LoggedProcess(subprocess.Popen):
         """Send ``sig`` to the whole group; False when the group is gone."""
         try:
             os.killpg(self.pid, sig)
+            self.interrupted = self.interrupted or sig == signal.SIGINT
             return True
         except ProcessLookupError:
             return False
@@ -105,9 +108,11 @@ def stop_processes(procs: Sequence[LoggedProcess],
                    deadlines: StopDeadlines = StopDeadlines()) -> dict[str, int]:
     """Stop every process (in parallel) and its group; {name: leader's exit code}.
 
-    SIGINT to every group at once, then SIGTERM to the ones still running after
-    ``deadlines.interrupt``, then SIGKILL; a leader that exited by itself only
-    has its leftover group killed. Returns after every leader was reaped.
+    SIGINT to every group at once (once: a second SIGINT means "leave now" to
+    a node, which then skips its last word), then SIGTERM to the ones still
+    running after ``deadlines.interrupt``, then SIGKILL; a leader that exited
+    by itself only has its leftover group killed. Returns after every leader
+    was reaped.
     """
     left = [p for p in procs if not p.finished()]
     for sig, seconds in ((signal.SIGINT, deadlines.interrupt),
@@ -117,6 +122,8 @@ def stop_processes(procs: Sequence[LoggedProcess],
             break
         for proc in left:
             if proc.poll() is None:
+                if sig == signal.SIGINT and proc.interrupted:
+                    continue  # it is shutting down already: just wait for it
                 proc.signal_group(sig)
             else:  # the leader is done: whatever it left behind goes at once
                 proc.signal_group(signal.SIGKILL)
