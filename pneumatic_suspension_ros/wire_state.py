@@ -15,6 +15,8 @@ the same message, but with zero padding bytes. Plain Python, no ROS.
     FluidPressureEncoder(frame_id).encode(sec, nanosec, pressure)   variance 0
     decode_joint_state_heads(data) -> (sec, nanosec, (position[0], velocity[0], effort[0]))
         what the controller reads of actuator_state (None for an empty array)
+    decode_point_stamped_xyz(data) -> (sec, nanosec, (x, y, z))     rig_adapter's ride height
+    decode_fluid_pressure(data) -> (sec, nanosec, fluid_pressure)   rig_adapter's dP
 """
 
 from __future__ import annotations
@@ -24,7 +26,10 @@ from collections.abc import Sequence
 
 from .wire import _F64, _HEADER, _STAMP, _U32, _after_header, _align8, _CdrWriter, _Encoder, _short
 
-__all__ = ["FluidPressureEncoder", "JointStateArrayEncoder", "decode_joint_state_heads"]
+__all__ = ["FluidPressureEncoder", "JointStateArrayEncoder", "decode_fluid_pressure",
+           "decode_joint_state_heads", "decode_point_stamped_xyz"]
+
+_XYZ = struct.Struct("<3d")
 
 
 class JointStateArrayEncoder:
@@ -135,3 +140,28 @@ def decode_joint_state_heads(data: bytes | bytearray | memoryview
         else:
             heads.append(None)
     return sec, nanosec, (heads[0], heads[1], heads[2])
+
+
+def decode_point_stamped_xyz(data: bytes | bytearray | memoryview
+                             ) -> tuple[int, int, tuple[float, float, float]]:
+    """(sec, nanosec, (point.x, point.y, point.z)) of a geometry_msgs/PointStamped.
+
+    Why: rig_adapter maps a rig's sensor on any axis (ride height), so it
+    needs all three; wire.decode_point_stamped reads z only.
+    """
+    what = "geometry_msgs/PointStamped"
+    sec, nanosec, end = _after_header(data, what)
+    first = _align8(end)
+    if first + 24 > len(data):
+        raise _short(what, first + 24, data, "point")
+    return sec, nanosec, _XYZ.unpack_from(data, first)
+
+
+def decode_fluid_pressure(data: bytes | bytearray | memoryview) -> tuple[int, int, float]:
+    """(sec, nanosec, fluid_pressure) of a sensor_msgs/FluidPressure (variance not read)."""
+    what = "sensor_msgs/FluidPressure"
+    sec, nanosec, end = _after_header(data, what)
+    first = _align8(end)
+    if first + 16 > len(data):
+        raise _short(what, first + 16, data, "fluid_pressure and variance")
+    return sec, nanosec, _F64.unpack_from(data, first)[0]

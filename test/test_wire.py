@@ -336,3 +336,31 @@ def test_bytes_equal_what_a_publisher_puts_on_the_wire(ros_env, monkeypatch):
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_rig_adapter_decoders_read_rclpy_serialization():
+    """rig_adapter's raw actuator inputs: PointStamped x, y, z and FluidPressure's value."""
+    from sensor_msgs.msg import FluidPressure
+
+    from pneumatic_suspension_ros.wire_state import decode_fluid_pressure, decode_point_stamped_xyz
+    for frame in FRAMES:
+        for sec, nanosec in STAMPS:
+            p = point(frame, sec, nanosec, -7.0)
+            p.point.x, p.point.y = 250.5, 3.0
+            data = serialize_message(p)
+            assert decode_point_stamped_xyz(data) == (sec, nanosec, (250.5, 3.0, -7.0))
+            f = FluidPressure()
+            f.header.frame_id = frame
+            f.header.stamp.sec, f.header.stamp.nanosec = sec, nanosec
+            f.fluid_pressure, f.variance = 0.125, 9.0
+            assert decode_fluid_pressure(serialize_message(f)) == (sec, nanosec, 0.125)
+    from pneumatic_suspension_ros.wire_state import FluidPressureEncoder
+    for decode, data, what in (
+            (decode_point_stamped_xyz, wire.PointStampedEncoder("rig").encode(1, 2, 3.0),
+             "PointStamped"),
+            (decode_fluid_pressure, FluidPressureEncoder("rig").encode(1, 2, 3.0),
+             "FluidPressure")):
+        assert decode(data)[:2] == (1, 2)
+        for n in range(len(data)):
+            with pytest.raises(ValueError, match=what):
+                decode(data[:n])

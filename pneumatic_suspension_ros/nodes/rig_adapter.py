@@ -21,13 +21,18 @@ transducer, no rate sensor, so the rate is derived from successive ride-height
 samples (model.rig.TravelRateEstimator); each ride-height sample gives one
 actuator_state sample, with its (rebased) stamp, and the newest dP reading
 (the dP samples waiting are taken first; how old the one used was is counted).
+That channel is on the controller's critical path for the laws that read it,
+so its two inputs are taken raw and decoded by wire_state (stamp and the
+values used: point x, y, z; fluid_pressure) and actuator_state goes out
+pre-serialized (wire_state.JointStateArrayEncoder, the same bytes as the
+JointState it published before); undecodable bytes are dropped, counted
+(undecodable_<channel>) and logged once.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from array import array
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -46,6 +51,7 @@ from ..model.rig import (
     RigSignalMap,
 )
 from ..model.safety import SampleGate
+from ..wire_state import JointStateArrayEncoder, decode_fluid_pressure, decode_point_stamped_xyz
 from .diagnostics import ERROR, OK, WARN, Diagnostics
 from .params import NodeParam
 from .process import run_node
@@ -58,10 +64,6 @@ from .rig_end import end_params, make_run_end
 CHANNELS = SIGNALS  # accel, pressure, displacement, ride_height, delta_p
 #: the parameters of the optional channels that are not signal maps
 _SWITCHES = ("displacement_enabled",)
-
-
-def _ns(stamp: Time) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def _map_params(group: str, axis: bool, doc: str, unit: str) -> tuple[NodeParam, ...]:
@@ -162,13 +164,9 @@ class RigAdapterNode(SuspensionNode):
             self.pub_disp = self.create_publisher(PointStamped, "sprung_displacement",
                                                   QOS_SAMPLES)
             self.inputs.append((PointStamped, "rig/displacement", self._on_disp))
+        self.undecodable = {"delta_p": 0, "ride_height": 0}
         if self.actuator is not None:
-            self.out_actuator = JointState()
-            self.out_actuator.header.frame_id = frame
-            self.out_actuator.name = ["suspension_actuator"]
-            self.out_actuator.position = array("d", [0.0])
-            self.out_actuator.velocity = array("d", [0.0])
-            self.out_actuator.effort = array("d", [0.0])
+            self.actuator_enc = JointStateArrayEncoder(frame, ("suspension_actuator",), 1, 1, 1)
             self.pub_actuator = self.create_publisher(JointState, "actuator_state", QOS_SAMPLES)
             # dP before ride height: a wake-up with both ready takes dP first
             self.inputs += [(FluidPressure, "rig/delta_p", self._on_delta_p),
@@ -205,12 +203,33 @@ class RigAdapterNode(SuspensionNode):
         """The outgoing stamp; None while rebasing waits for the first accelerometer sample."""
         if self.base_ns == 0:
             return stamp
-        t = stamp.sec * 1_000_000_000 + stamp.nanosec
+        t = self._rebased(stamp.sec * 1_000_000_000 + stamp.nanosec, channel)
+        return None if t is None else stamp_of(t)
+
+    def _rebased(self, t: int, channel: str) -> int | None:
         if self.base_ns is None:
             if channel != "accel":
                 return None
             self.base_ns = t
-        return stamp_of(max(t - self.base_ns, 0))
+        return max(t - self.base_ns, 0)
+
+    def _convert_raw(self, channel: str, value: float, sec: int,
+                     nanosec: int) -> tuple[int, int] | None:
+        """_convert for a raw input: the outgoing (sec, nanosec), or None."""
+        if not self.gates[channel].offer(value, None, time.monotonic_ns()).accepted:
+            return None
+        if self.base_ns != 0:
+            t = self._rebased(sec * 1_000_000_000 + nanosec, channel)
+            if t is None:
+                return None
+            sec, nanosec = divmod(t, 1_000_000_000)
+        self.forwarded[channel] += 1
+        return sec, nanosec
+
+    def _undecodable(self, channel: str, exc: ValueError) -> None:
+        if self.undecodable[channel] == 0:
+            self.get_logger().warning(f"{channel}: undecodable sample dropped ({exc})")
+        self.undecodable[channel] += 1
 
     def _convert(self, channel: str, value: float, stamp: Time) -> Time | None:
         """Gate one converted value; the outgoing stamp if it is to be forwarded."""
@@ -296,11 +315,17 @@ class RigAdapterNode(SuspensionNode):
         error, text = rule.report(now)
         return text if error else None
 
-    def _on_delta_p(self, msg: FluidPressure) -> None:
+    def _on_delta_p(self, data: bytes) -> None:
+        """rig/delta_p (raw: stamp and fluid_pressure)."""
         assert self.actuator is not None
-        value = self.mapping.delta_p.apply(msg.fluid_pressure)
-        if self._convert("delta_p", value, msg.header.stamp) is not None:
-            self.actuator.take_delta_p(_ns(msg.header.stamp), value)
+        try:
+            sec, nanosec, raw = decode_fluid_pressure(data)
+        except ValueError as exc:
+            self._undecodable("delta_p", exc)
+            return
+        value = self.mapping.delta_p.apply(raw)
+        if self._convert_raw("delta_p", value, sec, nanosec) is not None:
+            self.actuator.take_delta_p(sec * 1_000_000_000 + nanosec, value)
 
     def _take_waiting_delta_p(self) -> None:
         """Take the dP samples that have arrived, so a ride-height sample gets the newest.
@@ -312,27 +337,28 @@ class RigAdapterNode(SuspensionNode):
         if sub is None:
             return
         with sub.handle:
-            while (taken := sub.handle.take_message(FluidPressure, False)) is not None:
+            while (taken := sub.handle.take_message(FluidPressure, True)) is not None:
                 self._on_delta_p(taken[0])
 
-    def _on_ride_height(self, msg: PointStamped) -> None:
+    def _on_ride_height(self, data: bytes) -> None:
+        """rig/ride_height (raw: stamp and point) -> one actuator_state sample."""
         actuator = self.actuator
         assert actuator is not None
         self._take_waiting_delta_p()
-        p = msg.point
-        value = self.mapping.ride_height.apply_vector((p.x, p.y, p.z))
-        stamp = self._convert("ride_height", value, msg.header.stamp)
-        if stamp is None:
+        try:
+            sec, nanosec, xyz = decode_point_stamped_xyz(data)
+        except ValueError as exc:
+            self._undecodable("ride_height", exc)
             return
-        sample = actuator.take_ride_height(_ns(msg.header.stamp), value)
+        value = self.mapping.ride_height.apply_vector(xyz)
+        out = self._convert_raw("ride_height", value, sec, nanosec)
+        if out is None:
+            return
+        sample = actuator.take_ride_height(sec * 1_000_000_000 + nanosec, value)
         if sample is None:  # no dP reading yet
             return
-        out = self.out_actuator
-        out.header.stamp = stamp
-        out.position[0] = sample.travel
-        out.velocity[0] = sample.travel_rate
-        out.effort[0] = sample.force
-        self.pub_actuator.publish(out)
+        self.pub_actuator.publish(self.actuator_enc.encode(
+            out[0], out[1], (sample.travel, sample.travel_rate, sample.force)))
 
     # -- health -------------------------------------------------------------------
     def _status(self) -> tuple[int, str, dict[str, Any]]:
@@ -371,6 +397,7 @@ class RigAdapterNode(SuspensionNode):
         values["readers_sprung_accel"] = self.pub_accel.get_subscription_count()
         if ch is not None:
             values["readers_actuator_state"] = self.pub_actuator.get_subscription_count()
+            values.update({f"undecodable_{c}": n for c, n in self.undecodable.items()})
         intruders = self._commander_status(now, values)
         if intruders is not None:
             return ERROR, "; ".join([intruders, *problems]), values
@@ -385,7 +412,7 @@ class RigAdapterNode(SuspensionNode):
             self.finish()
 
     def run(self) -> int:
-        subs = self.open_sample_inputs(self.inputs)
+        subs = self.open_sample_inputs(self.inputs, raw={"rig/delta_p", "rig/ride_height"})
         if subs is not None and self.actuator is not None:
             self._delta_p_sub = subs[[t for _, t, _ in self.inputs].index("rig/delta_p")]
         if subs is not None and self.commander is not None:
