@@ -99,6 +99,38 @@ def test_a_leader_that_exited_has_its_leftover_group_killed(tmp_path):
     assert not alive(child), "the leader's child outlived stop()"
 
 
+def test_a_node_dies_with_its_starter_even_on_sigkill(tmp_path):
+    """A SIGKILLed run_suite.sh (a test's timeout) must not leave its nodes running.
+
+    Why: nodes lead their own sessions, so killing the starter's group did
+    not reach them; a SCHED_FIFO plant left that way ran on for 14 minutes.
+    """
+    starter_code = ("import sys, time\n"
+                    "from pathlib import Path\n"
+                    "from pneumatic_suspension_ros.launch.procs import ProcessGroup\n"
+                    f"group = ProcessGroup(Path({str(tmp_path)!r}))\n"
+                    f"node = group.start([sys.executable, '-c', {WAITS!r}], name='node')\n"
+                    "print(node.pid, flush=True)\n"
+                    "time.sleep(600)\n")
+    group = ProcessGroup(tmp_path / "outer")
+    starter = group.start([PY, "-c", starter_code], name="starter",
+                          env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    wait_printed(starter, "\n")
+    node_pid = int(starter.output().split()[0])
+    node_log = tmp_path / "node.log"
+    deadline = time.monotonic() + 20
+    while "up" not in node_log.read_text() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert alive(node_pid)
+    os.kill(starter.pid, signal.SIGKILL)
+    assert starter.wait(20) == -signal.SIGKILL
+    deadline = time.monotonic() + 10
+    while alive(node_pid) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not alive(node_pid), "the node outlived its SIGKILLed starter"
+    group.stop_all()
+
+
 def test_the_context_manager_stops_everything_even_on_error(tmp_path):
     with pytest.raises(RuntimeError, match="boom"):
         with ProcessGroup(tmp_path) as group:

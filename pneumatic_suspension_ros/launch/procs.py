@@ -13,6 +13,7 @@ No ROS import: the tests use it before rclpy, the shell through
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 import os
 import signal
@@ -42,6 +43,25 @@ class StopDeadlines:
                 raise ValueError(f"StopDeadlines.{name} must be >= 0 s, not {value!r}")
 
 
+_PR_SET_PDEATHSIG = 1
+_LIBC = ctypes.CDLL(None, use_errno=True)
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM when the process that started it dies.
+
+    Why: each process leads its own session, so a killpg of the starter's
+    group (a SIGKILLed run_suite.sh, a test timeout) does not reach it; without
+    this a SCHED_FIFO plant outlived its run, pinned to CPU 0, and starved the
+    next tests. SIGTERM, not SIGKILL: nodes finish their bag and last word on it.
+    Only async-signal-safe work here (no import, no allocation worth naming):
+    the libc handle is made in the parent at import.
+    """
+    _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() == 1:  # the starter died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 class LoggedProcess(subprocess.Popen):
     """A Popen that leads its own session and writes stdout+stderr to ``log_path``."""
 
@@ -57,7 +77,7 @@ class LoggedProcess(subprocess.Popen):
         with open(log_path, "wb") as log:
             super().__init__(args, env=None if env is None else dict(env), cwd=cwd, stdin=stdin,
                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                             **popen_kwargs)  # type: ignore[call-overload]
+                             preexec_fn=_die_with_parent, **popen_kwargs)  # type: ignore[call-overload]
         self.name = name
         self.log_path = log_path
         #: SIGINT was sent (signal_group): stopping it later waits instead of repeating it
