@@ -158,9 +158,11 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
             "-p", f"custom_data:={_topic_list(custom)}")))
     nodes += [NodeSpec("road_profile", "road_profile", file_args),
               NodeSpec("plant", "plant", file_args)]
-    # the plant's end is the loop's: controller and road stop while rms_metrics finishes
-    # (the recorder stays until then: it records the metrics node's final summary)
-    ends = (EndRule("plant", None, then_stop=("pi_controller", "road_profile")),
+    # the plant's end is the loop's: the controller stops while rms_metrics finishes (the
+    # recorder stays until then: it records the metrics node's final summary). Not
+    # road_profile: it exits by itself after its last sample, and a SIGINT racing that exit
+    # lands after its handler is gone (exit 130, seen under load)
+    ends = (EndRule("plant", None, then_stop=("pi_controller",)),
             EndRule("rms_metrics", METRICS_GRACE_S))
     return Graph(tuple(nodes), ends, node_params)
 
