@@ -3,17 +3,27 @@
 
     python scripts/design_laws.py rig       # grid on 60 s of the random road, d = 1, +-10 V
     python scripts/design_laws.py comfort   # Nelder-Mead on the three paper roads, d = 0
-        [--evals N] [--jobs 2]
+        [--limit V] [--min-gm 2] [--extra-ticks 0] [--start COMFORT_D0] [--evals N]
+    python scripts/design_laws.py verify    # margins and the 12 cells of every d = 0 design
+                                            # at +-10 V, +-30 V, unlimited, 20 and 100 sub-steps
 
-Every candidate must first pass the margins tuning.py demands (gain margin >= 2
-on the whole law, stable with 2 extra ticks for the rig law and 1 for the
-comfort law, and with half the gain); only then is it simulated. Figures are
-ratios to Pn on the same road: max |z1|, max |z1''|, RMS z1, RMS z1''.
+Every candidate must first pass margins on the linearized loop (gain margin on
+the whole law, stable at half gain, and the extra ticks of delay asked: 2 for
+the rig law; for the comfort laws --extra-ticks, 1 for COMFORT_D0_LATE_SAFE);
+only then is it simulated. Figures are ratios to Pn on the same road: max |z1|,
+max |z1''|, RMS z1, RMS z1''. The comfort search is nine-dimensional (skyhook
+c_sky and T_v, force loop k_f, Ti_F, T_F, feedforward alpha = -k_r kv, target
+c_rel, ride height k_h, Ti_h) and local: the shipped designs came from chains
+of restarts (docs/CONTROL.md). The laws that cancel the actuator's own
+flow make its flow law stiff: they are searched with 20 RK4 sub-steps
+(--substeps), and `verify` counts a cell as won only if it is below Pn with
+20 and with 100, and warns where the two differ by more than 0.1 %.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import json
 import math
@@ -29,10 +39,18 @@ import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
 from pneumatic_suspension_ros.model import ControllerParams, run_closed_loop  # noqa: E402
-from pneumatic_suspension_ros.model.designs import COMFORT_D0, RIG_D1  # noqa: E402
-from pneumatic_suspension_ros.model.paper import PAPER_METRICS, paper_suite_config  # noqa: E402
+from pneumatic_suspension_ros.model.designs import (  # noqa: E402
+    COMFORT_DESIGNS,
+    COMFORT_SUBSTEPS,
+    RIG_D1,
+)
+from pneumatic_suspension_ros.model.paper import CASES, PAPER_METRICS, paper_suite_config  # noqa: E402
 from pneumatic_suspension_ros.model.plant import PlantDivergedError  # noqa: E402
-from pneumatic_suspension_ros.model.tuning import loop_model, spectral_growth  # noqa: E402
+from pneumatic_suspension_ros.model.tuning import (  # noqa: E402
+    loop_margins,
+    loop_model,
+    spectral_growth,
+)
 
 #: the travel rate the valve passes per volt with the paper's numbers (docs/CONTROL.md)
 KV = 0.0979
@@ -81,48 +99,155 @@ def rig(args: argparse.Namespace) -> None:
           f"c_sky {RIG_D1.sky_damping:g}")
 
 
+#: the d = 0 comfort search: x = (ln c_sky, ln T_v, ln k_f, alpha = -k_r kv, ln k_h, ln Ti_h,
+#: c_rel / 1000, 0.01 / Ti_F (<= 0: no force integral), ln T_F)
+COMFORT_DIMENSIONS = 9
+
+
 def _comfort_params(x: np.ndarray) -> ControllerParams:
-    c, tv, kf, alpha, kh, tih = x
+    c, tv, kf, alpha, kh, tih, crel, ki, tf = x
     return ControllerParams(law="skyhook", sky_damping=math.exp(c),
                             velocity_leak=min(math.exp(tv), 1e4), force_gain=min(math.exp(kf), 1.0),
                             travel_rate_gain=-alpha / KV, height_gain=math.exp(kh),
-                            height_Ti=math.exp(tih))
+                            height_Ti=math.exp(tih), relative_damping=1000.0 * crel,
+                            force_Ti=math.inf if ki <= 0 else 0.01 / ki,
+                            force_leak=min(math.exp(tf), 1e4))
+
+
+def _comfort_x(p: ControllerParams) -> np.ndarray:
+    return np.array([math.log(p.sky_damping), math.log(p.velocity_leak), math.log(p.force_gain),
+                     -p.travel_rate_gain * KV, math.log(p.height_gain), math.log(p.height_Ti),
+                     p.relative_damping / 1000.0,
+                     0.0 if math.isinf(p.force_Ti) else 0.01 / p.force_Ti,
+                     math.log(min(p.force_leak, 1e4))])
+
+
+@functools.lru_cache(maxsize=None)
+def _pn(case: str, substeps: int = 0) -> dict[str, float]:
+    cfg = paper_suite_config(case, "pneumatic")
+    if substeps:
+        cfg = cfg.replace(run=cfg.run.replace(substeps=substeps))
+    return run_closed_loop(cfg, record=False).metrics
+
+
+def paper_ratios(params: ControllerParams, limit: float, substeps: int = 0
+                 ) -> dict[str, list[float]] | None:
+    """I-Pn / Pn on the three paper roads at d = 0 and +-limit V (None: diverged)."""
+    out = {}
+    for case in CASES:
+        cfg = paper_suite_config(case, "integrated")
+        run = cfg.run.replace(substeps=substeps) if substeps else cfg.run
+        law = params.replace(u_min=-limit, u_max=limit)
+        try:
+            metrics = run_closed_loop(cfg.replace(run=run, controller=law), record=False).metrics
+        except PlantDivergedError:
+            return None
+        pn = _pn(case, substeps)
+        out[case] = [metrics[m] / pn[m] for m in PAPER_METRICS]
+    return out
+
+
+def margins_met(params: ControllerParams, min_gm: float, extra: int) -> tuple[bool, float]:
+    """(the d = 0 law meets gain margin min_gm, `extra` extra ticks and half gain; its GM)."""
+    cfg = paper_suite_config("random", "integrated")
+    m = loop_margins(cfg, params, delay=0, max_gain=10.0)
+    half = spectral_growth(loop_model(cfg, params).closed_loop(0, 0.5)) < 1.0
+    return m.stable and half and m.gain_margin >= min_gm and m.extra_ticks_stable >= extra, \
+        m.gain_margin
+
+
+def comfort_cost(params: ControllerParams, limit: float, min_gm: float, extra: int,
+                 hinge: float = 20.0, substeps: int = COMFORT_SUBSTEPS) -> float:
+    """Sum of ln(I-Pn / Pn) over the 12 cells, plus `hinge` x the part of each above ln 0.99
+    (pulls every cell under Pn with 1 % to spare before any is made better); margins first."""
+    ok, gm = margins_met(params, min_gm, extra)
+    if not ok:
+        return 100.0 + 10.0 * max(0.0, min_gm - gm)
+    r = paper_ratios(params, limit, substeps)
+    if r is None:
+        return 90.0
+    logs = np.log(np.array([r[case] for case in CASES]).ravel())
+    return float(logs.sum() + hinge * np.maximum(0.0, logs + 0.01).sum())
 
 
 def comfort(args: argparse.Namespace) -> None:
-    def cost(x: np.ndarray) -> float:
-        params = _comfort_params(x)
-        if not robust(params, 0, 1):
-            return 50.0
-        total = 0.0
-        for case in ("sine", "random", "step"):
-            r = ratios(params, 0, case)
-            if r is None:
-                return 40.0
-            total += math.log(r[0]) + math.log(r[3]) + 0.5 * (math.log(r[1]) + math.log(r[2]))
-        return total
+    x0 = _comfort_x(COMFORT_DESIGNS[args.start][0])
+    best: list = [math.inf, None]
 
-    p = COMFORT_D0
-    x0 = np.array([math.log(p.sky_damping), math.log(p.velocity_leak), math.log(p.force_gain),
-                   -p.travel_rate_gain * KV, math.log(p.height_gain), math.log(p.height_Ti)])
-    res = minimize(cost, x0, method="Nelder-Mead", options={"maxfev": args.evals})
-    best = _comfort_params(res.x)
-    print(json.dumps({k: best.to_mapping()[k] for k in (
-        "sky_damping", "velocity_leak", "force_gain", "travel_rate_gain", "height_gain",
-        "height_Ti")}, indent=2))
-    for case in ("sine", "random", "step"):
-        r = ratios(best, 0, case)
-        print(case, "vs Pn:", "diverged" if r is None else " / ".join(f"{v:.3f}" for v in r))
+    def cost(x: np.ndarray) -> float:
+        j = comfort_cost(_comfort_params(x), args.limit, args.min_gm, args.extra_ticks,
+                         args.hinge, args.substeps)
+        if j < best[0]:
+            best[:] = [j, x.copy()]
+            print(f"cost {j:.4f}: {json.dumps(list(map(float, x)))}", file=sys.stderr, flush=True)
+        return j
+
+    simplex = [x0] + [x0 + args.step * np.eye(COMFORT_DIMENSIONS)[i]
+                      for i in range(COMFORT_DIMENSIONS)]
+    minimize(cost, x0, method="Nelder-Mead", options={
+        "maxfev": args.evals, "initial_simplex": np.array(simplex), "xatol": 1e-3, "fatol": 1e-4})
+    shown = _comfort_params(best[1])
+    print(json.dumps({k: shown.to_mapping()[k] for k in COMFORT_FIELDS}, indent=2))
+    report(shown, args.min_gm, args.extra_ticks, args.substeps)
+
+
+#: the gains the comfort search sets
+COMFORT_FIELDS = ("sky_damping", "velocity_leak", "force_gain", "travel_rate_gain", "height_gain",
+                  "height_Ti", "relative_damping", "force_Ti", "force_leak")
+
+
+def report(params: ControllerParams, min_gm: float = 2.0, extra: int = 0,
+           substeps: int = COMFORT_SUBSTEPS) -> None:
+    """Margins, and the 12 ratios at +-10 V, +-30 V and unlimited with `substeps` and 5x as
+    many RK4 sub-steps: a cell counts as won only if it is below Pn at both."""
+    cfg = paper_suite_config("random", "integrated")
+    m = loop_margins(cfg, params, delay=0)
+    print(f"gain margin {m.gain_margin:.3f}, delay margin {m.delay_margin_ticks:.2f} ticks, "
+          f"phase margin {m.phase_margin_deg:.1f} deg; meets GM >= {min_gm:g} with {extra} "
+          f"extra tick(s): {margins_met(params, min_gm, extra)[0]}")
+    for limit in (10.0, 30.0, math.inf):
+        coarse = paper_ratios(params, limit, substeps)
+        fine = paper_ratios(params, limit, 5 * substeps)
+        if coarse is None or fine is None:
+            print(f"+-{limit:g} V: diverged")
+            continue
+        held = sum(c < 1.0 and f < 1.0 for case in CASES
+                   for c, f in zip(coarse[case], fine[case]))
+        print(f"+-{limit:g} V: {held} of 12 below Pn at {substeps} and {5 * substeps} sub-steps; "
+              + " | ".join(f"{case}: " + " / ".join(f"{v:.3f}" for v in coarse[case])
+                           for case in CASES))
+        for case in CASES:
+            for name, c, f in zip(PAPER_METRICS, coarse[case], fine[case]):
+                if abs(c / f - 1.0) > 1e-3:   # issue 8: warn above 0.1 %
+                    print(f"  warning: {case} {name}: {c:.4f} with {substeps} sub-steps, "
+                          f"{f:.4f} with {5 * substeps} ({100 * (c / f - 1.0):+.2f} %)")
+
+
+def verify(args: argparse.Namespace) -> None:
+    for name, (params, gm, extra, limit) in COMFORT_DESIGNS.items():
+        print(f"## {name} (searched at +-{limit:g} V)")
+        report(params, gm, extra, args.substeps)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("which", choices=("rig", "comfort"))
-    ap.add_argument("--evals", type=int, default=60, help="comfort: Nelder-Mead evaluations")
+    ap.add_argument("which", choices=("rig", "comfort", "verify"))
+    ap.add_argument("--evals", type=int, default=300, help="comfort: Nelder-Mead evaluations")
+    ap.add_argument("--limit", type=float, default=math.inf, help="comfort: valve limit [V]")
+    ap.add_argument("--min-gm", type=float, default=2.0, help="comfort: least gain margin")
+    ap.add_argument("--extra-ticks", type=int, default=0,
+                    help="comfort: extra ticks of delay the law must survive")
+    ap.add_argument("--start", default="COMFORT_D0", choices=tuple(COMFORT_DESIGNS),
+                    help="comfort: the shipped design the simplex starts from")
+    ap.add_argument("--step", type=float, default=0.15, help="comfort: initial simplex size")
+    ap.add_argument("--substeps", type=int, default=COMFORT_SUBSTEPS,
+                    help="comfort, verify: RK4 sub-steps of the I-Pn runs (verify adds 5x)")
+    ap.add_argument("--hinge", type=float, default=20.0,
+                    help="comfort: weight of the cells above 0.99 x Pn")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
-    {"rig": rig, "comfort": comfort}[args.which](args)
+    {"rig": rig, "comfort": comfort, "verify": verify}[args.which](args)
     return 0
 
 

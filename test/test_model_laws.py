@@ -179,3 +179,32 @@ def test_rig_law_holds_ride_height_with_a_biased_accelerometer() -> None:
     paper = base.replace(run=run.replace(actuation_delay_ticks=0),
                          controller=PAPER_PI.replace(u_min=-10.0, u_max=10.0))
     assert run_closed_loop(paper, record=False, accel_bias=0.2).metrics[key] > 3.0 * pn[key]
+
+
+def test_gain_margin_two_keeps_the_actuator_stiffer_than_pns_damper() -> None:
+    """docs/CONTROL.md, d = 0: the bound behind the cells the comfort law loses.
+
+    With a P force loop k_f and the feedforward k_r = -alpha / kv, the actuator adds
+    (1 - alpha) / (kv k_f) of damping below the force loop's bandwidth; stability at twice
+    the gain caps alpha, and the extra tick of delay caps k_f, so the suspension stays at
+    least ~1.4 x Pn's C = 3000 N*s/m. Without the extra tick it can go below C.
+    """
+    from pneumatic_suspension_ros.model.tuning import loop_model, spectral_growth
+
+    cfg = paper_suite_config("random", "integrated")
+    kv = 0.0979
+
+    def least_damping(extra_tick: bool) -> float:
+        best = math.inf
+        for kf in np.arange(0.6e-3, 3.01e-3, 0.2e-3):
+            for alpha in np.arange(0.0, 2.0, 0.02):
+                model = loop_model(cfg, ControllerParams(
+                    law="skyhook", force_gain=float(kf), travel_rate_gain=-alpha / kv))
+                if spectral_growth(model.closed_loop(0, 2.0)) >= 1.0 or (
+                        extra_tick and spectral_growth(model.closed_loop(1)) >= 1.0):
+                    continue
+                best = min(best, 3000.0 + (1.0 - alpha) / (kv * kf))
+        return best
+
+    assert 1.4 * 3000.0 < least_damping(True) < 1.5 * 3000.0
+    assert least_damping(False) < 3000.0

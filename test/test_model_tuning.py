@@ -91,7 +91,7 @@ def test_robust_pi_meets_the_margins_it_claims(d: int) -> None:
 
 
 def test_shipped_laws_meet_the_margins_they_are_documented_with() -> None:
-    from pneumatic_suspension_ros.model.designs import COMFORT_D0, RIG_D1, ROBUST_PI_D1
+    from pneumatic_suspension_ros.model.designs import COMFORT_DESIGNS, RIG_D1, ROBUST_PI_D1
 
     d1 = _delayed(paper_suite_config("random", "integrated"), 1)
     params, _ = robust_pi(d1)
@@ -99,5 +99,7 @@ def test_shipped_laws_meet_the_margins_they_are_documented_with() -> None:
                                       pytest.approx(ROBUST_PI_D1.Ti, rel=1e-3))
     rig = loop_margins(d1, RIG_D1)
     assert rig.stable and rig.gain_margin >= 1.99 and rig.extra_ticks_stable >= 2
-    d0 = loop_margins(paper_suite_config("random", "integrated"), COMFORT_D0)
-    assert d0.stable and d0.gain_margin >= 1.99 and d0.extra_ticks_stable >= 1
+    for name, (params, gain_margin, extra, _limit) in COMFORT_DESIGNS.items():
+        d0 = loop_margins(paper_suite_config("random", "integrated"), params, delay=0)
+        assert d0.stable and d0.gain_margin >= 0.995 * gain_margin, name
+        assert d0.extra_ticks_stable >= extra, name

@@ -2,9 +2,9 @@
 
 The skyhook gains were found offline (scripts/design_laws.py: Nelder-Mead on
 the three paper roads for d = 0, a grid on 60 s of the random road for the
-rig law) under the margins tuning.py demands: gain margin >= 2 on the whole
-law and stability with extra ticks of delay (one for the d = 0 law, two for
-the rig law). docs/CONTROL.md gives the equations, the sensors
+rig law) under margins on the linearized loop: gain margin >= 2 on the whole
+law, stable at half gain, and for the rig law two extra ticks of delay (for
+the d = 0 laws see COMFORT_D0 and COMFORT_D0_LATE_SAFE). docs/CONTROL.md gives the equations, the sensors
 and what the actuator cannot do.
 """
 
@@ -20,10 +20,51 @@ from .params import ControllerParams, SuiteConfig
 #: the paper's PI on sprung acceleration (eq. 20), as reproduce has always run it
 PAPER_PI = ControllerParams(law="pi", kp=DEFAULT_KP, Ti=DEFAULT_TI)
 
-#: best comfort law for the paper's same-tick timing (d = 0)
+#: best comfort law for the paper's same-tick timing (d = 0), searched unlimited with 20
+#: RK4 sub-steps; it is also the best found at +-30 V (the valve then passes 2.94 m/s, about
+#: Pn's 3.0 m/s peak travel rate on the random road). Gain margin >= 2 and stable at half
+#: gain; d = 0 exists offline and in lockstep only, where no answer is ever late, so it is
+#: not asked to survive an extra tick (it does not: see COMFORT_D0_LATE_SAFE). A P plus fast
+#: I force loop (Ti_F 11 ms) on the skyhook target, with the travel-rate feedforward past
+#: -1/kv (alpha = 1.49): the actuator cancels part of Pn's damper (docs/CONTROL.md)
 COMFORT_D0 = ControllerParams(
-    law="skyhook", sky_damping=4109.9, velocity_leak=0.99949, force_gain=1.1118e-3,
-    travel_rate_gain=-6.9175, height_gain=0.31835, height_Ti=4.6569)
+    law="skyhook", sky_damping=918.2, velocity_leak=0.8717, force_gain=0.002057,
+    travel_rate_gain=-15.25, height_gain=0.3804, height_Ti=0.5985, relative_damping=0.0775,
+    force_Ti=0.01079, force_leak=0.5062)
+
+#: best d = 0 comfort law under the margins of a default (gain margin >= 2 and one extra
+#: tick of delay, tuning.MIN_EXTRA_TICKS): survives a late answer, at the cost of the
+#: accelerations (docs/CONTROL.md: the bound on the actuator's damping)
+COMFORT_D0_LATE_SAFE = ControllerParams(
+    law="skyhook", sky_damping=3627.0, velocity_leak=2.302, force_gain=0.001223,
+    travel_rate_gain=-7.053, height_gain=0.3808, height_Ti=4.769, relative_damping=-117.2,
+    force_Ti=0.1065, force_leak=1.448)
+
+#: the gain margin an independent search accepted (issue 8: "thin", ~1.3-1.5)
+RELAXED_GAIN_MARGIN = 1.4
+
+#: best d = 0 comfort law with gain margin >= 1.4 only (a 40 % gain error or one late
+#: answer can make it diverge); for the comparison with that search, no default
+COMFORT_D0_RELAXED = ControllerParams(
+    law="skyhook", sky_damping=1975.0, velocity_leak=0.4207, force_gain=0.002629,
+    travel_rate_gain=-14.2, height_gain=0.3267, height_Ti=1.234, relative_damping=304.5,
+    force_Ti=0.1363, force_leak=0.3171)
+
+#: the valve limits of reproduce's comfort rows: the rig's +-10 V, +-30 V and none
+COMFORT_LIMITS = (RIG_VALVE_LIMIT, 3.0 * RIG_VALVE_LIMIT, math.inf)
+
+#: RK4 sub-steps the laws that cancel the actuator's own flow (k_r past -1/kv, fast force
+#: integral) are searched and reported with: with the default 4 their random and step
+#: cells move by up to 19 %, from 20 to 100 by < 0.1 % (scripts/design_laws.py verify)
+COMFORT_SUBSTEPS = 20
+
+#: every d = 0 comfort design: (gains, least gain margin, extra ticks it must survive,
+#: valve limit it was searched at); what scripts/design_laws.py verify checks
+COMFORT_DESIGNS: dict[str, tuple[ControllerParams, float, int, float]] = {
+    "COMFORT_D0": (COMFORT_D0, 2.0, 0, math.inf),
+    "COMFORT_D0_LATE_SAFE": (COMFORT_D0_LATE_SAFE, 2.0, 1, math.inf),
+    "COMFORT_D0_RELAXED": (COMFORT_D0_RELAXED, RELAXED_GAIN_MARGIN, 0, math.inf),
+}
 
 #: the rig law: d = 1 (a digital controller's answer acts the next tick), +-10 V,
 #: stable with two more ticks of delay
@@ -50,21 +91,34 @@ class Variant:
     controller: ControllerParams
     delay_ticks: int
     valve_limit: float
+    #: RK4 sub-steps per tick (0: the plant's default, 4)
+    substeps: int = 0
 
     def config(self, case: str) -> SuiteConfig:
         cfg = paper_suite_config(case, "integrated")
         limits = {"u_min": -self.valve_limit, "u_max": self.valve_limit}
-        return cfg.replace(run=cfg.run.replace(actuation_delay_ticks=self.delay_ticks),
+        return cfg.replace(run=cfg.run.replace(actuation_delay_ticks=self.delay_ticks,
+                                               substeps=self.substeps),
                            controller=self.controller.replace(**limits))
 
 
+def _limit_label(limit: float) -> str:
+    return f"±{limit:g} V" if math.isfinite(limit) else "unlimited"
+
+
 VARIANTS = tuple(
-    Variant(f"{name}, d = {d}, {'±10 V' if math.isfinite(limit) else 'unlimited'}",
-            law, d, limit)
-    for name, law, d in (("paper PI", PAPER_PI, 0), ("comfort", COMFORT_D0, 0),
-                         ("robust PI", ROBUST_PI_D1, 1), ("ride-height PI", RIDE_HEIGHT_PI_D1, 1),
-                         ("skyhook rig", RIG_D1, 1))
-    for limit in (RIG_VALVE_LIMIT, math.inf))
+    Variant(f"{name}, d = {d}, {_limit_label(limit)}"
+            + (f", {substeps} sub-steps" if substeps else ""), law, d, limit, substeps)
+    for name, law, d, limits, substeps in (
+        ("paper PI", PAPER_PI, 0, (RIG_VALVE_LIMIT, math.inf), 0),
+        ("comfort", COMFORT_D0, 0, COMFORT_LIMITS, COMFORT_SUBSTEPS),
+        ("comfort, late-answer safe", COMFORT_D0_LATE_SAFE, 0, COMFORT_LIMITS, COMFORT_SUBSTEPS),
+        (f"comfort, GM {RELAXED_GAIN_MARGIN:g} only", COMFORT_D0_RELAXED, 0, COMFORT_LIMITS,
+         COMFORT_SUBSTEPS),
+        ("robust PI", ROBUST_PI_D1, 1, (RIG_VALVE_LIMIT, math.inf), 0),
+        ("ride-height PI", RIDE_HEIGHT_PI_D1, 1, (RIG_VALVE_LIMIT, math.inf), 0),
+        ("skyhook rig", RIG_D1, 1, (RIG_VALVE_LIMIT, math.inf), 0))
+    for limit in limits)
 
 
 def variant_runs() -> dict[tuple[str, str], SuiteConfig]:
