@@ -71,7 +71,8 @@ def run_suite(spawn, install_exe, tmp_path: Path, cfg: SuiteConfig, label: str,
                         needs_actuator=needs, params=params, run_dir=tmp_path, label=label,
                         prio=0)
     plant_end = dataclasses.replace(graph.ends[0], timeout=timeout, overdue_fails=True)
-    graph = dataclasses.replace(graph, ends=(plant_end, EndRule("rms_metrics", 20.0)))
+    graph = dataclasses.replace(graph, ends=(plant_end, EndRule("rms_metrics", 20.0),
+                                             *graph.ends[2:]))
     summary = tmp_path / f"{label}_metrics.json"
     stats = tmp_path / f"{label}_stats.json"
     node_params = {name: dict(p) for name, p in graph.node_params.items()}

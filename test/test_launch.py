@@ -189,7 +189,9 @@ def test_the_suite_graph_starts_readers_first_and_ends_with_plant_then_metrics(t
                     needs_actuator=False, params=tmp_path / "p.yaml", run_dir=tmp_path,
                     label="case2_random_integrated", case_name="random", prio=20)
     assert g.names() == ("rms_metrics", "pi_controller", "bag_recorder", "road_profile", "plant")
-    assert [(r.node, r.timeout) for r in g.ends] == [("plant", None), ("rms_metrics", 10.0)]
+    assert [(r.node, r.timeout) for r in g.ends] == [("plant", None), ("rms_metrics", 10.0),
+                                                     ("road_profile", 10.0)]
+    assert g.ends[0].then_stop == ("pi_controller",)
     sets = g.sets()
     assert f"rms_metrics.summary_path={tmp_path / 'metrics.json'}" in sets
     assert "plant.wait_accel_subscribers=2" in sets and "pi_controller.sched_priority=20" in sets
@@ -241,6 +243,21 @@ def test_the_cli_prints_the_graphs_node_parameters(tmp_path, capsys):
 
 # ------------------------------------------------------------------ run_graph
 
+def after_up(tmp_path: Path, *names: str, then: str = "pass") -> str:
+    """A fake end node that ends only once ``names`` printed 'up' (their handlers are set).
+
+    Why: a Python process signalled before it installed its SIGINT handler dies of
+    KeyboardInterrupt (exit 130), which is a start-up race, not the rule under test.
+    """
+    logs = [str(tmp_path / f"{n}.log") for n in names]
+    return ("import pathlib, time\n"
+            f"for log in {logs!r}:\n"
+            "    while 'up' not in (pathlib.Path(log).read_text() if pathlib.Path(log).exists()"
+            " else ''):\n"
+            "        time.sleep(0.01)\n"
+            f"{then}\n")
+
+
 def fake_graph(scripts: dict[str, str], ends: tuple[EndRule, ...]) -> tuple[Graph, dict]:
     return Graph(tuple(NodeSpec(n, n) for n in scripts), ends), scripts
 
@@ -258,7 +275,7 @@ def run_fake(tmp_path, scripts, ends, stop_grace: float = 1.0, **kw):
 def test_a_run_waits_for_its_end_nodes_then_stops_the_rest(tmp_path):
     result, err = run_fake(tmp_path, {
         "metrics": "import time; time.sleep(0.3)", "controller": WAITS, "deaf": DEAF,
-        "plant": "import time; time.sleep(0.1)"},
+        "plant": after_up(tmp_path, "controller", "deaf")},
         (EndRule("plant", None), EndRule("metrics", 10.0)))
     assert result.codes == {"plant": 0, "metrics": 0, "controller": 0, "deaf": 143}
     assert result.failed == ["deaf"] and not result.ok
@@ -268,7 +285,9 @@ def test_a_run_waits_for_its_end_nodes_then_stops_the_rest(tmp_path):
 
 def test_after_a_failed_node_the_next_end_node_gets_one_second(tmp_path):
     t0 = time.monotonic()
-    result, err = run_fake(tmp_path, {"metrics": WAITS, "plant": "raise SystemExit(1)"},
+    result, err = run_fake(tmp_path, {"metrics": WAITS,
+                                      "plant": after_up(tmp_path, "metrics",
+                                                        then="raise SystemExit(1)")},
                            (EndRule("plant", None), EndRule("metrics", 30.0)))
     assert time.monotonic() - t0 < 25.0  # not the 30 s the rule would give
     assert result.codes == {"plant": 1, "metrics": 0} and result.failed == ["plant"]
@@ -276,9 +295,11 @@ def test_after_a_failed_node_the_next_end_node_gets_one_second(tmp_path):
 
 
 def test_an_overdue_end_node_is_stopped_and_fails_the_run(tmp_path):
-    result, err = run_fake(tmp_path, {"metrics": WAITS},
-                           (EndRule("metrics", 0.5, overdue_fails=True, message="too long"),))
-    assert result.overdue == ["metrics"] and result.codes == {"metrics": 0} and not result.ok
+    result, err = run_fake(tmp_path, {"metrics": WAITS, "starter": after_up(tmp_path, "metrics")},
+                           (EndRule("starter", None),
+                            EndRule("metrics", 0.5, overdue_fails=True, message="too long")))
+    assert result.overdue == ["metrics"] and not result.ok
+    assert result.codes == {"metrics": 0, "starter": 0}
     assert err == "run_suite: too long\n"
 
 
@@ -308,13 +329,15 @@ def test_then_stop_nodes_get_sigint_when_their_end_node_ended(tmp_path):
              "def bye(*a):\n"
              "    print('stopped', time.time(), flush=True); sys.exit(0)\n"
              "signal.signal(signal.SIGINT, bye)\n"
+             "print('up', flush=True)\n"
              "while True: time.sleep(0.01)\n")
     late = "import time; time.sleep(1.5); print('ended', time.time(), flush=True)"
-    result, _ = run_fake(tmp_path, {"metrics": late, "controller": stamp, "plant": "pass"},
+    result, _ = run_fake(tmp_path, {"metrics": late, "controller": stamp,
+                                    "plant": after_up(tmp_path, "controller")},
                          (EndRule("plant", None, then_stop=("controller",)),
                           EndRule("metrics", 20.0)))
     assert result.ok and result.codes == {"plant": 0, "metrics": 0, "controller": 0}
-    stopped = float((tmp_path / "controller.log").read_text().split()[1])
+    stopped = float((tmp_path / "controller.log").read_text().split()[2])
     ended = float((tmp_path / "metrics.log").read_text().split()[1])
     assert stopped < ended, (stopped, ended)
 
@@ -327,10 +350,12 @@ def test_a_node_already_told_to_stop_gets_no_second_sigint(tmp_path):
             "    if seen: sys.exit(3)\n"
             "    seen.append(1)\n"
             "signal.signal(signal.SIGINT, on_int)\n"
+            "print('up', flush=True)\n"
             "while not seen: time.sleep(0.01)\n"
             "time.sleep(0.5)\n")  # its last word takes a while
     # (the final stop's SIGINT comes while it is still saying it; it gets 20 s to finish)
-    result, err = run_fake(tmp_path, {"metrics": "pass", "controller": slow, "plant": "pass"},
+    result, err = run_fake(tmp_path, {"metrics": "pass", "controller": slow,
+                                      "plant": after_up(tmp_path, "controller")},
                            (EndRule("plant", None, then_stop=("controller",)),
                             EndRule("metrics", 20.0)), stop_grace=20.0)
     assert result.codes == {"plant": 0, "metrics": 0, "controller": 0}, err

@@ -159,11 +159,12 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
     nodes += [NodeSpec("road_profile", "road_profile", file_args),
               NodeSpec("plant", "plant", file_args)]
     # the plant's end is the loop's: the controller stops while rms_metrics finishes (the
-    # recorder stays until then: it records the metrics node's final summary). Not
-    # road_profile: it exits by itself after its last sample, and a SIGINT racing that exit
-    # lands after its handler is gone (exit 130, seen under load)
+    # recorder stays until then: it records the metrics node's final summary).
+    # road_profile exits by itself after its last sample (which may come after the
+    # plant's end): waited for, not signalled, since a SIGINT racing its exit lands after
+    # its handler is gone (exit 130, seen under load)
     ends = (EndRule("plant", None, then_stop=("pi_controller",)),
-            EndRule("rms_metrics", METRICS_GRACE_S))
+            EndRule("rms_metrics", METRICS_GRACE_S), EndRule("road_profile", METRICS_GRACE_S))
     return Graph(tuple(nodes), ends, node_params)
 
 
