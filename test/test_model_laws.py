@@ -208,3 +208,17 @@ def test_gain_margin_two_keeps_the_actuator_stiffer_than_pns_damper() -> None:
 
     assert 1.4 * 3000.0 < least_damping(True) < 1.5 * 3000.0
     assert least_damping(False) < 3000.0
+
+
+def test_comfort_law_ignores_a_constant_accelerometer_bias() -> None:
+    """COMFORT_D0 integrates acceleration (skyhook velocity, force integral); the bias it
+    reads at rest must keep a 0.2 m/s^2 offset out of the ride height."""
+    from pneumatic_suspension_ros.model.designs import COMFORT_D0, COMFORT_SUBSTEPS
+
+    base = paper_suite_config("random", "integrated")
+    cfg = base.replace(run=base.run.replace(duration=5.0, substeps=COMFORT_SUBSTEPS),
+                       controller=COMFORT_D0)
+    clean = run_closed_loop(cfg, record=False).metrics
+    biased = run_closed_loop(cfg, record=False, accel_bias=0.2).metrics
+    for key in ("sprung_displacement_max_mm", "sprung_displacement_rms_mm", "sprung_accel_rms"):
+        assert biased[key] == pytest.approx(clean[key], rel=1e-6), key
