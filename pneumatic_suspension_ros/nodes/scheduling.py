@@ -65,16 +65,36 @@ def pin_process(role: str, setting: str, mode: str, logger: Any) -> int | None:
     return cpu
 
 
-def set_realtime_priority(priority: int, logger: Any) -> bool:
-    """SCHED_FIFO at `priority` for every thread of this process (0: leave as is).
+#: threads left at normal priority: Fast DDS's asynchronous writer thread
+#: ("dds.asyn.<domain>.<n>") was seen spinning at 94 % of a CPU after a reader
+#: process vanished; at SCHED_FIFO, pinned beside the plant's tick thread, it
+#: starved the tick for 14 minutes (the run never ended). At normal priority it
+#: only runs while the FIFO threads sleep.
+NORMAL_PRIORITY_THREADS = ("dds.asyn",)
 
-    Measured here with two busy neighbours: realtime overruns 4-34 -> 0 in 3 s.
+
+def _thread_name(tid: str) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm") as comm:
+            return comm.read().strip()
+    except OSError:
+        return ""
+
+
+def set_realtime_priority(priority: int, logger: Any) -> bool:
+    """SCHED_FIFO at `priority` for the threads of this process (0: leave as is).
+
+    Every thread but NORMAL_PRIORITY_THREADS: the tick and the middleware's
+    receive and event threads. Measured here with two busy neighbours:
+    realtime overruns 4-34 -> 0 in 3 s.
     """
     if priority <= 0:
         return False
     try:
         param = os.sched_param(priority)
         for tid in os.listdir("/proc/self/task"):
+            if _thread_name(tid).startswith(NORMAL_PRIORITY_THREADS):
+                continue
             os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
     except (OSError, AttributeError) as exc:
         logger.warning(f"sched_priority {priority}: SCHED_FIFO refused ({exc}); "
@@ -84,5 +104,5 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
     return True
 
 
-__all__ = ["AFFINITY_ROLES", "affinity_cpu", "cpu_affinity_param", "pin_process",
+__all__ = ["AFFINITY_ROLES", "NORMAL_PRIORITY_THREADS", "affinity_cpu", "cpu_affinity_param", "pin_process",
            "sched_priority_param", "set_realtime_priority"]

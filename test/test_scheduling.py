@@ -1,0 +1,54 @@
+"""nodes.scheduling: which threads get SCHED_FIFO.
+
+Run in a child process: SCHED_FIFO on pytest itself would outlive the test.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+CHILD = r"""
+import ctypes, json, os, threading, time
+from pneumatic_suspension_ros.nodes.scheduling import set_realtime_priority
+
+libc = ctypes.CDLL(None)
+ready = threading.Barrier(3)
+
+def named(name):
+    libc.prctl(15, name.encode(), 0, 0, 0)  # PR_SET_NAME, as Fast DDS names its threads
+    ready.wait()
+    time.sleep(5)
+
+for name in ("dds.asyn.0.0", "dds.udp.7412"):
+    threading.Thread(target=named, args=(name,), daemon=True).start()
+ready.wait()
+
+class Log:
+    def info(self, text): print(text, flush=True)
+    def warning(self, text): print(text, flush=True)
+
+ok = set_realtime_priority(5, Log())
+policies = {}
+for tid in os.listdir("/proc/self/task"):
+    name = open(f"/proc/self/task/{tid}/comm").read().strip()
+    policies[name] = os.sched_getscheduler(int(tid))
+print(json.dumps({"ok": ok, "policies": policies}))
+"""
+
+
+def test_fifo_for_tick_and_receive_threads_never_for_the_async_writer():
+    out = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True,
+                         timeout=60, env=dict(os.environ))
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout.strip().splitlines()[-1])
+    if not doc["ok"]:
+        pytest.skip("SCHED_FIFO refused here (needs root or CAP_SYS_NICE): " + out.stdout)
+    policies = doc["policies"]
+    assert policies["dds.asyn.0.0"] == os.SCHED_OTHER, policies
+    assert policies["dds.udp.7412"] == os.SCHED_FIFO, policies
+    assert os.SCHED_FIFO in {v for k, v in policies.items() if not k.startswith("dds.")}, policies
