@@ -167,22 +167,34 @@ def test_ros_environ_isolates_a_domain_on_this_host():
 # ------------------------------------------------------------------ graph
 
 @pytest.mark.parametrize(("configuration", "record", "needs", "want"), [
-    # (valve, road, state, accel, sensor, actuator): run_suite.sh's table before it moved here
-    ("passive", False, False, (0, 1, 1, 0, 0, 0)),
-    ("passive", True, False, (1, 2, 2, 1, 1, 0)),
-    ("pneumatic", True, False, (1, 2, 2, 1, 1, 0)),
-    ("integrated", False, False, (1, 1, 1, 1, 0, 0)),
-    ("integrated", True, False, (2, 2, 2, 2, 1, 1)),
-    ("integrated", False, True, (1, 1, 1, 1, 0, 1)),
-    ("integrated", True, True, (2, 2, 2, 2, 1, 2)),
+    # (valve, road, state, accel, displacement, pressure, actuator): run_suite.sh's table before it moved here
+    ("passive", False, False, (0, 1, 1, 0, 0, 0, 0)),
+    ("passive", True, False, (1, 2, 2, 1, 1, 1, 0)),
+    ("pneumatic", True, False, (1, 2, 2, 1, 1, 1, 0)),
+    ("integrated", False, False, (1, 1, 1, 1, 0, 0, 0)),
+    ("integrated", True, False, (2, 2, 2, 2, 1, 1, 1)),
+    ("integrated", False, True, (1, 1, 1, 1, 0, 0, 1)),
+    ("integrated", True, True, (2, 2, 2, 2, 1, 1, 2)),
 ])
 def test_every_lockstep_writer_waits_for_each_of_its_readers(configuration, record, needs, want):
     c = subscriber_counts(configuration, record, needs)
     got = (c["pi_controller"]["wait_valve_subscribers"], c["road_profile"]["wait_subscribers"],
            c["plant"]["wait_state_subscribers"], c["plant"]["wait_accel_subscribers"],
-           c["plant"]["wait_sensor_subscribers"], c["plant"]["wait_actuator_subscribers"])
+           c["plant"]["wait_displacement_subscribers"], c["plant"]["wait_pressure_subscribers"],
+           c["plant"]["wait_actuator_subscribers"])
     assert got == want
 
+
+
+def test_metrics_on_sprung_topics_are_waited_for_on_each_topic_they_read():
+    """rms_metrics with source sprung_topics reads sprung_accel and sprung_displacement, not
+    suspension_state: the plant waits for it there (a displacement reader left out lost
+    the first 103 samples)."""
+    c = subscriber_counts("integrated", False, False, "sprung_topics")["plant"]
+    assert (c["wait_state_subscribers"], c["wait_accel_subscribers"],
+            c["wait_displacement_subscribers"], c["wait_pressure_subscribers"]) == (0, 2, 1, 0)
+    with pytest.raises(ValueError, match="'imu'"):
+        subscriber_counts("integrated", False, False, "imu")
 
 def test_the_suite_graph_starts_readers_first_and_ends_with_plant_then_metrics(tmp_path):
     g = suite_graph(configuration="integrated", mode="realtime", record=True,

@@ -52,7 +52,8 @@ from pneumatic_suspension_ros.wire import (
 
 SETTINGS = PlantSettings(
     clock_every=10, wait_state_subscribers=1, wait_accel_subscribers=-1,
-    wait_sensor_subscribers=0, wait_actuator_subscribers=0, wait_timeout=30.0,
+    wait_displacement_subscribers=0, wait_pressure_subscribers=0, wait_actuator_subscribers=0,
+    wait_timeout=30.0,
     stall_timeout=10.0, answer_window=0.0008, settle_time=0.5, stats_path="",
     frame_id="sprung_mass", max_abs_valve_voltage=1000.0, max_abs_road_height=2.0,
     commander_node="")
@@ -200,7 +201,8 @@ def bits(x: float) -> bytes:
 @pytest.mark.parametrize("configuration", ["passive", "integrated"])
 def test_lockstep_run_equals_the_offline_core_to_the_bit(configuration: str, delay: int) -> None:
     cfg = short("step", configuration, 0.4, actuation_delay_ticks=delay)
-    run, io, log = make(cfg, wait_sensor_subscribers=1)  # a recorder: every topic sent
+    # a recorder: every topic sent
+    run, io, log = make(cfg, wait_displacement_subscribers=1, wait_pressure_subscribers=1)
     io.peers_at(3 * MS)
     io.at(3 * MS, lambda: io.counts.update({DISP: 1, PRESSURE: 1}))
     feed_road(run, io, cfg, t0_ns=1 * MS)
@@ -237,7 +239,7 @@ def test_lockstep_waits_for_each_answer_and_stalls_when_one_never_comes() -> Non
 # -- waiting for peers --------------------------------------------------------------
 def test_waits_for_every_peer_then_starts_and_names_what_is_missing() -> None:
     cfg = short("step", "integrated", 0.02)
-    run, io, log = make(cfg, wait_sensor_subscribers=1)
+    run, io, log = make(cfg, wait_displacement_subscribers=1, wait_pressure_subscribers=1)
     seen: list[str] = []
     io.at(0, lambda: seen.append(run.state_text))
     io.peers_at(200 * MS)
@@ -248,11 +250,12 @@ def test_waits_for_every_peer_then_starts_and_names_what_is_missing() -> None:
     assert run.run() is Outcome.FINISHED
     assert seen[0] == ("waiting for 1 car/sprung_accel subscriber(s) (pi_controller), "
                        "1 car/suspension_state subscriber(s) (rms_metrics), "
-                       "1 car/sprung_displacement subscriber(s) (recorder), "
+                       "1 car/sprung_displacement subscriber(s) (rms_metrics on sprung topics, recorder), "
                        "1 car/air_spring_pressure subscriber(s) (recorder), "
                        "road_height sample 0 (road_profile), "
                        "a valve_voltage publisher (pi_controller)")
-    assert seen[1] == ("waiting for 1 car/sprung_displacement subscriber(s) (recorder), "
+    assert seen[1] == ("waiting for 1 car/sprung_displacement subscriber(s) "
+                       "(rms_metrics on sprung topics, recorder), "
                        "1 car/air_spring_pressure subscriber(s) (recorder), "
                        "road_height sample 0 (road_profile)")
     assert len(io.sent[ACCEL]) == cfg.n_steps + 1 and not log.of("error")

@@ -12,6 +12,7 @@ import pytest
 from hil_support import probe_fixture, stamp_ns  # noqa: F401
 from nodes_support import CONFIG_DIR, describe, paper_config, run_suite, write_params
 from pneumatic_suspension_ros.model.simulate import run_closed_loop
+from pneumatic_suspension_ros.launch.graph import subscriber_counts
 
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
@@ -78,8 +79,11 @@ def test_lockstep_metrics_from_sprung_topics_only(spawn, install_exe, tmp_path):
     cfg = paper_config("case3_step_integrated", duration=1.0, mode="lockstep")
     run = run_suite(spawn, install_exe, tmp_path, cfg, "sprung_topics", extra={
         "rms_metrics": ["-p", "source:=sprung_topics"],
-        # the metrics node now listens to sprung_accel beside the controller
-        "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=0"],
+        # the metrics node listens to sprung_accel beside the controller, and to
+        # sprung_displacement: the plant waits for it on both (launch.graph.subscriber_counts)
+        "plant": [arg for name, n in subscriber_counts(
+            "integrated", False, False, "sprung_topics")["plant"].items()
+            for arg in ("-p", f"{name}:={n}")],
     })
     assert run.codes["plant"] == 0 and run.codes["rms_metrics"] == 0, describe(run)
     doc = run.metrics

@@ -88,26 +88,35 @@ def _check(configuration: str, mode: str, prio: int) -> None:
         raise ValueError(f"sched priority must be an int 0..99, not {prio!r}")
 
 
-def subscriber_counts(configuration: str, record: bool,
-                      needs_actuator: bool) -> dict[str, dict[str, int]]:
+def subscriber_counts(configuration: str, record: bool, needs_actuator: bool,
+                      metrics_source: str = "suspension_state") -> dict[str, dict[str, int]]:
     """How many readers each lockstep writer waits for, by node and parameter.
 
-    road_height and suspension_state: the plant / rms_metrics, + the recorder;
-    sprung_accel: the controller (integrated), + the recorder; the plant's
-    other sensor topics: the recorder only; valve_voltage: the plant
+    road_height: the plant, + the recorder; suspension_state: rms_metrics
+    (source suspension_state), + the recorder; sprung_accel: the controller
+    (integrated), rms_metrics (source sprung_topics), + the recorder;
+    sprung_displacement: rms_metrics (sprung_topics), + the recorder;
+    air_spring_pressure: the recorder only; valve_voltage: the plant
     (integrated), + the recorder; actuator_state: the controller when its law
-    reads it, + the recorder (integrated runs).
+    reads it, + the recorder (integrated runs). Why per topic: the plant sends
+    a topic nobody was waited for only once it saw a subscriber (refreshed
+    every 50 ms), so a reader left out here loses the first samples.
     """
     _check(configuration, "lockstep", 0)
+    if metrics_source not in ("suspension_state", "sprung_topics"):
+        raise ValueError("metrics_source must be suspension_state or sprung_topics, "
+                         f"not {metrics_source!r}")
     rec = int(bool(record))
     integrated = configuration == "integrated"
+    sprung = int(metrics_source == "sprung_topics")
     return {
         "pi_controller": {"wait_valve_subscribers": rec + int(integrated)},
         "road_profile": {"wait_subscribers": 1 + rec},
         "plant": {
-            "wait_state_subscribers": 1 + rec,
-            "wait_accel_subscribers": int(integrated) + rec,
-            "wait_sensor_subscribers": rec,
+            "wait_state_subscribers": 1 - sprung + rec,
+            "wait_accel_subscribers": int(integrated) + sprung + rec,
+            "wait_displacement_subscribers": sprung + rec,
+            "wait_pressure_subscribers": rec,
             "wait_actuator_subscribers": int(bool(needs_actuator)) + (rec if integrated else 0),
         },
     }

@@ -104,7 +104,8 @@ class PlantSettings:
     clock_every: int
     wait_state_subscribers: int
     wait_accel_subscribers: int
-    wait_sensor_subscribers: int
+    wait_displacement_subscribers: int
+    wait_pressure_subscribers: int
     wait_actuator_subscribers: int
     wait_timeout: float
     stall_timeout: float
@@ -203,8 +204,8 @@ class PlantRun:
         s = settings
         accel = s.wait_accel_subscribers if s.wait_accel_subscribers >= 0 else int(self.active)
         self.waited = {ACCEL: accel, ACTUATOR: s.wait_actuator_subscribers,
-                       STATE: s.wait_state_subscribers, DISP: s.wait_sensor_subscribers,
-                       PRESSURE: s.wait_sensor_subscribers}
+                       STATE: s.wait_state_subscribers, DISP: s.wait_displacement_subscribers,
+                       PRESSURE: s.wait_pressure_subscribers}
         self.listeners = Listeners(self.waited, io.subscribers)
         self.enc = SampleEncoders(settings.frame_id)
         self._send = {t: io.sender(t) for t in TOPICS}
@@ -337,7 +338,7 @@ class PlantRun:
         missing = [f"{need} {io.topic_name(t).lstrip('/')} subscriber(s) ({who})"
                    for t, who in ((ACCEL, "pi_controller"),
                                   (ACTUATOR, "pi_controller's law, recorder"),
-                                  (STATE, "rms_metrics"), (DISP, "recorder"),
+                                  (STATE, "rms_metrics"), (DISP, "rms_metrics on sprung topics, recorder"),
                                   (PRESSURE, "recorder"))
                    if io.subscribers(t) < (need := self.waited[t])]
         if not self.inputs.road.has(0):

@@ -50,9 +50,12 @@ class PlantNode(SuspensionNode):
         NodeParam("wait_accel_subscribers", -1,
                   "start only when sprung_accel has this many subscribers "
                   "(-1: 1 if integrated, else 0)", -1, 100),
-        NodeParam("wait_sensor_subscribers", 0,
-                  "start only when sprung_displacement and air_spring_pressure each have "
-                  "this many subscribers (1 with a recorder)", 0, 100),
+        NodeParam("wait_displacement_subscribers", 0,
+                  "start only when sprung_displacement has this many subscribers (rms_metrics "
+                  "with source sprung_topics, + recorder)", 0, 100),
+        NodeParam("wait_pressure_subscribers", 0,
+                  "start only when air_spring_pressure has this many subscribers "
+                  "(1 with a recorder)", 0, 100),
         NodeParam("wait_actuator_subscribers", 0,
                   "start only when actuator_state has this many subscribers (1 when the "
                   "controller's law needs it, + 1 with a recorder)", 0, 100),
