@@ -12,9 +12,13 @@ publisher's GID (nodes/publisher_gid.py: one commander on the valve).
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, MutableMapping
 from dataclasses import fields
+from pathlib import Path
 
 from geometry_msgs.msg import PointStamped
 from rclpy.duration import Duration
@@ -23,6 +27,7 @@ from sensor_msgs.msg import FluidPressure, Imu, JointState
 
 from ..loop.plant_run import TOPICS, Outcome, PlantRun, PlantSettings
 from ..model.params import ParameterError, SuiteConfig
+from .dds_transport import PROFILE_ENV
 from .diagnostics import Diagnostics
 from .hot_loop import HotLoop
 from .params import NodeParam
@@ -34,6 +39,8 @@ from .suspension_node import SuspensionNode
 from .publisher_gid import GraphNames
 
 _TYPES = dict(zip(TOPICS, (Imu, JointState, JointState, PointStamped, FluidPressure)))
+#: flush(): how long the final samples may take to be acknowledged
+FLUSH_TIMEOUT_S = 5.0
 
 
 class PlantNode(SuspensionNode):
@@ -135,8 +142,17 @@ class PlantNode(SuspensionNode):
             self.diagnostics.pub.wait_for_all_acked(Duration(seconds=1.0))
 
     def flush(self) -> None:
-        for pub in self.pubs.values():
-            pub.wait_for_all_acked(Duration(seconds=5.0))
+        """Wait (bounded) until every reader acknowledged every sample; logs how long.
+
+        A reader acknowledges on a heartbeat; the plant's writers send one
+        every 50 ms (HEARTBEAT_PROFILE), so this ends within about that.
+        """
+        took = []
+        for topic, pub in self.pubs.items():
+            t0 = time.monotonic()
+            acked = pub.wait_for_all_acked(Duration(seconds=FLUSH_TIMEOUT_S))
+            took.append(f"{topic} {time.monotonic() - t0:.3f} s{'' if acked else ' (not acked)'}")
+        self.get_logger().info("final flush: " + ", ".join(took))
 
     # -- the run ---------------------------------------------------------------------
     def run(self) -> int:
@@ -168,7 +184,49 @@ class PlantNode(SuspensionNode):
         self.core.write_stats()
 
 
+#: the plant's writers' Fast DDS profile (loaded unless the user gave one)
+HEARTBEAT_PROFILE = """\
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- pneumatic_suspension_ros plant: writers send a heartbeat every 50 ms (nodes/plant.py) -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="plant_writers" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
+  </profiles>
+</dds>
+"""
+
+
+def use_heartbeat_profile(env: MutableMapping[str, str] | None = None) -> str | None:
+    """Point Fast DDS at HEARTBEAT_PROFILE (before rclpy.init); the file's path, or None
+    when a profile file is already set (it decides) or the rmw is not Fast DDS.
+
+    Why: a reader acknowledges samples only on a heartbeat, and Fast DDS's
+    default period is 3 s: after the last tick the plant's final flush
+    waited 2.3-2.8 s for sprung_accel's acknowledgement in every lockstep
+    run (measured, docs/NODES.md); with 50 ms it waits 0-0.35 s. While the
+    samples flow the heartbeats cost 20 small messages a second per reader.
+    """
+    env = os.environ if env is None else env
+    rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") or "rmw_fastrtps_cpp"
+    if not rmw.startswith("rmw_fastrtps") or any(env.get(k) for k in PROFILE_ENV):
+        return None
+    digest = hashlib.sha256(HEARTBEAT_PROFILE.encode()).hexdigest()[:12]
+    path = Path(tempfile.gettempdir()) / (
+        f"pneumatic_suspension_ros-plant-heartbeat-{os.getuid()}-{digest}.xml")
+    if not path.exists() or path.read_text() != HEARTBEAT_PROFILE:
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(HEARTBEAT_PROFILE)
+        os.replace(tmp, path)  # atomically: plants of parallel runs share it
+    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
+    return str(path)
+
+
 def main(argv: list[str] | None = None) -> None:
+    use_heartbeat_profile()
     raise SystemExit(run_node(PlantNode, argv))
 
 
