@@ -20,6 +20,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 
 from ..model.config_io import ALL_NODES, GROUPS, NODE_PARAMETERS
 from ..model.params import FieldSpec, ParamSet, RunParams, param_fields
@@ -34,6 +35,22 @@ RUN_SETTINGS = frozenset(name for name, _, _ in param_fields(RunParams))
 
 #: (message type, topic, callback) of a 1 kHz input subscription
 SampleInput = tuple[type, str, Callable[[Any], None]]
+
+
+def lockstep_reader_qos(n_steps: int) -> QoSProfile:
+    """QOS_SAMPLES with a history that holds all n_steps + 1 samples of a lockstep run.
+
+    Why: in lockstep nothing paces the plant by a reader it does not wait an
+    answer from (rms_metrics, a recorder): one that was starved and took
+    nothing while the plant sent more than its KEEP_LAST depth (1000) lost
+    the oldest (sample 0 of a 1 s run: "samples 0..0 never arrived"), though
+    the writer had them acknowledged. Memory is taken only for what queues.
+    """
+    if n_steps < 0:
+        raise ValueError(f"n_steps must be >= 0, not {n_steps}")
+    return QoSProfile(reliability=QOS_SAMPLES.reliability, history=QOS_SAMPLES.history,
+                      depth=max(QOS_SAMPLES.depth, n_steps + 1),
+                      durability=QOS_SAMPLES.durability)
 
 
 class ParamNode(Node):
@@ -196,14 +213,16 @@ class SuspensionNode(ParamNode):
         which waits for its subscriber count, can only send to a listening
         reader. None when stopped, or (after an ERROR) when `timeout` ran out.
         Topics named in `raw` are subscribed raw: the callback gets the CDR
-        bytes (decode them with pneumatic_suspension_ros.wire).
+        bytes (decode them with pneumatic_suspension_ros.wire). In lockstep
+        the reader's history holds the whole run (lockstep_reader_qos).
         """
+        qos = QOS_SAMPLES
         if self.run_params.mode == "lockstep":
             topics = [self.resolve_topic_name(topic) for _, topic, _ in inputs]
             if not self._wait_for_publishers(topics, timeout):
                 return None
-        return [self.create_subscription(msg_type, topic, callback, QOS_SAMPLES,
-                                         raw=topic in raw)
+            qos = lockstep_reader_qos(self.n_steps)
+        return [self.create_subscription(msg_type, topic, callback, qos, raw=topic in raw)
                 for msg_type, topic, callback in inputs]
 
     def _wait_for_publishers(self, topics: Sequence[str], timeout: float | None) -> bool:
@@ -256,4 +275,4 @@ class SuspensionNode(ParamNode):
         return self.exit_code
 
 
-__all__ = ["RUN_SETTINGS", "ParamNode", "SampleInput", "SuspensionNode"]
+__all__ = ["RUN_SETTINGS", "ParamNode", "SampleInput", "SuspensionNode", "lockstep_reader_qos"]
