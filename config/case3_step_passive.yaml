@@ -70,5 +70,8 @@ pi_controller:
       accel_bias_time: 10.0
       force_gain: 0.0
       travel_rate_gain: 0.0
+      relative_damping: 0.0
+      force_Ti: .inf
+      force_leak: .inf
 rms_metrics:
   ros__parameters: {}

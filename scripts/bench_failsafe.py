@@ -4,7 +4,7 @@
     python scripts/bench_failsafe.py                       # 100 trials over UDP and over SHM
     python scripts/bench_failsafe.py --trials 20 --transports udp --json failsafe.json
 
-One pi_controller (the colcon install, realtime, config/rig_default.yaml,
+One pi_controller (the colcon install, realtime, config/rig_accel_only.yaml,
 `stale_ticks` 5 by default), a bag_recorder on sprung_accel, valve_voltage
 and /diagnostics, and a probe (an rclpy node in this process) stay up for the
 whole run. Each trial starts a fresh feeder process (this script with
@@ -65,7 +65,7 @@ from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory  # 
 
 PACKAGE = "pneumatic_suspension_ros"
 LIB = ROOT / "install" / PACKAGE / "lib" / PACKAGE
-CONFIG = ROOT / "config" / "rig_default.yaml"
+CONFIG = ROOT / "config" / "rig_accel_only.yaml"
 DT_NS = 1_000_000
 SENT_RE = re.compile(r"fail-safe: 0 V sent ([0-9.]+) ms after the last good sample "
                      r"\(stamp (-?[0-9]+) ns, detected at ([0-9.]+) ms\)")

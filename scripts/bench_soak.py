@@ -6,7 +6,7 @@
     python scripts/bench_soak.py --minutes 10 --bag --json soak.json
 
 Runs road_profile, plant, pi_controller and rms_metrics (and bag_recorder with
---bag) from the colcon install in realtime mode with config/rig_default.yaml,
+--bag) from the colcon install in realtime mode with config/rig_accel_only.yaml,
 on a ROS_DOMAIN_ID of its own (the lock scheme of test/conftest.py) and
 localhost-only discovery. It listens to /diagnostics itself, samples each
 node's resident memory (VmRSS) from /proc, and at the end prints RSS at start
@@ -56,7 +56,7 @@ from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
 
 PACKAGE = "pneumatic_suspension_ros"
 LIB = ROOT / "install" / PACKAGE / "lib" / PACKAGE
-CONFIG = ROOT / "config" / "rig_default.yaml"
+CONFIG = ROOT / "config" / "rig_accel_only.yaml"
 BAG_TOPICS = ["sprung_accel", "valve_voltage", "road_height", "suspension_state",
               "/diagnostics"]
 

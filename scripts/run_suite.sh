@@ -33,7 +33,7 @@
 # rms_metrics (source sprung_topics) and bag_recorder run as usual. With
 # --no-adapter the rig publishes NS/sprung_accel and NS/sprung_displacement
 # itself and controller and metrics are remapped to them. A law that reads
-# actuator_state (config/rig_skyhook.yaml) also gets NS/ride_height and NS/delta_p
+# actuator_state (config/rig_default.yaml) also gets NS/ride_height and NS/delta_p
 # through the adapter (actuator_enabled), or NS/actuator_state without it. Realtime,
 # config/rig_default.yaml unless --params; ends after --duration (the final
 # sample) or on Ctrl-C, and whatever the rig does: controller, metrics and

@@ -23,7 +23,7 @@ from conftest import REPO_ROOT, wait_until
 pytestmark = pytest.mark.timeout(120)
 
 SCRIPT = REPO_ROOT / "scripts" / "netns_controller.sh"
-CONFIG = REPO_ROOT / "config" / "rig_default.yaml"
+CONFIG = REPO_ROOT / "config" / "rig_accel_only.yaml"
 DURATION = 3.0
 _names = itertools.count()
 

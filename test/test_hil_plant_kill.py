@@ -39,7 +39,7 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
 pytestmark = pytest.mark.timeout(90)
 
-CONFIG = REPO_ROOT / "config" / "rig_default.yaml"
+CONFIG = REPO_ROOT / "config" / "rig_accel_only.yaml"
 STALE_TICKS = 5
 TOPICS = ["sprung_accel", "valve_voltage", "/diagnostics"]
 #: how late the 0 V may leave after the stale timeout, either transport (issue 9)

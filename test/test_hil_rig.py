@@ -230,9 +230,9 @@ def test_realtime_rig_path_answers_in_time(spawn, install_exe, probe, tmp_path) 
 def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str) -> tuple[dict, str]:
     """scripts/run_suite.sh --rig on the stand-in rig: the rig plant's stats, the suite's output.
 
-    rig_skyhook.yaml's law reads actuator_state: run_suite then turns on the adapter's
-    actuator channel (the stand-in's LVDT and dP transducer)."""
-    skyhook = config == "rig_skyhook.yaml"
+    rig_default.yaml's law (skyhook) reads actuator_state: run_suite then turns on the
+    adapter's actuator channel (the stand-in's LVDT and dP transducer)."""
+    skyhook = load_suite_config(REPO_ROOT / "config" / config).controller.law != "pi"
     adapter = tmp_path / "my_rig.yaml"
     lines = ["rig_adapter:", "  ros__parameters:"]
     extra = [p for p in ACTUATOR_PARAMS if not p.startswith("actuator_enabled")] if skyhook else []
@@ -276,7 +276,7 @@ def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str) -> tuple[di
     return st, out
 
 
-@pytest.mark.parametrize("config", ["rig_default.yaml", "rig_skyhook.yaml"])
+@pytest.mark.parametrize("config", ["rig_default.yaml", "rig_accel_only.yaml"])
 def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
                                                      tmp_path, config) -> None:
     """scripts/run_suite.sh --rig: no plant of its own; the stand-in rig is the plant.
@@ -290,10 +290,11 @@ def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
 
 @pytest.mark.realtime
 def test_run_suite_rig_mode_answers_in_time(spawn, install_exe, probe, tmp_path) -> None:
-    """This machine's speed: 7 Python processes on its cores; 84-94 % of the answers in time
-    on a quiet 2-core machine with rig_default.yaml (docs/HIL.md). The skyhook law's rig
-    path (two more topics through the stand-in and the adapter) is printed by the test
-    above, not asserted: see docs/CONTROL.md, pairing."""
+    """This machine's speed: 7 Python processes on its cores; with the accelerometer-only
+    PI 84-99 % of the answers reached the rig on a quiet 2-core machine, with
+    rig_default.yaml's skyhook law (two more topics through the stand-in and the
+    adapter) 91-99 % (docs/HIL.md; how many were held for want of a fresh actuator_state
+    is the controller's summary line, docs/CONTROL.md, pairing)."""
     st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, "rig_default.yaml")
     assert st["latency_samples"] >= 0.5 * st["samples"]
 

@@ -111,7 +111,7 @@ def test_shipped_paper_configs_load_and_match_the_case(case: str, configuration:
 def test_rig_configs_limit_the_valve_and_run_laws_made_for_d1() -> None:
     from pneumatic_suspension_ros.model.designs import RIG_D1, ROBUST_PI_D1
 
-    for name, law in (("rig_default.yaml", ROBUST_PI_D1), ("rig_skyhook.yaml", RIG_D1)):
+    for name, law in (("rig_default.yaml", RIG_D1), ("rig_accel_only.yaml", ROBUST_PI_D1)):
         cfg = load_suite_config(CONFIG_DIR / name)
         assert (cfg.controller.u_min, cfg.controller.u_max) == (-10.0, 10.0), name
         assert cfg.run.mode == "realtime" and cfg.run.delay_ticks == 1, name
