@@ -274,17 +274,24 @@ class PlantRun:
 
     # -- outputs ------------------------------------------------------------
     def publish(self, k: int, s: PlantSample) -> None:
-        """Sample k on the topics that are read, sprung_accel first; /clock every clock_every."""
+        """Sample k on the topics that are read, the controller's first; /clock every clock_every.
+
+        actuator_state goes out before sprung_accel: in realtime the controller
+        answers sprung_accel k on arrival with the newest actuator_state it has
+        (loop/pairing.py), so sent second it was nearly always k - 1's, a
+        reading one tick older than the model's (random 60 s: max |z1| +10 to
+        +21 % off the offline prediction with the skyhook law).
+        """
         sec, nanosec = divmod(k * self.dt_ns, 1_000_000_000)
         enc, out, send = self.enc, self.listeners, self._send
-        if out.accel:  # first: the controller's critical path
+        if out.actuator:  # first: the laws that need it pair it with sprung_accel k
+            send[ACTUATOR](enc.actuator_bytes(sec, nanosec, s))
+        if out.accel:  # then the sample the controller answers
             send[ACCEL](enc.accel.encode(sec, nanosec, s.sprung_accel))
         now = self.io.now_ns()
         self.inputs.published(k, now)
         if now >= out.next_ns:
             out.refresh(now)
-        if out.actuator:  # second: the laws that need it pair it with sprung_accel k
-            send[ACTUATOR](enc.actuator_bytes(sec, nanosec, s))
         if out.state:
             send[STATE](enc.state_bytes(sec, nanosec, s))
         if out.disp:
