@@ -222,6 +222,32 @@ def test_lockstep_run_equals_the_offline_core_to_the_bit(configuration: str, del
     assert run.k == n and run.state_text == "finished" and not log.of("error")
 
 
+def test_each_actuator_state_goes_out_before_its_sprung_accel() -> None:
+    """In realtime the controller answers sprung_accel k on arrival with the newest
+    actuator_state it has: sent after it, that reading was k - 1's (60 s random runs
+    missed the offline max |z1| by up to +307 %)."""
+    cfg = short("step", "integrated", 0.05, actuation_delay_ticks=1)
+    run, io, log = make(cfg, wait_actuator_subscribers=1)
+    io.peers_at(0)
+    io.at(0, lambda: io.counts.update({ACTUATOR: 1}))
+    feed_road(run, io, cfg)
+    with_controller(run, io, cfg)
+    answer = io.on_send
+    order: list[tuple[str, int]] = []
+
+    def record(topic: str, data: bytes) -> None:
+        if topic in (ACCEL, ACTUATOR):
+            sec, nanosec = struct.unpack_from("<iI", data, 4)
+            order.append((topic, (sec * 1_000_000_000 + nanosec) // MS))
+        if answer is not None:
+            answer(topic, data)
+
+    io.on_send = record
+    assert run.run() is Outcome.FINISHED
+    n = cfg.n_steps + 1
+    assert order == [pair for k in range(n) for pair in ((ACTUATOR, k), (ACCEL, k))]
+
+
 def test_lockstep_waits_for_each_answer_and_stalls_when_one_never_comes() -> None:
     cfg = short("step", "integrated", 0.1, actuation_delay_ticks=1)
     run, io, log = make(cfg, stall_timeout=0.5)
