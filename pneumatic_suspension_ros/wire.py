@@ -258,6 +258,18 @@ def decode_joint_state(data: bytes | bytearray | memoryview) -> tuple[int, int, 
     as the plant treats such a message today). Any number of names,
     positions and velocities is walked over.
     """
+    sec, nanosec, (_, _, effort) = joint_state_heads(data)
+    return sec, nanosec, math.nan if effort is None else effort
+
+
+def joint_state_heads(data: bytes | bytearray | memoryview
+                      ) -> tuple[int, int, tuple[float | None, float | None, float | None]]:
+    """(sec, nanosec, (position[0], velocity[0], effort[0])) of a sensor_msgs/JointState.
+
+    An empty array gives None. Any number of names and values is walked
+    over; a message cut short or a name without its NUL is a ValueError
+    naming the field.
+    """
     what = "sensor_msgs/JointState"
     sec, nanosec, at = _after_header(data, what)
     size = len(data)
@@ -275,6 +287,7 @@ def decode_joint_state(data: bytes | bytearray | memoryview) -> tuple[int, int, 
         if n < 1 or at > size or data[at - 1] != 0:
             raise ValueError(f"{what}: name[{i}] (of {names}) of length {n} is not a "
                              f"NUL-terminated string inside {size} bytes")
+    heads: list[float | None] = []
     for field in ("position", "velocity", "effort"):
         at += -(at - _HEADER) & 3
         if at + 4 > size:
@@ -285,7 +298,8 @@ def decode_joint_state(data: bytes | bytearray | memoryview) -> tuple[int, int, 
             at = _align8(at)
             if at + 8 * count > size:
                 raise _short(what, at + 8 * count, data, f"{count} {field} values")
-            if field == "effort":
-                return sec, nanosec, _F64.unpack_from(data, at)[0]
+            heads.append(_F64.unpack_from(data, at)[0])
             at += 8 * count
-    return sec, nanosec, math.nan
+        else:
+            heads.append(None)
+    return sec, nanosec, (heads[0], heads[1], heads[2])

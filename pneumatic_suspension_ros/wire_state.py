@@ -24,7 +24,16 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 
-from .wire import _F64, _HEADER, _STAMP, _U32, _after_header, _align8, _CdrWriter, _Encoder, _short
+from .wire import (
+    _F64,
+    _STAMP,
+    _after_header,
+    _align8,
+    _CdrWriter,
+    _Encoder,
+    _short,
+    joint_state_heads,
+)
 
 __all__ = ["FluidPressureEncoder", "JointStateArrayEncoder", "decode_fluid_pressure",
            "decode_joint_state_heads", "decode_point_stamped_xyz"]
@@ -107,39 +116,7 @@ def decode_joint_state_heads(data: bytes | bytearray | memoryview
     None (not this layout: the caller refuses the reading). Any number of
     names and values is walked over; errors as wire.decode_joint_state's.
     """
-    what = "sensor_msgs/JointState"
-    sec, nanosec, at = _after_header(data, what)
-    size = len(data)
-    at += -(at - _HEADER) & 3
-    if at + 4 > size:
-        raise _short(what, at + 4, data, "the name count")
-    names = _U32.unpack_from(data, at)[0]
-    at += 4
-    for i in range(names):
-        at += -(at - _HEADER) & 3
-        if at + 4 > size:
-            raise _short(what, at + 4, data, f"the length of name[{i}] (of {names})")
-        n = _U32.unpack_from(data, at)[0]
-        at += 4 + n
-        if n < 1 or at > size or data[at - 1] != 0:
-            raise ValueError(f"{what}: name[{i}] (of {names}) of length {n} is not a "
-                             f"NUL-terminated string inside {size} bytes")
-    heads: list[float | None] = []
-    for field in ("position", "velocity", "effort"):
-        at += -(at - _HEADER) & 3
-        if at + 4 > size:
-            raise _short(what, at + 4, data, f"the {field} count")
-        count = _U32.unpack_from(data, at)[0]
-        at += 4
-        if count:
-            at = _align8(at)
-            if at + 8 * count > size:
-                raise _short(what, at + 8 * count, data, f"{count} {field} values")
-            heads.append(_F64.unpack_from(data, at)[0])
-            at += 8 * count
-        else:
-            heads.append(None)
-    return sec, nanosec, (heads[0], heads[1], heads[2])
+    return joint_state_heads(data)
 
 
 def decode_point_stamped_xyz(data: bytes | bytearray | memoryview
