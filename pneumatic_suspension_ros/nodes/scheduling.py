@@ -8,7 +8,7 @@ run on another CPU than the data they hand over.
 from __future__ import annotations
 
 import os
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from typing import Any
 
 from .params import NodeParam
@@ -49,17 +49,38 @@ def affinity_cpu(role: str, setting: str, mode: str,
     return cpus[AFFINITY_ROLES[role] % len(cpus)]
 
 
+def _thread_name(tid: str) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm") as comm:
+            return comm.read().strip()
+    except OSError:
+        return ""
+
+
+def _each_thread(apply: Callable[[int], object], skip: tuple[str, ...] = ()) -> Exception | None:
+    """`apply` to every thread of this process (but those named skip*); the refusal, if any.
+
+    Why every thread: the middleware's receive threads wake the node's wait set.
+    """
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            if skip and _thread_name(tid).startswith(skip):
+                continue
+            apply(int(tid))
+    except (OSError, AttributeError) as exc:
+        return exc
+    return None
+
+
 def pin_process(role: str, setting: str, mode: str, logger: Any) -> int | None:
     """Pin every thread of this process (the middleware's too) to affinity_cpu(); the CPU."""
     cpu = affinity_cpu(role, setting, mode)
     if cpu is None:
         return None
-    try:
-        for tid in os.listdir("/proc/self/task"):
-            os.sched_setaffinity(int(tid), {cpu})
-    except (OSError, AttributeError) as exc:
-        logger.warning(f"cpu_affinity {setting}: pinning {role} to CPU {cpu} refused ({exc}); "
-                       "running unpinned")
+    refused = _each_thread(lambda tid: os.sched_setaffinity(tid, {cpu}))
+    if refused is not None:
+        logger.warning(f"cpu_affinity {setting}: pinning {role} to CPU {cpu} refused "
+                       f"({refused}); running unpinned")
         return None
     logger.info(f"cpu_affinity {setting}: {role} pinned to CPU {cpu}")
     return cpu
@@ -73,14 +94,6 @@ def pin_process(role: str, setting: str, mode: str, logger: Any) -> int | None:
 NORMAL_PRIORITY_THREADS = ("dds.asyn",)
 
 
-def _thread_name(tid: str) -> str:
-    try:
-        with open(f"/proc/self/task/{tid}/comm") as comm:
-            return comm.read().strip()
-    except OSError:
-        return ""
-
-
 def set_realtime_priority(priority: int, logger: Any) -> bool:
     """SCHED_FIFO at `priority` for the threads of this process (0: leave as is).
 
@@ -90,19 +103,16 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
     """
     if priority <= 0:
         return False
-    try:
-        param = os.sched_param(priority)
-        for tid in os.listdir("/proc/self/task"):
-            if _thread_name(tid).startswith(NORMAL_PRIORITY_THREADS):
-                continue
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
-    except (OSError, AttributeError) as exc:
-        logger.warning(f"sched_priority {priority}: SCHED_FIFO refused ({exc}); "
+    refused = _each_thread(
+        lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority)),
+        skip=NORMAL_PRIORITY_THREADS)
+    if refused is not None:
+        logger.warning(f"sched_priority {priority}: SCHED_FIFO refused ({refused}); "
                        "running at normal priority")
         return False
     logger.info(f"running SCHED_FIFO at priority {priority}")
     return True
 
 
-__all__ = ["AFFINITY_ROLES", "NORMAL_PRIORITY_THREADS", "affinity_cpu", "cpu_affinity_param", "pin_process",
-           "sched_priority_param", "set_realtime_priority"]
+__all__ = ["AFFINITY_ROLES", "NORMAL_PRIORITY_THREADS", "affinity_cpu", "cpu_affinity_param",
+           "pin_process", "sched_priority_param", "set_realtime_priority"]
