@@ -150,9 +150,31 @@ def test_a_refused_answer_holds_the_voltage_applied_before_it() -> None:
 def test_answered_through_says_when_waiting_cannot_help() -> None:
     s = store()
     assert not s.answered_through(0)
-    s.offer(2, volts(2), 0)      # a newer answer (e.g. a fail-safe 0 V stamped ahead)
+    s.offer(2, volts(2), 0)      # a newer answer (no sent() yet: every answer counts)
     assert s.answered_through(1) and s.answered_through(2) and not s.answered_through(3)
     assert not s.has(1) and s.has(2)
+
+
+def test_a_command_stamped_ahead_of_the_samples_sent_does_not_end_the_wait() -> None:
+    """The controller's 0 V fail-safe during a plant stall: the answers to the samples
+    the plant sends when it resumes are still coming, and are waited for."""
+    s = store()
+    s.sent(5)
+    s.offer(5, volts(5), 0)
+    s.offer(15, 0.0, 0)          # ahead: no sample past 5 was sent
+    s.sent(6)
+    assert not s.answered_through(6) and s.answered_through(5)
+    d = s.take(5)
+    assert (d.voltage, d.on_time, d.ahead) == (volts(5), True, False)
+    s.offer(6, volts(6), 0)
+    assert s.answered_through(6) and not s.answered_through(7)
+    s.sent(15)
+    assert s.answered_through(15)  # the fail-safe itself is the answer to 15 now
+    assert s.take(6).voltage == volts(6)
+    d = s.take(15)
+    assert (d.voltage, d.index, d.on_time, d.ahead) == (0.0, 15, True, True)
+    s.offer(15, volts(15), 0)    # the controller's own answer to 15: the first one kept
+    assert s.stats.answers_duplicate == 1
 
 
 def test_last_arrival_time_is_kept() -> None:

@@ -107,12 +107,64 @@ def test_a_late_tick_is_caught_up_without_stretching_sim_time() -> None:
     assert isinstance(io, FakeIO)
     starts = dict(io.published)
     assert starts[10] == 10 * MS                 # back on the t0 + k*dt grid
-    assert [starts[k] for k in (4, 5, 6, 7)] == [
-        6500 * US, 6500 * US, 6500 * US, 7 * MS]  # stepped back to back, then on time
+    # caught up as fast as the answers come (100 us each), then on time
+    assert [starts[k] for k in (4, 5, 6, 7)] == [6500 * US, 6600 * US, 6600 * US, 7 * MS]
+    # closed loop through the catch-up: every tick stepped with the answer to k - 1
+    assert plant.volts == [0.0] + [volts(k) for k in range(9)]
     st = loop.stats
     assert st.late_ticks == 2 and st.overruns == 1      # ticks 4 and 5 lagged >= 1 ms
     assert st.max_lag_sample == 4 and st.max_lag_ns == 2500 * US
+    assert st.answers_on_time == 9 and st.late_answers == 0
     assert st.drift_ns == 0 and len(plant.steps) == 10
+
+
+def stalled_run(controller_alive: bool) -> tuple[RealtimeLoop, RecordingPlant, FakeIO]:
+    """The plant stalls 30 ms before sending sample 10; the controller (100 us per answer)
+    trips meanwhile and sends a 0 V stamped 10 ticks ahead of the last sample it had."""
+    st = PlantStats()
+    answers, road = AnswerStore(st), RoadInput(st)
+    n = 60
+    io = FakeIO(publish_cost=lambda k: 30 * MS if k == 10 else 0)
+    for k in range(n + 1):
+        road.offer(k, 0.0)
+    io.at(19 * MS + 500 * US, lambda: answers.offer(19, 0.0, io.t_ns))  # the fail-safe
+
+    def controller(k: int, _sample: object) -> None:
+        if controller_alive or k < 10:
+            io.at(io.t_ns + 100 * US, lambda: answers.offer(k, volts(k), io.t_ns))
+
+    io.on_publish = controller
+    plant = RecordingPlant()
+    loop = RealtimeLoop(plant, io, Handshake(n, 1, True), road, answers, MS, WINDOW, st)
+    assert loop.run() is LoopEnd.FINISHED
+    return loop, plant, io
+
+
+def test_the_ticks_a_stalled_plant_catches_up_step_with_their_own_answers() -> None:
+    """Not the held voltage, nor the 0 V the controller stamped ahead during the stall:
+    that one lands on its own tick only (sample 19's answer, kept as the first in)."""
+    loop, plant, io = stalled_run(controller_alive=True)
+    want = [0.0] + [volts(k) for k in range(60)]
+    want[20] = 0.0
+    assert plant.volts == want[:60]
+    starts = dict(io.published)
+    assert starts[10] == starts[11] == 40 * MS and starts[12] == 40 * MS + 100 * US
+    st = loop.stats
+    assert st.answers_duplicate == 1 and st.answers_stale == 0 and st.late_answers == 0
+    assert st.overruns == 1 and st.drift_ns == 0
+
+
+def test_a_dead_controller_does_not_slow_the_catch_up() -> None:
+    """Its last answer is 9's: tick 11 waits d ticks and the window for answer 10, and the
+    rest of the catch-up does not wait at all."""
+    loop, plant, io = stalled_run(controller_alive=False)
+    starts = dict(io.published)
+    assert starts[12] == 40 * MS + 1 * MS + WINDOW      # sample 10 sent + d ticks + window
+    assert all(starts[k] == starts[12] for k in range(13, 42))  # then back to back
+    assert starts[42] == 42 * MS
+    assert plant.volts[:11] == [0.0] + [volts(k) for k in range(10)]
+    assert plant.volts[11:20] == [volts(9)] * 9 and plant.volts[20:] == [0.0] * 40
+    assert loop.stats.drift_ns == 0
 
 
 def test_missing_road_samples_hold_the_last_height() -> None:

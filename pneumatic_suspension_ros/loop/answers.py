@@ -42,6 +42,7 @@ class Decision:
     voltage: float
     index: int | None  # the sample whose answer it is (None: nothing answered yet)
     on_time: bool      # the answer to the tick's own sample k - d
+    ahead: bool = False  # ... a command stamped ahead of the samples sent (a fail-safe)
 
 
 class AnswerStore:
@@ -57,6 +58,9 @@ class AnswerStore:
         self._owed: deque[int] = deque()        # ticks' samples still unanswered, in order
         self._owed_set: set[int] = set()
         self._newest = -1                        # newest sample index accepted
+        self._sent: int | None = None            # newest sample sent (None: not told)
+        self._newest_sent = -1                   # newest accepted answer to a sent sample
+        self._ahead: set[int] = set()            # accepted ones stamped ahead of that
         self._burst = 0                          # accepted since the last take
         self.applied_voltage = 0.0
         self.applied_index = -1
@@ -81,6 +85,10 @@ class AnswerStore:
             st.answers_stale += 1
             return Arrival.STALE
         self._newest = max(self._newest, index)
+        if self._sent is None or index <= self._sent:
+            self._newest_sent = max(self._newest_sent, index)
+        else:
+            self._ahead.add(index)
         self._pending[index] = voltage
         self._burst += 1
         return Arrival.ACCEPTED
@@ -89,9 +97,18 @@ class AnswerStore:
         """The answer to sample `index` is in (and not yet taken)."""
         return index in self._pending
 
+    def sent(self, index: int) -> None:
+        """Sample `index` has gone out (answers to later ones are stamped ahead)."""
+        self._sent = index
+
     def answered_through(self, index: int) -> bool:
-        """An answer to `index` or a newer sample is in: waiting longer cannot help."""
-        return self._newest >= index
+        """The answer to `index`, or one to a newer sent sample, is in: stop waiting.
+
+        A command stamped ahead of every sample sent (the controller's 0 V
+        fail-safe, loop.watchdog) says nothing about whether the answer to
+        `index` is still coming: after a plant stall it is, and is waited for.
+        """
+        return self._newest_sent >= index or index in self._pending
 
     def take(self, index: int) -> Decision:
         """The voltage for the tick that needs the answer to sample `index`."""
@@ -108,7 +125,9 @@ class AnswerStore:
         else:
             st.late_answers += 1
             self._owe(index)
+        ahead = on_time and index in self._ahead
         for i in older:
+            self._ahead.discard(i)
             voltage = pending.pop(i)
             if i != used:
                 st.answers_superseded += 1
@@ -116,7 +135,7 @@ class AnswerStore:
                 self.applied_voltage = voltage
         if used is not None:
             self.applied_index = used
-        return Decision(self.applied_voltage, used, on_time)
+        return Decision(self.applied_voltage, used, on_time, ahead)
 
     def _owe(self, index: int) -> None:
         if self._seen[index % self.ring] == index:

@@ -5,6 +5,17 @@ takes road sample k (or holds the last), publishes sample k, then waits at
 most until the tick's answer deadline (deadline + answer_window) for the
 answer to sample k - d and steps with whatever loop.answers decides. With
 d = 1 the controller has the whole tick; with d = 0 only the window.
+
+A late plant does not charge its own lateness to the controller: while the
+controller keeps answering in time, the answer to sample j may come until
+d ticks plus the window after j was *sent*, so the ticks a stalled plant
+catches up are stepped with the answers to their own samples. Why: the
+deadline of a caught-up tick is already past, so each of them used to hold
+the last voltage (up to +-10 V, or the controller's 0 V fail-safe) open loop
+for as long as the stall lasted; a host hiccup of 60-200 ms then put the
+random road's max |z1| at 2-4x the model's (scripts/bench_realtime_model.py,
+test_loop_realtime.py). When the answers stop coming in time, the deadline
+is the tick's own again, so a dead controller cannot slow the catch-up.
 """
 
 from __future__ import annotations
@@ -37,6 +48,10 @@ class RealtimeLoop:
         plant, io, road, answers, hs = self.plant, self.io, self.road, self.answers, self.handshake
         n = hs.n_steps
         sched = TickScheduler(self.dt_ns, io.now_ns(), self.window_ns, self.stats)
+        ring = hs.delay + 1
+        sent_ns = [0] * ring       # when the last d + 1 samples went out
+        reach_ns = hs.delay * self.dt_ns + self.window_ns  # an answer's time from its send
+        flowing = True             # the last answer was in time for its tick
         for k in range(n + 1):
             self.k = k
             outcome, now = wait_until(_never, sched.deadline(k), io.now_ns, io.spin, io.stopped)
@@ -45,14 +60,22 @@ class RealtimeLoop:
             sched.begin(k, now)
             h = road.take(k)
             io.publish(k, plant.sample(h))
+            sent_ns[k % ring] = io.now_ns()
+            answers.sent(k)
             if k < n:
                 j = hs.answer_for(k)
                 u = 0.0
                 if j is not None:
+                    deadline = sched.answer_deadline(k)
+                    if flowing:
+                        deadline = max(deadline, sent_ns[j % ring] + reach_ns)
                     # a newer answer in means this one is lost or late: stop waiting
-                    wait_until(lambda: answers.answered_through(j), sched.answer_deadline(k),
+                    wait_until(lambda: answers.answered_through(j), deadline,
                                io.now_ns, io.spin)
-                    u = answers.take(j).voltage
+                    decision = answers.take(j)
+                    u = decision.voltage
+                    if not decision.ahead:  # a fail-safe says nothing of the answers
+                        flowing = decision.on_time
                 plant.step(u, h)
             io.spin(0.0)
         self.k = n + 1
