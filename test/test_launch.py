@@ -27,7 +27,12 @@ from pneumatic_suspension_ros.launch.graph import (
     subscriber_counts,
     suite_graph,
 )
-from pneumatic_suspension_ros.launch.procs import ProcessGroup, StopDeadlines, ros_environ
+from pneumatic_suspension_ros.launch.procs import (
+    ProcessGroup,
+    StopDeadlines,
+    _die_with_parent,
+    ros_environ,
+)
 from pneumatic_suspension_ros.launch.run import Interrupted, run_graph, shell_code
 
 PY = sys.executable
@@ -125,6 +130,27 @@ def test_a_node_dies_with_its_starter_even_on_sigkill(tmp_path):
         time.sleep(0.01)
     assert not alive(node_pid), "the node outlived its SIGKILLed starter"
     group.stop_all()
+
+
+@pytest.mark.parametrize("parent_is_starter", [True, False])
+def test_a_child_whose_starter_is_already_gone_terminates_itself(parent_is_starter):
+    """The check after prctl compares with the starter's pid read before the fork.
+
+    Why not "getppid() == 1": an orphan goes to a subreaper (not pid 1), and
+    a starter may be pid 1 itself (a container's init), where every child
+    would have killed itself at start."""
+    pid = os.fork()
+    if pid == 0:  # the child: as LoggedProcess's preexec_fn runs, before exec
+        try:
+            _die_with_parent(os.getppid() if parent_is_starter else os.getppid() + 1_000_000)
+            time.sleep(0.5)  # a SIGTERM, if sent, lands here
+        finally:
+            os._exit(0)
+    _, status = os.waitpid(pid, 0)
+    if parent_is_starter:
+        assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    else:
+        assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGTERM
 
 
 def test_the_context_manager_stops_everything_even_on_error(tmp_path):

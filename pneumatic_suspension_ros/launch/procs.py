@@ -14,6 +14,7 @@ No ROS import: the tests use it before rclpy, the shell through
 from __future__ import annotations
 
 import ctypes
+import functools
 import itertools
 import os
 import signal
@@ -47,7 +48,7 @@ _PR_SET_PDEATHSIG = 1
 _LIBC = ctypes.CDLL(None, use_errno=True)
 
 
-def _die_with_parent() -> None:
+def _die_with_parent(parent_pid: int) -> None:
     """In the child before exec: SIGTERM when the process that started it dies.
 
     Why: each process leads its own session, so a killpg of the starter's
@@ -55,10 +56,13 @@ def _die_with_parent() -> None:
     this a SCHED_FIFO plant outlived its run, pinned to CPU 0, and starved the
     next tests. SIGTERM, not SIGKILL: nodes finish their bag and last word on it.
     Only async-signal-safe work here (no import, no allocation worth naming):
-    the libc handle is made in the parent at import.
+    the libc handle is made in the parent at import. `parent_pid` is the
+    starter's pid, read before the fork: an orphan is re-parented to init or
+    to a subreaper, and the starter may itself be pid 1 (a container's), so
+    "getppid() == 1" would be wrong both ways.
     """
     _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-    if os.getppid() == 1:  # the starter died before prctl took effect
+    if os.getppid() != parent_pid:  # the starter died before prctl took effect
         os.kill(os.getpid(), signal.SIGTERM)
 
 
@@ -77,7 +81,8 @@ class LoggedProcess(subprocess.Popen):
         with open(log_path, "wb") as log:
             super().__init__(args, env=None if env is None else dict(env), cwd=cwd, stdin=stdin,
                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                             preexec_fn=_die_with_parent, **popen_kwargs)  # type: ignore[call-overload]
+                             preexec_fn=functools.partial(_die_with_parent, os.getpid()),
+                             **popen_kwargs)  # type: ignore[call-overload]
         self.name = name
         self.log_path = log_path
         #: SIGINT was sent (signal_group): stopping it later waits instead of repeating it
