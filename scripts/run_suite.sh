@@ -230,6 +230,9 @@ if stats.exists():
           f"{s['real_time_factor']:.3f}, {s['tick_rate_hz']:.1f} ticks/s, overruns {s['overruns']}, "
           f"drift {s['drift_ms']:.3f} ms, sample->valve latency p50/p99/p99.9 "
           f"{s['latency_p50_ms']:.3f}/{s['latency_p99_ms']:.3f}/{s['latency_p999_ms']:.3f} ms")
+    if s["mode"] == "realtime":  # what a realtime run that strays from the model went through
+        print(f"plant: longest stall {s['max_lag_ms']:.1f} ms (sample {s['max_lag_sample']}), "
+              f"ticks that held the last voltage {s['late_answers']}")
 if not doc["complete"]:
     sys.exit(1)
 EOF

@@ -168,4 +168,9 @@ def test_a_30_s_realtime_random_run_with_the_defaults_stays_bounded(spawn, ros_e
     assert cfg.run.delay_ticks == 1 and cfg.controller.law == "skyhook"
     doc = json.loads((run / "metrics.json").read_text())
     assert doc["complete"], doc
-    assert doc["metrics"]["sprung_displacement_max"] < 0.100, doc["metrics"]
+    # on failure, what the loop went through: the plant's stalls and held answers, the
+    # controller's fail-safe trips
+    stats = json.loads((run / "plant_stats.json").read_text())
+    trips = [line for line in (run / "pi_controller.log").read_text().splitlines()
+             if "stale" in line or "summary" in line]
+    assert doc["metrics"]["sprung_displacement_max"] < 0.100, (doc["metrics"], stats, trips)
