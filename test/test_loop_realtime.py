@@ -118,9 +118,12 @@ def test_a_late_tick_is_caught_up_without_stretching_sim_time() -> None:
     assert st.drift_ns == 0 and len(plant.steps) == 10
 
 
-def stalled_run(controller_alive: bool) -> tuple[RealtimeLoop, RecordingPlant, FakeIO]:
+def stalled_run(controller_alive: bool, held_too: bool = False
+                ) -> tuple[RealtimeLoop, RecordingPlant, FakeIO]:
     """The plant stalls 30 ms before sending sample 10; the controller (100 us per answer)
-    trips meanwhile and sends a 0 V stamped 10 ticks ahead of the last sample it had."""
+    trips meanwhile and sends a 0 V stamped 10 ticks ahead of the last sample it had.
+    `held_too`: the stall held the controller as well, so its answer to sample 9 comes
+    only after it (the whole host stopped)."""
     st = PlantStats()
     answers, road = AnswerStore(st), RoadInput(st)
     n = 60
@@ -131,7 +134,8 @@ def stalled_run(controller_alive: bool) -> tuple[RealtimeLoop, RecordingPlant, F
 
     def controller(k: int, _sample: object) -> None:
         if controller_alive or k < 10:
-            io.at(io.t_ns + 100 * US, lambda: answers.offer(k, volts(k), io.t_ns))
+            at = 40 * MS + 50 * US if held_too and k == 9 else io.t_ns + 100 * US
+            io.at(at, lambda: answers.offer(k, volts(k), io.t_ns))
 
     io.on_publish = controller
     plant = RecordingPlant()
@@ -152,6 +156,17 @@ def test_the_ticks_a_stalled_plant_catches_up_step_with_their_own_answers() -> N
     st = loop.stats
     assert st.answers_duplicate == 1 and st.answers_stale == 0 and st.late_answers == 0
     assert st.overruns == 1 and st.drift_ns == 0
+
+
+def test_a_stall_that_held_the_controller_too_is_caught_up_closed_loop() -> None:
+    """Tick 10's answer (to 9) was due before the plant resumed: held, but that says
+    nothing about the controller, so tick 11 still waits for the answer to 10."""
+    loop, plant, io = stalled_run(controller_alive=True, held_too=True)
+    want = [0.0] + [volts(k) for k in range(60)]
+    want[10], want[20] = volts(8), 0.0
+    assert plant.volts == want[:60]
+    st = loop.stats
+    assert st.late_answers == 1 and st.answers_late == 1 and st.answers_stale == 0
 
 
 def test_a_dead_controller_does_not_slow_the_catch_up() -> None:

@@ -15,7 +15,9 @@ the last voltage (up to +-10 V, or the controller's 0 V fail-safe) open loop
 for as long as the stall lasted; a host hiccup of 60-200 ms then put the
 random road's max |z1| at 2-4x the model's (scripts/bench_realtime_model.py,
 test_loop_realtime.py). When the answers stop coming in time, the deadline
-is the tick's own again, so a dead controller cannot slow the catch-up.
+is the tick's own again, so a dead controller cannot slow the catch-up; a
+missing answer whose wait was over before its tick began (its sample went
+out before a stall that held the controller too) does not count as one.
 """
 
 from __future__ import annotations
@@ -69,12 +71,15 @@ class RealtimeLoop:
                     deadline = sched.answer_deadline(k)
                     if flowing:
                         deadline = max(deadline, sent_ns[j % ring] + reach_ns)
+                    could_wait = deadline > io.now_ns()
                     # a newer answer in means this one is lost or late: stop waiting
                     wait_until(lambda: answers.answered_through(j), deadline,
                                io.now_ns, io.spin)
                     decision = answers.take(j)
                     u = decision.voltage
-                    if not decision.ahead:  # a fail-safe says nothing of the answers
+                    # a fail-safe says nothing of the answers, nor does a missing one whose
+                    # wait was over before it began (its sample went out before a stall)
+                    if not decision.ahead and (could_wait or decision.on_time):
                         flowing = decision.on_time
                 plant.step(u, h)
             io.spin(0.0)
