@@ -14,7 +14,7 @@ import json
 import math
 import struct
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,8 @@ from pneumatic_suspension_ros.loop.plant_run import (
     ACTUATOR,
     DISP,
     ERROR,
+    FLUSH_TIMEOUT_S,
+    INPUTS,
     LISTENERS_REFRESH_NS,
     OK,
     PRESSURE,
@@ -36,6 +38,7 @@ from pneumatic_suspension_ros.loop.plant_run import (
     Outcome,
     PlantRun,
     PlantSettings,
+    ROAD_IN,
 )
 from pneumatic_suspension_ros.model.laws import make_law
 from pneumatic_suspension_ros.model.paper import paper_suite_config
@@ -50,13 +53,7 @@ from pneumatic_suspension_ros.wire import (
     decode_point_stamped,
 )
 
-SETTINGS = PlantSettings(
-    clock_every=10, wait_state_subscribers=1, wait_accel_subscribers=-1,
-    wait_displacement_subscribers=0, wait_pressure_subscribers=0, wait_actuator_subscribers=0,
-    wait_timeout=30.0,
-    stall_timeout=10.0, answer_window=0.0008, settle_time=0.5, stats_path="",
-    frame_id="sprung_mass", max_abs_valve_voltage=1000.0, max_abs_road_height=2.0,
-    commander_node="")
+SETTINGS = PlantSettings()  # the node's defaults
 GID = bytes(range(16))
 INTRUDER = bytes(range(16, 32))
 ROAD = PointStampedEncoder("road")
@@ -91,7 +88,10 @@ class FakePlantIO(FakeIO):
     on_send: Callable[[str, bytes], None] | None = None
     clocks: list[int] = field(default_factory=list)
     reports: list[bool] = field(default_factory=list)
-    flushes: int = 0
+    #: acked(topic, timeout) calls, and how long each takes / whether it succeeds
+    acks: list[tuple[str, float]] = field(default_factory=list)
+    ack_ns: Mapping[str, int] = field(default_factory=dict)
+    not_acked: frozenset[str] = frozenset()
     count_calls: int = 0
 
     def sender(self, topic: str) -> Callable[[bytes], None]:
@@ -120,8 +120,10 @@ class FakePlantIO(FakeIO):
     def report(self, final: bool) -> None:
         self.reports.append(final)
 
-    def flush(self) -> None:
-        self.flushes += 1
+    def acked(self, topic: str, timeout: float) -> bool:
+        self.acks.append((topic, timeout))
+        self.t_ns += self.ack_ns.get(topic, 0)
+        return topic not in self.not_acked
 
     def peers_at(self, t_ns: int, *, accel: int = 1, state: int = 1, valve: int = 1,
                  names: Mapping[bytes, str] | None = None) -> None:
@@ -218,7 +220,7 @@ def test_lockstep_run_equals_the_offline_core_to_the_bit(configuration: str, del
     # /clock every 10th sample and at the last one; the final report delivered
     assert io.clocks == [k * MS for k in range(0, n, 10)] + ([cfg.n_steps * MS]
                                                            if cfg.n_steps % 10 else [])
-    assert io.reports == [True] and io.flushes == 1
+    assert io.reports == [True] and io.acks == [(t, FLUSH_TIMEOUT_S) for t in TOPICS]
     assert run.k == n and run.state_text == "finished" and not log.of("error")
 
 
@@ -259,7 +261,7 @@ def test_lockstep_waits_for_each_answer_and_stalls_when_one_never_comes() -> Non
     assert len(io.sent[ACCEL]) == 44 and run.k == 43
     assert log.of("error") == ["lockstep stalled: no valve_voltage for sample 42 "
                                "(t=0.042 s) within 0.5 s"]
-    assert run.level == ERROR and io.reports == [False] and io.flushes == 0
+    assert run.level == ERROR and io.reports == [False] and io.acks == []
 
 
 # -- waiting for peers --------------------------------------------------------------
@@ -476,3 +478,32 @@ def test_stats_file_holds_the_summary_and_a_bad_path_is_logged(tmp_path: Path) -
 def test_a_bad_setting_is_a_value_error_naming_it() -> None:
     with pytest.raises(ValueError, match="commander_node"):
         make(short("step", "integrated", 0.01), commander_node="bad name")
+
+
+def test_the_final_flush_waits_for_every_topic_and_logs_how_long_each_took() -> None:
+    run, io, log = make(short("step", "passive", 0.01))
+    io.ack_ns = {ACCEL: 3 * MS, STATE: 52 * MS}
+    io.not_acked = frozenset({PRESSURE})
+    run.flush()
+    assert io.acks == [(t, 5.0) for t in TOPICS]  # each topic, 5 s at most
+    assert log.of("info") == [
+        "final flush: sprung_accel 0.003 s, actuator_state 0.000 s, suspension_state "
+        "0.052 s, sprung_displacement 0.000 s, air_spring_pressure 0.000 s (not acked)"]
+
+
+def test_lockstep_waits_for_a_valve_publisher_only_when_the_plant_obeys_one() -> None:
+    assert INPUTS == ("road_height", "valve_voltage")
+    for configuration, waited in (("integrated", INPUTS), ("pneumatic", (ROAD_IN,)),
+                                  ("passive", (ROAD_IN,))):
+        run, _, _ = make(short("step", configuration, 0.01))
+        assert run.waited_inputs == waited, configuration
+
+
+def test_the_settings_defaults_are_the_nodes_and_carry_their_ranges() -> None:
+    specs = {f.name: (f.default, f.metadata["spec"]) for f in fields(PlantSettings)}
+    assert specs["clock_every"][0] == 10 and specs["clock_every"][1].range_text() == (
+        "[1, 1000] ticks")
+    assert specs["wait_accel_subscribers"][0] == -1  # 1 if integrated, else 0
+    assert specs["answer_window"][0] == 0.0008 and specs["answer_window"][1].unit == "s"
+    assert specs["frame_id"][0] == "sprung_mass" and specs["commander_node"][0] == ""
+    assert all(spec.doc for _, spec in specs.values())

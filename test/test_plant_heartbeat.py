@@ -1,4 +1,4 @@
-"""The plant's writers' heartbeat profile (nodes/plant.use_heartbeat_profile).
+"""The plant's writers' heartbeat profile (nodes/dds_transport.use_heartbeat_profile).
 
 Why: with Fast DDS's 3 s default heartbeat the plant's final flush waited
 2.3-2.8 s for sprung_accel's acknowledgement at the end of every lockstep run.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from pneumatic_suspension_ros.nodes.plant import HEARTBEAT_PROFILE, use_heartbeat_profile
+from pneumatic_suspension_ros.nodes.dds_transport import HEARTBEAT_PROFILE, use_heartbeat_profile
 
 NS = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
 

@@ -24,7 +24,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Protocol
 
-from ..model.params import Configuration, SuiteConfig
+from ..model.params import Configuration, SuiteConfig, spec
 from ..model.plant import PlantDivergedError, PlantSample
 from ..model.safety import Verdict
 from ..model.simulate import build_plant
@@ -42,12 +42,16 @@ OK, WARN, ERROR = 0, 1, 2
 ACCEL, ACTUATOR, STATE, DISP, PRESSURE = TOPICS = (
     "sprung_accel", "actuator_state", "suspension_state", "sprung_displacement",
     "air_spring_pressure")
+#: the inputs (taken raw: wire decodes the stamp and the one value used)
+ROAD_IN, VALVE_IN = INPUTS = ("road_height", "valve_voltage")
 #: how often the per-tick topics' subscriber counts are looked at again
 LISTENERS_REFRESH_NS = 50_000_000
 #: while waiting for peers, the graph is looked at this often
 WAIT_POLL_S = 0.05
 #: settling looks at the stop flag this often
 SETTLE_SLICE_S = 0.01
+#: the final flush: how long each topic's samples may take to be acknowledged
+FLUSH_TIMEOUT_S = 5.0
 
 _FIELDS = PlantSample.field_names()  # suspension_state.name
 
@@ -93,29 +97,52 @@ class PlantIO(Protocol):
     def report(self, final: bool) -> None:
         """Publish /diagnostics now (final: and wait until it is delivered)."""
 
-    def flush(self) -> None:
-        """Wait (bounded) until the per-tick samples sent are acknowledged."""
+    def acked(self, topic: str, timeout: float) -> bool:
+        """Wait up to `timeout` s until every reader acknowledged the samples of `topic`."""
 
 
 @dataclass(frozen=True)
 class PlantSettings:
-    """The plant node's own parameters (their defaults and bounds: nodes/plant.py)."""
+    """The plant node's own parameters: default, range, unit and doc of each.
 
-    clock_every: int
-    wait_state_subscribers: int
-    wait_accel_subscribers: int
-    wait_displacement_subscribers: int
-    wait_pressure_subscribers: int
-    wait_actuator_subscribers: int
-    wait_timeout: float
-    stall_timeout: float
-    answer_window: float
-    settle_time: float
-    stats_path: str
-    frame_id: str
-    max_abs_valve_voltage: float
-    max_abs_road_height: float
-    commander_node: str
+    Why here: the run reads them, so what they mean is stated where they are
+    used; nodes/plant.py declares exactly these (params.node_params).
+    """
+
+    clock_every: int = spec(10, 1, 1000, "ticks", "publish /clock every this many ticks")
+    wait_state_subscribers: int = spec(
+        1, 0, 100, doc="start only when suspension_state has this many subscribers "
+        "(metrics, + recorder)")
+    wait_accel_subscribers: int = spec(
+        -1, -1, 100, doc="start only when sprung_accel has this many subscribers "
+        "(-1: 1 if integrated, else 0)")
+    wait_displacement_subscribers: int = spec(
+        0, 0, 100, doc="start only when sprung_displacement has this many subscribers "
+        "(rms_metrics with source sprung_topics, + recorder)")
+    wait_pressure_subscribers: int = spec(
+        0, 0, 100, doc="start only when air_spring_pressure has this many subscribers "
+        "(1 with a recorder)")
+    wait_actuator_subscribers: int = spec(
+        0, 0, 100, doc="start only when actuator_state has this many subscribers (1 when "
+        "the controller's law needs it, + 1 with a recorder)")
+    wait_timeout: float = spec(30.0, 0.0, 3600.0, "s",
+                               "give up when the loop's peers do not appear")
+    stall_timeout: float = spec(10.0, 0.0, 3600.0, "s",
+                                "lockstep: error out when road or valve sample k does not come")
+    answer_window: float = spec(
+        0.0008, 0.0, 0.1, "s", "realtime: how long after its tick the plant waits for the "
+        "answer that tick needs before stepping with the last voltage held")
+    settle_time: float = spec(0.5, 0.0, 60.0, "s", "realtime: wait this long after the "
+                              "peers appeared before the first tick")
+    stats_path: str = spec("", doc="write timing statistics as JSON here at exit")
+    frame_id: str = spec("sprung_mass", doc="header.frame_id of the published samples")
+    max_abs_valve_voltage: float = spec(
+        1000.0, 1e-3, 1e9, "V", "valve_voltage beyond this is refused (last good held)")
+    max_abs_road_height: float = spec(
+        2.0, 1e-3, 1e3, "m", "road_height beyond this is refused (last good held)")
+    commander_node: str = spec(
+        "", doc="valve_voltage is obeyed from one publisher only: this node's (a name, or "
+        "/ns/name); empty: the first publisher heard (docs/HIL.md)")
 
 
 class Outcome(Enum):
@@ -212,6 +239,15 @@ class PlantRun:
         self._clock_every = settings.clock_every
         # the LoopIO the loops see (self): the node's clock and waiting, this run's publish
         self.now_ns, self.spin, self.stopped = io.now_ns, io.spin, io.stopped
+
+    @property
+    def waited_inputs(self) -> tuple[str, ...]:
+        """The inputs whose publisher lockstep waits for before subscribing.
+
+        valve_voltage only when the plant obeys it (integrated); otherwise it is
+        still heard, to count the commands ignored, but nothing waits for it.
+        """
+        return INPUTS if self.active else (ROAD_IN,)
 
     @property
     def k(self) -> int:
@@ -330,9 +366,24 @@ class PlantRun:
             self._fail(self.loop.stall_message)
             return Outcome.FAILED
         self.state_text = "finished"  # (also when stopped: the samples sent are delivered)
-        io.flush()
+        self.flush()
         io.report(True)
         return Outcome.FINISHED
+
+    def flush(self) -> None:
+        """Wait (bounded) until every reader acknowledged every sample; logs how long.
+
+        A reader acknowledges on a heartbeat; the plant's writers send one
+        every 50 ms (nodes/dds_transport.HEARTBEAT_PROFILE), so this ends
+        within about that; FLUSH_TIMEOUT_S per topic when a reader is gone.
+        """
+        took = []
+        for topic in TOPICS:
+            t0 = self.io.now_ns()
+            acked = self.io.acked(topic, FLUSH_TIMEOUT_S)
+            seconds = (self.io.now_ns() - t0) * 1e-9
+            took.append(f"{topic} {seconds:.3f} s{'' if acked else ' (not acked)'}")
+        self.log.info("final flush: " + ", ".join(took))
 
     def _fail(self, message: str) -> None:
         self.level, self.state_text = ERROR, message
@@ -431,5 +482,6 @@ class PlantRun:
                 self.log.error(f"stats_path {path!r}: cannot write: {exc.strerror}")
 
 
-__all__ = ["ERROR", "OK", "TOPICS", "WARN", "Listeners", "Logger", "Outcome", "PlantIO",
-           "PlantRun", "PlantSettings", "SampleEncoders"]
+__all__ = ["ERROR", "FLUSH_TIMEOUT_S", "INPUTS", "OK", "ROAD_IN", "TOPICS", "VALVE_IN", "WARN",
+           "Listeners", "Logger", "Outcome", "PlantIO", "PlantRun", "PlantSettings",
+           "SampleEncoders"]

@@ -20,6 +20,9 @@ keep their shared memory among themselves and talk UDP to this one.
 
 Must run before rclpy.init (the participant is created there). A user's own
 Fast DDS profile file, or a non-Fast DDS middleware, is left as it is.
+
+The plant's writers' heartbeat profile (use_heartbeat_profile) is here too:
+the same kind of file, written and respected the same way.
 """
 
 from __future__ import annotations
@@ -82,11 +85,11 @@ def localhost_profile(static_peers: str = "") -> str:
 UDP_LOCALHOST_PROFILE = localhost_profile()
 
 
-def _profile_path(text: str) -> Path:
+def _profile_path(text: str, kind: str = "udp-localhost") -> Path:
     """The profile file, written once per content (atomically: nodes start in parallel)."""
     digest = hashlib.sha256(text.encode()).hexdigest()[:12]
     path = Path(tempfile.gettempdir()) / (
-        f"pneumatic_suspension_ros-udp-localhost-{os.getuid()}-{digest}.xml")
+        f"pneumatic_suspension_ros-{kind}-{os.getuid()}-{digest}.xml")
     try:
         if path.read_text() == text:
             return path
@@ -131,4 +134,40 @@ def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
     return "transport: UDPv4 only, no shared memory"
 
 
-__all__ = ["UDP_LOCALHOST_PROFILE", "avoid_shared_memory", "localhost_profile"]
+#: the plant's writers' Fast DDS profile (loaded unless the user gave one)
+HEARTBEAT_PROFILE = """\
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- pneumatic_suspension_ros plant: writers send a heartbeat every 50 ms (nodes/plant.py) -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="plant_writers" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
+  </profiles>
+</dds>
+"""
+
+
+def use_heartbeat_profile(env: MutableMapping[str, str] | None = None) -> str | None:
+    """Point Fast DDS at HEARTBEAT_PROFILE (before rclpy.init); the file's path, or None
+    when a profile file is already set (it decides) or the rmw is not Fast DDS.
+
+    Why: a reader acknowledges samples only on a heartbeat, and Fast DDS's
+    default period is 3 s: after the last tick the plant's final flush
+    waited 2.3-2.8 s for sprung_accel's acknowledgement in every lockstep
+    run (measured, docs/NODES.md); with 50 ms it waits 0-0.35 s. While the
+    samples flow the heartbeats cost 20 small messages a second per reader.
+    """
+    env = os.environ if env is None else env
+    rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") or "rmw_fastrtps_cpp"
+    if not rmw.startswith("rmw_fastrtps") or any(env.get(k) for k in PROFILE_ENV):
+        return None
+    path = str(_profile_path(HEARTBEAT_PROFILE, "plant-heartbeat"))
+    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
+    return path
+
+
+__all__ = ["HEARTBEAT_PROFILE", "UDP_LOCALHOST_PROFILE", "avoid_shared_memory",
+           "localhost_profile", "use_heartbeat_profile"]

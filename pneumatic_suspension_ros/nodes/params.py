@@ -3,7 +3,9 @@
 Why one schema: a range is written once, in the core's dataclass metadata
 (model/params.py) or in a NodeParam, and the same FieldSpec validates the
 offline runner's files, the nodes' overrides and fills the
-ParameterDescriptor that `ros2 param describe` shows. Every executable
+ParameterDescriptor that `ros2 param describe` shows. A ROS-free core's
+settings dataclass (loop/plant_run.PlantSettings) states its fields that way
+too, and node_params turns them into NodeParams. Every executable
 declares its parameters this way (nodes/suspension_node.py ParamNode);
 config files may set a node parameter once model/config_io.NODE_PARAMETERS
 lists its name.
@@ -11,6 +13,7 @@ lists its name.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Collection, Mapping
 from typing import Any
@@ -31,13 +34,13 @@ class NodeParam:
 
     def __init__(self, name: str, default: Any, doc: str, lo: float = -math.inf,
                  hi: float = math.inf, unit: str = "", read_only: bool = True,
-                 choices: tuple[str, ...] = ()) -> None:
+                 choices: tuple[str, ...] = (), lo_open: bool = False) -> None:
         if isinstance(default, list):
             raise TypeError(f"{name}: give a string-array default as a tuple, not {default!r}")
         self.name = name
         self.default = default
         self.read_only = read_only
-        self.spec = FieldSpec(lo, hi, unit, doc, choices=choices)
+        self.spec = FieldSpec(lo, hi, unit, doc, lo_open, choices)
 
     @property
     def is_string_array(self) -> bool:
@@ -77,6 +80,24 @@ class NodeParam:
 
     def descriptor(self) -> ParameterDescriptor:
         return descriptor(self.name, self.default, self.spec, self.read_only)
+
+
+def node_params(settings: type) -> tuple[NodeParam, ...]:
+    """The NodeParams of a settings dataclass whose fields are model.params.spec(...).
+
+    Why: a core's settings state default, range, unit and doc once, where the
+    core reads them; the node declares them as they are, in field order.
+    """
+    if not dataclasses.is_dataclass(settings):
+        raise TypeError(f"{settings!r} is not a dataclass")
+    out = []
+    for f in dataclasses.fields(settings):
+        s = f.metadata.get("spec")
+        if s is None or f.default is dataclasses.MISSING:
+            raise TypeError(f"{settings.__name__}.{f.name}: not a spec(default, ...) field")
+        out.append(NodeParam(f.name, f.default, s.doc, s.lo, s.hi, s.unit,
+                             choices=s.choices, lo_open=s.lo_open))
+    return tuple(out)
 
 
 def descriptor(name: str, default: Any, spec: FieldSpec, read_only: bool) -> ParameterDescriptor:
@@ -126,4 +147,4 @@ def check_known(node: str, overrides: Mapping[str, Any], allowed: Collection[str
         raise ParameterError(f"{node}.{name}: unknown parameter")
 
 
-__all__ = ["NodeParam", "check_known", "descriptor", "override_value"]
+__all__ = ["NodeParam", "check_known", "descriptor", "node_params", "override_value"]

@@ -202,7 +202,8 @@ class SuspensionNode(ParamNode):
     # -- 1 kHz inputs -----------------------------------------------------------
     def open_sample_inputs(self, inputs: Sequence[SampleInput],
                            timeout: float | None = None,
-                           raw: Collection[str] = ()) -> list[Any] | None:
+                           raw: Collection[str] = (),
+                           waited: Collection[str] | None = None) -> list[Any] | None:
         """Subscribe the 1 kHz inputs; in lockstep only once each topic has a publisher.
 
         Why: a publisher that matched our reader before our reader matched it
@@ -215,14 +216,19 @@ class SuspensionNode(ParamNode):
         Topics named in `raw` are subscribed raw: the callback gets the CDR
         bytes (decode them with pneumatic_suspension_ros.wire). In lockstep
         the reader's history holds the whole run (lockstep_reader_qos).
+        With `waited` (topic names), only those are waited for and get that
+        history; the others are heard, not relied on (the passive plant's
+        valve_voltage: counted, never obeyed), and subscribed with them.
         """
-        qos = QOS_SAMPLES
+        wait_for = [t for _, t, _ in inputs if waited is None or t in waited]
+        qos = {t: QOS_SAMPLES for _, t, _ in inputs}
         if self.run_params.mode == "lockstep":
-            topics = [self.resolve_topic_name(topic) for _, topic, _ in inputs]
+            topics = [self.resolve_topic_name(topic) for topic in wait_for]
             if not self._wait_for_publishers(topics, timeout):
                 return None
-            qos = lockstep_reader_qos(self.n_steps)
-        return [self.create_subscription(msg_type, topic, callback, qos, raw=topic in raw)
+            qos.update(dict.fromkeys(wait_for, lockstep_reader_qos(self.n_steps)))
+        return [self.create_subscription(msg_type, topic, callback, qos[topic],
+                                         raw=topic in raw)
                 for msg_type, topic, callback in inputs]
 
     def _wait_for_publishers(self, topics: Sequence[str], timeout: float | None) -> bool:
