@@ -270,6 +270,21 @@ def module_spawn(tmp_path_factory):
         os.close(lock_fd)
 
 
+@pytest.fixture(scope='session')
+def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The output directory of one ``pneumatic-suspension reproduce`` (with plots) per session.
+
+    Why shared: test_cli checks its files and test_readme its table against
+    the README; each ran the command itself, 13-16 s apiece on CI. The table
+    (reproduce.md) does not depend on the plots.
+    """
+    from pneumatic_suspension_ros.cli import main
+
+    out = tmp_path_factory.mktemp('reproduce')
+    assert main(['reproduce', '--out', str(out)]) == 0
+    return out
+
+
 def pytest_report_header(config):
     reason = missing_install_reason()
     state = f'install: {INSTALL_PREFIX}' if reason is None else f'install: NOT READY ({reason})'

@@ -15,11 +15,7 @@ from pneumatic_suspension_ros.model.config_io import load_suite_config
 from pneumatic_suspension_ros.model.paper import DEFAULT_KP, paper_runs, paper_suite_config
 
 
-@pytest.fixture(scope="module")
-def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("reproduce")
-    assert main(["reproduce", "--out", str(out)]) == 0
-    return out
+# `reproduced`: one reproduce per session, shared with test_readme (conftest.py)
 
 
 def test_reproduce_puts_at_least_20_of_24_pa_pn_cells_within_10_percent(reproduced: Path) -> None:

@@ -19,9 +19,9 @@ def block(name: str) -> str:
     return match.group(1)
 
 
-def test_reproduced_tables_in_readme_are_current(tmp_path: Path) -> None:
-    assert main(["reproduce", "--out", str(tmp_path), "--no-plots"]) == 0
-    assert block("reproduce") == (tmp_path / "reproduce.md").read_text().strip()
+def test_reproduced_tables_in_readme_are_current(reproduced: Path) -> None:
+    """The README's table is reproduce.md of the session's run (conftest.py's `reproduced`)."""
+    assert block("reproduce") == (reproduced / "reproduce.md").read_text().strip()
 
 
 def test_tuning_output_in_readme_is_current(capsys: pytest.CaptureFixture) -> None:
