@@ -1,10 +1,11 @@
 """The plant dies mid-run (SIGKILL, realtime): the controller fails safe, the bag survives.
 
-A realtime loop of road_profile, plant and pi_controller with bag_recorder on
-the loop's topics. The plant's process group is SIGKILLed (no handler runs,
-no last message is sent); the controller must command 0 V within its stale
-timeout and say ERROR on /diagnostics, and the bag of the run must be
-readable: closed normally by SIGINT, or SIGKILLed as well and recovered.
+A realtime loop of road_profile, plant and pi_controller with two
+bag_recorders on the loop's topics. The plant's process group is SIGKILLed
+(no handler runs, no last message is sent); the controller must command 0 V
+within its stale timeout and say ERROR on /diagnostics, and both bags of the
+run must be readable: one closed normally by SIGINT, the other SIGKILLed as
+well and recovered (one run for both: each started the whole loop, ~8 s).
 
 Transports: `udp` puts every process on UDP (nodes/dds_transport.py: with
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, rmw_fastrtps ignores
@@ -44,6 +45,8 @@ STALE_TICKS = 5
 TOPICS = ["sprung_accel", "valve_voltage", "/diagnostics"]
 #: how late the 0 V may leave after the stale timeout, either transport (issue 9)
 SLACK_MS = 50.0
+#: the run's recorders: one stopped by SIGINT after the plant's death, one SIGKILLed
+RECORDERS = ("closed", "killed")
 
 
 def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
@@ -52,11 +55,14 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
         avoid_shared_memory(env)
     common = ["--ros-args", "--params-file", str(CONFIG), "-p", "mode:=realtime",
               "-p", "duration:=60.0"]
-    bag = tmp_path / "bag"
     topics = "[" + ",".join(f"'{t}'" for t in TOPICS) + "]"
-    recorder = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
-                      "-p", f"topics:={topics}", "-p", "flush_period:=0.2"],
-                     name="recorder", env=env)
+    recorders = {}  # name -> (process, bag)
+    for name in RECORDERS:
+        bag = tmp_path / f"bag_{name}"
+        recorders[name] = (spawn([install_exe("bag_recorder"), "--ros-args",
+                                  "-p", f"output:={bag}", "-p", f"topics:={topics}",
+                                  "-p", "flush_period:=0.2"],
+                                 name=f"recorder_{name}", env=env), bag)
     # the controller runs at real-time priority, as on a rig: the bound is the
     # fail-safe's, not the time-sharing scheduler's (which another busy process sets)
     ctrl = spawn([install_exe("pi_controller"), *common, "-p", f"stale_ticks:={STALE_TICKS}",
@@ -64,13 +70,14 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     spawn([install_exe("road_profile"), *common], name="road_profile", env=env)
     accel = probe.subscribe(Imu, "sprung_accel")
     volts = probe.subscribe(JointState, "valve_voltage")
-    # the recorder subscribes to a topic once it has seen its publisher: the controller's
-    # valve_voltage now, the plant's sprung_accel before the plant starts (it waits for 3)
-    probe.spin_until(lambda: probe.node.count_subscribers("/valve_voltage") >= 2, 20.0,
-                     "the recorder on valve_voltage")
-    # start when the controller, the probe and the recorder all listen
+    # a recorder subscribes to a topic once it has seen its publisher: the controller's
+    # valve_voltage now, the plant's sprung_accel before the plant starts (it waits for them)
+    probe.spin_until(lambda: probe.node.count_subscribers("/valve_voltage")
+                     >= 1 + len(RECORDERS), 20.0, "the recorders on valve_voltage")
+    # start when the controller, the probe and the recorders all listen
     plant = spawn([install_exe("plant"), *common, "-p", "wait_state_subscribers:=0",
-                   "-p", "wait_accel_subscribers:=3"], name="plant", env=env)
+                   "-p", f"wait_accel_subscribers:={2 + len(RECORDERS)}"], name="plant",
+                  env=env)
     probe.spin_until(lambda: len(accel) >= 2000 and len(volts) >= 1000, 40.0,
                      "2 s of the running loop")
     os.killpg(plant.pid, signal.SIGKILL)
@@ -119,7 +126,7 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     assert "stale" in err.message
     assert ctrl.poll() is None, "the controller must outlive its plant"
     probe.spin(0.6)  # > flush_period: the failsafe is on disk before any SIGKILL below
-    return recorder, bag, last_k_ns
+    return recorders, last_k_ns
 
 
 def _check_bag(bag, last_k_ns: int) -> None:
@@ -152,21 +159,19 @@ def _check_bag(bag, last_k_ns: int) -> None:
 def test_plant_sigkill_controller_zero_volts_and_bag_closes(spawn, install_exe, probe,
                                                             tmp_path, ros_env,
                                                             transport) -> None:
-    recorder, bag, last_k_ns = _run(spawn, install_exe, probe, tmp_path, ros_env, transport)
-    assert spawn.stop(recorder) == 0
-    assert (bag / "metadata.yaml").exists()
-    _check_bag(bag, last_k_ns)
-
-
-def test_plant_sigkill_then_recorder_sigkill_bag_recovers(spawn, install_exe, probe,
-                                                          tmp_path, ros_env) -> None:
-    recorder, bag, last_k_ns = _run(spawn, install_exe, probe, tmp_path, ros_env)
-    os.killpg(recorder.pid, signal.SIGKILL)  # the rig host loses power too
-    recorder.wait(5.0)
-    result = recover_bag(bag)
+    """The 0 V in time; the `closed` bag closes on SIGINT, the `killed` one is recovered."""
+    recorders, last_k_ns = _run(spawn, install_exe, probe, tmp_path, ros_env, transport)
+    killed, killed_bag = recorders["killed"]
+    os.killpg(killed.pid, signal.SIGKILL)  # the rig host loses power too
+    killed.wait(5.0)
+    closed, closed_bag = recorders["closed"]
+    assert spawn.stop(closed) == 0
+    assert (closed_bag / "metadata.yaml").exists()
+    _check_bag(closed_bag, last_k_ns)
+    result = recover_bag(killed_bag)
     print(result.describe())
     assert result.messages > 3000, result.describe()
-    _check_bag(bag, last_k_ns)
+    _check_bag(killed_bag, last_k_ns)
 
 
 def _bench():
