@@ -320,8 +320,8 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
             if zero:
                 trial.probe_ms = (zero[0] - last_t) * 1e3
             # the controller's line about the feeder's last sample: the first trip at or
-            # after the newest sample the probe saw (stamps grow across feeders)
-            probe.spin(0.2)
+            # after the newest sample the probe saw (stamps grow across feeders); polled,
+            # no fixed wait: a line is matched whole, and one trip follows each death
             deadline = time.monotonic() + 5.0
             line = None
             while line is None and time.monotonic() < deadline:
