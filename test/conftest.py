@@ -29,13 +29,15 @@ skipping them.
 from __future__ import annotations
 
 from collections.abc import Callable
+import contextlib
 import functools
+import io
 import os
 from pathlib import Path
 import subprocess
 import sys
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import pytest
 
@@ -283,6 +285,32 @@ def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp('reproduce')
     assert main(['reproduce', '--out', str(out)]) == 0
     return out
+
+
+class Tuned(NamedTuple):
+    """What one ``pneumatic-suspension tune --write --json`` wrote and printed."""
+
+    config: Path   # --write: the suite config with the chosen law
+    report: Path   # --json
+    printed: str   # stdout
+
+
+@pytest.fixture(scope='session')
+def tuned(tmp_path_factory: pytest.TempPathFactory) -> Tuned:
+    """One ``tune --write --json`` per session, for test_cli and test_readme.
+
+    Why shared: both ran the margin search (several seconds); the README shows
+    plain ``tune``'s output, which is this one's but for the last line
+    (``wrote <config> ...``).
+    """
+    from pneumatic_suspension_ros.cli import main
+
+    out = tmp_path_factory.mktemp('tune')
+    config, report = out / 'tuned.yaml', out / 't.json'
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(['tune', '--write', str(config), '--json', str(report)]) == 0
+    return Tuned(config, report, printed.getvalue())
 
 
 def pytest_report_header(config):

@@ -89,17 +89,18 @@ def test_bad_case_is_a_clear_error(capsys: pytest.CaptureFixture) -> None:
     assert "case: '7' is not one of" in capsys.readouterr().err
 
 
-def test_tune_writes_a_config_with_the_chosen_gains(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    """The paper PI misses the delay margin, so tune writes the robust PI it found."""
+def test_tune_writes_a_config_with_the_chosen_gains(tuned) -> None:
+    """The paper PI misses the delay margin, so tune writes the robust PI it found.
+
+    `tuned`: the session's one `tune --write --json` (conftest.py), shared with test_readme.
+    """
     from pneumatic_suspension_ros.model.tuning import loop_margins
 
-    out = tmp_path / "tuned.yaml"
-    assert main(["tune", "--write", str(out), "--json", str(tmp_path / "t.json")]) == 0
-    printed = capsys.readouterr().out
+    printed = tuned.printed
     assert "critical gain" in printed and "| configured | pi: kp 0.7665" in printed
     assert "the configured law misses the margins, so the robust PI" in printed
-    cfg = load_suite_config(out)
-    report = json.loads((tmp_path / "t.json").read_text())
+    cfg = load_suite_config(tuned.config)
+    report = json.loads(tuned.report.read_text())
     assert report["chosen"]["extra_ticks_stable"] == 0
     assert cfg.controller.kp == pytest.approx(report["robust_pi"]["kp"])
     assert cfg.controller.kp < DEFAULT_KP

@@ -5,10 +5,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import pytest
-
-from pneumatic_suspension_ros.cli import main
-
 README = Path(__file__).resolve().parent.parent / "README.md"
 
 
@@ -24,9 +20,12 @@ def test_reproduced_tables_in_readme_are_current(reproduced: Path) -> None:
     assert block("reproduce") == (reproduced / "reproduce.md").read_text().strip()
 
 
-def test_tuning_output_in_readme_is_current(capsys: pytest.CaptureFixture) -> None:
-    assert main(["tune"]) == 0
-    assert block("tune") == "```text\n" + capsys.readouterr().out.strip() + "\n```"
+def test_tuning_output_in_readme_is_current(tuned) -> None:
+    """The README's block is `tune`'s output: the session's `tune --write` (conftest.py's
+    `tuned`) but for its last line, which names the file it wrote."""
+    body, wrote = tuned.printed.strip().rsplit("\n", 1)
+    assert wrote.startswith(f"wrote {tuned.config} ("), wrote
+    assert block("tune") == "```text\n" + body.strip() + "\n```"
 
 
 def test_readme_plots_exist() -> None:
