@@ -1,7 +1,9 @@
 """Realtime (hardware-in-the-loop) mode: the loop closes against the steady clock.
 
-Road: the paper's sine (0.05 m) at 3 rad/s instead of 1 rad/s, 3 s, pneumatic
-and integrated. The default test checks behaviour only: every node exits 0,
+Road: the paper's sine (0.05 m) at 3 rad/s instead of 1 rad/s, pneumatic and
+integrated; 1.5 s in the default test, 3 s in the `realtime` one (whose
+figures, the share of late answers among them, are a run of that length).
+The default test checks behaviour only: every node exits 0,
 the plant ticks every sample, the metrics node accounts for what it got (each
 sample it counted was one the plant sent, in order, gaps counted as missing,
 complete only with the final one), the controller's voltages reach the plant
@@ -27,7 +29,9 @@ from pneumatic_suspension_ros.model.simulate import run_closed_loop
 
 pytestmark = pytest.mark.timeout(150)
 
-DURATION = 3.0
+DURATION = 3.0  # the realtime test's runs
+#: the behaviour test's runs: what it checks holds for any length; half the wall time
+BEHAVIOUR_DURATION = 1.5
 CONFIGURATIONS = ("pneumatic", "integrated")
 #: realtime as on a rig: the loop's processes at SCHED_FIFO, so a busy CI
 #: neighbour cannot delay the controller's answers (refused without root: the
@@ -35,12 +39,13 @@ CONFIGURATIONS = ("pneumatic", "integrated")
 RT = ["-p", "sched_priority:=20"]
 
 
-def sine_config(configuration: str) -> SuiteConfig:
-    cfg = paper_config(f"case1_sine_{configuration}", duration=DURATION, mode="realtime")
+def sine_config(configuration: str, duration: float = DURATION) -> SuiteConfig:
+    cfg = paper_config(f"case1_sine_{configuration}", duration=duration, mode="realtime")
     return cfg.replace(road=cfg.road.replace(frequency=3.0))
 
 
-def run_realtime(spawn, install_exe, tmp_path, every_sample: bool = False) -> dict[str, SuiteRun]:
+def run_realtime(spawn, install_exe, tmp_path, every_sample: bool = False,
+                 duration: float = DURATION) -> dict[str, SuiteRun]:
     """Both configurations as four realtime processes each; checks they completed.
 
     ``every_sample``: the metrics node (normal priority) must also have received
@@ -48,7 +53,7 @@ def run_realtime(spawn, install_exe, tmp_path, every_sample: bool = False) -> di
     """
     runs = {}
     for configuration in CONFIGURATIONS:
-        cfg = sine_config(configuration)
+        cfg = sine_config(configuration, duration)
         n = cfg.n_steps + 1
         run = run_suite(spawn, install_exe, tmp_path, cfg, f"rt_{configuration}",
                         extra={"plant": RT, "pi_controller": RT, "road_profile": RT})
@@ -71,7 +76,7 @@ def run_realtime(spawn, install_exe, tmp_path, every_sample: bool = False) -> di
 
 
 def test_realtime_loop_closes(spawn, install_exe, tmp_path):
-    runs = run_realtime(spawn, install_exe, tmp_path)
+    runs = run_realtime(spawn, install_exe, tmp_path, duration=BEHAVIOUR_DURATION)
     integrated, pneumatic = runs["integrated"], runs["pneumatic"]
     # the controller's voltages reached the plant: the plant timed answers to its
     # samples and suspension_state carries the voltages it applied
@@ -87,7 +92,8 @@ def test_realtime_loop_closes(spawn, install_exe, tmp_path):
         st, doc = run.stats, run.metrics
         if st["late_answers"] == 0 and st["road_held"] == 0 and doc["samples"] == doc[
                 "samples_expected"]:
-            offline = run_closed_loop(sine_config(configuration), record=False).metrics
+            offline = run_closed_loop(sine_config(configuration, BEHAVIOUR_DURATION),
+                                      record=False).metrics
             assert run.metrics["metrics"]["sprung_accel_rms"] == pytest.approx(
                 offline["sprung_accel_rms"], rel=1e-9), (configuration, st)
 
