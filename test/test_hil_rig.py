@@ -194,10 +194,16 @@ def test_lockstep_through_the_rig_path_reproduces_the_reference(spawn, install_e
     assert "answered 501" in spawn.output(ctrl)
 
 
-def _realtime_rig_run(spawn, install_exe, probe, tmp_path) -> tuple[dict, dict]:
-    """3 s realtime through the rig path: the plant's stats and the metrics summary."""
+#: realtime runs of the behaviour tests: what they check holds for any length (half
+#: the wall time of the realtime tests' runs, whose shares are figures of that length)
+BEHAVIOUR_S = {"rig_path": 1.5, "run_suite": 1.0}
+
+
+def _realtime_rig_run(spawn, install_exe, probe, tmp_path,
+                      duration: float = 3.0) -> tuple[dict, dict]:
+    """`duration` s realtime through the rig path: the plant's stats and the metrics summary."""
     ctrl, metrics, plant, summary, stats, _ = _loop(spawn, install_exe, probe, tmp_path,
-                                                    "realtime", 3.0)
+                                                    "realtime", duration)
     assert plant.wait(60) == 0, spawn.output(plant)[-3000:]
     st = json.loads(stats.read_text())
     print(f"rig path realtime: {st['latency_samples']}/{st['samples']} answers, p50/p99 "
@@ -211,11 +217,13 @@ def test_realtime_loop_closes_through_the_rig_path(spawn, install_exe, probe,
                                                    tmp_path) -> None:
     """Behaviour: every tick ran, the controller's answers reached the plant through the
     rig path, none was refused, the metrics node ended with a summary of what it saw."""
-    st, got = _realtime_rig_run(spawn, install_exe, probe, tmp_path)
-    assert st["samples"] == 3001
+    duration = BEHAVIOUR_S["rig_path"]
+    st, got = _realtime_rig_run(spawn, install_exe, probe, tmp_path, duration)
+    n = round(duration / 1e-3) + 1
+    assert st["samples"] == n
     assert st["latency_samples"] >= 1  # the loop closed (how often in time: below)
     assert st["rejected_voltages"] == 0
-    assert 1 <= got["samples"] <= 3001
+    assert 1 <= got["samples"] <= n
 
 
 @pytest.mark.realtime
@@ -227,7 +235,8 @@ def test_realtime_rig_path_answers_in_time(spawn, install_exe, probe, tmp_path) 
     assert got["samples"] >= 0.9 * 3001
 
 
-def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str) -> tuple[dict, str]:
+def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
+                   duration: float = 2.0) -> tuple[dict, str]:
     """scripts/run_suite.sh --rig on the stand-in rig: the rig plant's stats, the suite's output.
 
     rig_default.yaml's law (skyhook) reads actuator_state: run_suite then turns on the
@@ -242,13 +251,13 @@ def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str) -> tuple[di
     adapter.write_text("\n".join(lines) + "\n")
     cfg = REPO_ROOT / "config" / config
     suite = spawn(["bash", REPO_ROOT / "scripts" / "run_suite.sh", "--rig", "--rig-adapter",
-                   adapter, "--params", cfg, "--duration", "2.0", "--out", tmp_path / "runs"],
+                   adapter, "--params", cfg, "--duration", str(duration), "--out", tmp_path / "runs"],
                   name="run_suite")
     graph = {"/rig/imu": (0, 1), "/rig/valve_cmd": (1, 0), "sprung_accel": (1, 2)}
     if skyhook:
         graph.update({"/rig/ride_height": (0, 1), "/rig/delta_p": (0, 1)})
     _wait_graph(probe, graph)
-    common = ["--ros-args", "--params-file", str(cfg), "-p", "duration:=2.0"]
+    common = ["--ros-args", "--params-file", str(cfg), "-p", f"duration:={duration}"]
     stats = tmp_path / "rig_plant.json"
     standin = spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
     spawn([install_exe("road_profile"), *common], name="rig_road")
@@ -283,7 +292,7 @@ def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
 
     Behaviour: the run completed, recorded, and the controller's commands reached the
     rig's valve input; how many in time is the machine's (the realtime test below)."""
-    st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, config)
+    st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, config, BEHAVIOUR_S["run_suite"])
     assert st["latency_samples"] >= 1
     assert st["rejected_voltages"] == 0
 
