@@ -47,14 +47,21 @@ def test_reproduce_reports_the_paper_runs_time_apart(reproduced: Path) -> None:
     assert 0 < timing["law_rows_wall_s"]
 
 
-def test_the_paper_runs_on_two_workers_equal_them_one_by_one() -> None:
-    """reproduce's pool of 2 gives exactly the serial floats, for all nine paper runs."""
+def test_the_paper_runs_on_two_workers_equal_them_one_by_one(reproduced: Path) -> None:
+    """reproduce's pool of 2 gives exactly the serial floats, for all nine paper runs.
+
+    The pooled floats are the session's reproduce run's (its JSON: a float's repr
+    reads back exactly), not a second pooled batch.
+    """
     runs = paper_runs()
-    pooled = run_batch(runs, workers=2, keep=())
+    data = json.loads((reproduced / "reproduce.json").read_text())
+    assert data["timing"]["workers"] == 2
+    pooled = data["metrics"]
     serial = run_batch(runs, workers=1, keep=())
-    assert list(pooled) == list(serial) == list(runs)
+    assert list(serial) == list(runs)
+    assert list(pooled) == [f"{case}/{c}" for case, c in runs]
     for key in runs:
-        assert pooled[key].metrics == serial[key].metrics, key
+        assert pooled[f"{key[0]}/{key[1]}"] == serial[key].metrics, key
 
 
 def test_simulate_writes_series_and_metrics_equal_to_the_core(tmp_path: Path) -> None:
