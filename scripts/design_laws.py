@@ -4,6 +4,7 @@
     python scripts/design_laws.py rig       # grid on 60 s of the random road, d = 1, +-10 V
     python scripts/design_laws.py comfort   # Nelder-Mead on the three paper roads, d = 0
         [--limit V] [--min-gm 2] [--extra-ticks 0] [--start COMFORT_D0] [--evals N]
+        [--cap C] [--x0 JSON]                   # C: clip each cell's hinge (count the wins)
     python scripts/design_laws.py verify    # margins and the 12 cells of every d = 0 design
                                             # at +-10 V, +-30 V, unlimited, 20 and 100 sub-steps
 
@@ -157,29 +158,48 @@ def margins_met(params: ControllerParams, min_gm: float, extra: int) -> tuple[bo
 
 
 def comfort_cost(params: ControllerParams, limit: float, min_gm: float, extra: int,
-                 hinge: float = 20.0, substeps: int = COMFORT_SUBSTEPS) -> float:
+                 hinge: float = 20.0, substeps: int = COMFORT_SUBSTEPS, cap: float = math.inf
+                 ) -> float:
     """Sum of ln(I-Pn / Pn) over the 12 cells, plus `hinge` x the part of each above ln 0.99
-    (pulls every cell under Pn with 1 % to spare before any is made better); margins first."""
+    (pulls every cell under Pn with 1 % to spare before any is made better); margins first.
+    A finite `cap` clips each cell's hinge part there, so a cell out of reach (at +-10 V the
+    random road's, 6-36 % above Pn) stops outweighing the ones within a few per cent: the
+    hinge then counts the cells lost, smoothed over `cap` of ln(ratio)."""
+    return _comfort_eval(params, limit, min_gm, extra, hinge, substeps, cap)[0]
+
+
+def _comfort_eval(params: ControllerParams, limit: float, min_gm: float, extra: int,
+                  hinge: float, substeps: int, cap: float) -> tuple[float, int]:
+    """(comfort_cost, cells below Pn; -1 when the margins fail or the plant diverged)."""
     ok, gm = margins_met(params, min_gm, extra)
     if not ok:
-        return 100.0 + 10.0 * max(0.0, min_gm - gm)
+        return 100.0 + 10.0 * max(0.0, min_gm - gm), -1
     r = paper_ratios(params, limit, substeps)
     if r is None:
-        return 90.0
+        return 90.0, -1
     logs = np.log(np.array([r[case] for case in CASES]).ravel())
-    return float(logs.sum() + hinge * np.maximum(0.0, logs + 0.01).sum())
+    over = np.minimum(np.maximum(0.0, logs + 0.01), cap)
+    return float(logs.sum() + hinge * over.sum()), int((logs < 0.0).sum())
 
 
 def comfort(args: argparse.Namespace) -> None:
-    x0 = _comfort_x(COMFORT_DESIGNS[args.start][0])
+    if args.x0:
+        x0 = np.array(json.loads(args.x0), dtype=float)
+        if x0.shape != (COMFORT_DIMENSIONS,):
+            raise SystemExit(f"--x0 needs {COMFORT_DIMENSIONS} numbers, got {args.x0!r}")
+    else:
+        x0 = _comfort_x(COMFORT_DESIGNS[args.start][0])
     best: list = [math.inf, None]
+    evals = [0]
 
     def cost(x: np.ndarray) -> float:
-        j = comfort_cost(_comfort_params(x), args.limit, args.min_gm, args.extra_ticks,
-                         args.hinge, args.substeps)
+        j, won = _comfort_eval(_comfort_params(x), args.limit, args.min_gm, args.extra_ticks,
+                               args.hinge, args.substeps, args.cap)
+        evals[0] += 1
         if j < best[0]:
             best[:] = [j, x.copy()]
-            print(f"cost {j:.4f}: {json.dumps(list(map(float, x)))}", file=sys.stderr, flush=True)
+            print(f"eval {evals[0]} cost {j:.4f} wins {won}: {json.dumps(list(map(float, x)))}",
+                  file=sys.stderr, flush=True)
         return j
 
     simplex = [x0] + [x0 + args.step * np.eye(COMFORT_DIMENSIONS)[i]
@@ -245,6 +265,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="comfort, verify: RK4 sub-steps of the I-Pn runs (verify adds 5x)")
     ap.add_argument("--hinge", type=float, default=20.0,
                     help="comfort: weight of the cells above 0.99 x Pn")
+    ap.add_argument("--cap", type=float, default=math.inf,
+                    help="comfort: clip each cell's hinge part at this much of ln(ratio)")
+    ap.add_argument("--x0", default="",
+                    help="comfort: start from this JSON vector (a 'cost' line) instead of --start")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
     {"rig": rig, "comfort": comfort, "verify": verify}[args.which](args)
