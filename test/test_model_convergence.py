@@ -8,10 +8,12 @@ holds the road's features (test_prefixes_cover_the_roads_features checks
 them): the whole 1 s step case (the step at 0.5 s and its response), the
 first 2 s of the random road (19 jumps up and down), one full period of the
 sine (crest and trough: the air spring's compression and extension). The
-reference runs at rtol=1e-8 there, not 1e-10: its metrics differ from
-rtol=1e-10 by less than 1e-8 relative (measured: at most 1.6e-9, random
-I-Pn; the `slow` test below checks it), five orders below the 0.5 %
-tolerance, at a third of Radau's steps.
+reference runs at rtol=1e-6 there, not 1e-10: its metrics differ from
+rtol=1e-10 by less than 5e-8 relative (measured: at most 1.8e-8; the
+`slow` test below checks it), five orders below the 0.5 % tolerance, at a
+quarter of Radau's CPU time (the nine prefixes, measured together under
+load: 17.5 s at rtol=1e-6, 35.9 s at 1e-8 with at most 1.6e-9, 74.5 s at
+1e-10). This fixture was the default run's slowest setup.
 
 `make test-slow` (marker `slow`) adds the paper's nine full-length runs at
 rtol=1e-10, the set the sub-step counts were chosen on (minutes).
@@ -53,7 +55,7 @@ RUNS = [(case, c) for case in CASES for c in CONFIGS]
 TOLERANCE = 5e-3  # RK4 vs Radau, relative, every paper metric
 
 #: (rtol, atol) of the default run's reference, and of the full paper runs
-FAST = (1e-8, 1e-10)
+FAST = (1e-6, 1e-8)
 TIGHT = (1e-10, 1e-12)
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "pneumatic_suspension_ros" / "model"
@@ -179,4 +181,4 @@ def test_the_default_runs_reference_tolerance_is_tight_enough(request: pytest.Fi
     for run in RUNS:
         fast = prefix_results[run][1]
         for metric in PAPER_METRICS:
-            assert fast[metric] == pytest.approx(tight[run][metric], rel=1e-8), (run, metric)
+            assert fast[metric] == pytest.approx(tight[run][metric], rel=5e-8), (run, metric)
