@@ -40,12 +40,18 @@ def node(spawn, install_exe, name: str, *params: str, label: str | None = None):
 
 
 def recorder(spawn, install_exe, bag: Path, topics, label: str):
+    """A bag_recorder, not waited for: the caller starts its nodes meanwhile, then waits
+    (recorder_ready) for it to record and to have subscribed to what it must not miss."""
     listed = ", ".join(f"'{t}'" for t in topics)
-    rec = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
-                 "-p", f"topics:=[{listed}]", "-p", "custom_data:=['case=step', "
-                 "'configuration=integrated']"], name=label)
+    return spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
+                  "-p", f"topics:=[{listed}]", "-p", "custom_data:=['case=step', "
+                  "'configuration=integrated']"], name=label)
+
+
+def recorder_ready(spawn, rec, *topics: str) -> None:
     spawn.wait_for_output(rec, "recording to", timeout=30)
-    return rec
+    for topic in topics:
+        spawn.wait_for_output(rec, f"subscribed to /{topic}", timeout=30)
 
 
 def record_live_run(spawn, install_exe, tmp_path: Path) -> tuple[Path, dict]:
@@ -55,8 +61,7 @@ def record_live_run(spawn, install_exe, tmp_path: Path) -> tuple[Path, dict]:
     pi = node(spawn, install_exe, "pi_controller")
     metrics = node(spawn, install_exe, "rms_metrics", "-p", f"summary_path:={summary}")
     road = node(spawn, install_exe, "road_profile", "-p", "wait_subscribers:=2")
-    for topic in ("road_height", "valve_voltage"):
-        spawn.wait_for_output(rec, f"subscribed to /{topic}", timeout=30)
+    recorder_ready(spawn, rec, "road_height", "valve_voltage")
     # the plant starts only when the recorder (as well as pi_controller and
     # rms_metrics) listens, so the bag holds every sample of the run
     plant = node(spawn, install_exe, "plant", "-p", "wait_state_subscribers:=2",
@@ -99,7 +104,7 @@ def test_replayed_sprung_accel_gives_the_recorded_valve_voltages(spawn, install_
     out = tmp_path / "replayed_valve"
     rec = recorder(spawn, install_exe, out, ["valve_voltage"], "recorder-replay")
     pi = node(spawn, install_exe, "pi_controller", label="pi_controller-replay")
-    spawn.wait_for_output(rec, "subscribed to /valve_voltage", timeout=30)
+    recorder_ready(spawn, rec, "valve_voltage")
     play(spawn, install_exe, live, ["/sprung_accel"], "-p", "rate:=2.0")
     assert spawn.stop(pi) == 0
     assert spawn.stop(rec) == 0
@@ -148,8 +153,7 @@ def test_replayed_road_and_valve_drive_the_plant_like_live(spawn, install_exe, l
                    "recorder-replay")
     plant = node(spawn, install_exe, "plant", "-p", "wait_state_subscribers:=1",
                  "-p", "wait_accel_subscribers:=1", label="plant-replay")
-    spawn.wait_for_output(rec, "subscribed to /suspension_state", timeout=30)
-    spawn.wait_for_output(rec, "subscribed to /sprung_accel", timeout=30)
+    recorder_ready(spawn, rec, "suspension_state", "sprung_accel")
     play(spawn, install_exe, live, ["/road_height", "/valve_voltage"])
     assert plant.wait(timeout=40) == 0, spawn.output(plant)
     assert spawn.stop(rec) == 0
