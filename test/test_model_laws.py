@@ -210,15 +210,37 @@ def test_gain_margin_two_keeps_the_actuator_stiffer_than_pns_damper() -> None:
     assert least_damping(False) < 3000.0
 
 
-def test_comfort_law_ignores_a_constant_accelerometer_bias() -> None:
-    """COMFORT_D0 integrates acceleration (skyhook velocity, force integral); the bias it
-    reads at rest must keep a 0.2 m/s^2 offset out of the ride height."""
-    from pneumatic_suspension_ros.model.designs import COMFORT_D0, COMFORT_SUBSTEPS
+@pytest.mark.parametrize("name", ["COMFORT_D0", "COMFORT_D0_10V"])
+def test_comfort_law_ignores_a_constant_accelerometer_bias(name: str) -> None:
+    """The comfort laws integrate acceleration (skyhook velocity, force integral); the bias
+    they read at rest must keep a 0.2 m/s^2 offset out of the ride height."""
+    from pneumatic_suspension_ros.model import designs
 
     base = paper_suite_config("random", "integrated")
-    cfg = base.replace(run=base.run.replace(duration=5.0, substeps=COMFORT_SUBSTEPS),
-                       controller=COMFORT_D0)
+    cfg = base.replace(run=base.run.replace(duration=5.0, substeps=designs.COMFORT_SUBSTEPS),
+                       controller=getattr(designs, name))
     clean = run_closed_loop(cfg, record=False).metrics
     biased = run_closed_loop(cfg, record=False, accel_bias=0.2).metrics
     for key in ("sprung_displacement_max_mm", "sprung_displacement_rms_mm", "sprung_accel_rms"):
         assert biased[key] == pytest.approx(clean[key], rel=1e-6), key
+
+
+def test_the_10v_comfort_law_wins_8_of_12_vs_pn_at_10v() -> None:
+    """COMFORT_D0_10V's claim (designs.py, docs/CONTROL.md): at the rig's +-10 V and d = 0
+    it is below Pn in 8 of the 12 cells, COMFORT_D0 in 6; both with 20 sub-steps."""
+    from pneumatic_suspension_ros.model.designs import (
+        COMFORT_D0,
+        COMFORT_D0_10V,
+        COMFORT_SUBSTEPS,
+        Variant,
+        wins,
+    )
+    from pneumatic_suspension_ros.model.paper import CASES, RIG_VALVE_LIMIT
+
+    pn = {case: run_closed_loop(paper_suite_config(case, "pneumatic"), record=False).metrics
+          for case in CASES}
+    for law, expected in ((COMFORT_D0_10V, 8), (COMFORT_D0, 6)):
+        variant = Variant("", law, 0, RIG_VALVE_LIMIT, COMFORT_SUBSTEPS)
+        ours = {case: run_closed_loop(variant.config(case), record=False).metrics
+                for case in CASES}
+        assert wins(ours, pn) == (expected, 12), law

@@ -4,7 +4,7 @@ The skyhook gains were found offline (scripts/design_laws.py: Nelder-Mead on
 the three paper roads for d = 0, a grid on 60 s of the random road for the
 rig law) under margins on the linearized loop: gain margin >= 2 on the whole
 law, stable at half gain, and for the rig law two extra ticks of delay (for
-the d = 0 laws see COMFORT_D0 and COMFORT_D0_LATE_SAFE). docs/CONTROL.md gives the equations, the sensors
+the d = 0 laws see COMFORT_D0, COMFORT_D0_10V and COMFORT_D0_LATE_SAFE). docs/CONTROL.md gives the equations, the sensors
 and what the actuator cannot do.
 """
 
@@ -40,6 +40,21 @@ COMFORT_D0_LATE_SAFE = ControllerParams(
     travel_rate_gain=-7.053, height_gain=0.3808, height_Ti=4.769, relative_damping=-117.2,
     force_Ti=0.1065, force_leak=1.448)
 
+#: best d = 0 comfort law at the rig's +-10 V (gain margin >= 2, stable at half gain; no
+#: extra tick, as COMFORT_D0): scripts/design_laws.py comfort --limit 10 --cap 0.08, 170
+#: Nelder-Mead evaluations from COMFORT_D0 then 170 from the best of those, 20 sub-steps.
+#: The capped hinge stops the random road's accelerations (out of reach at +-10 V) from
+#: outweighing the cells within reach. Wins 8 of 12 vs Pn at +-10 V with 20 and 100
+#: sub-steps (every displacement and the sine's accelerations; thinnest: random RMS z1
+#: 0.990), 9 at +-30 V and unlimited (the step's max acceleration too, 0.979); gain margin
+#: 2.79. A slow, firm skyhook (c_sky 4 900, T_v 4 400 s), a near-pure force integral and a
+#: fast ride-height integral (Ti_h 18 ms) trade the random road's accelerations for its
+#: displacements (docs/CONTROL.md)
+COMFORT_D0_10V = ControllerParams(
+    law="skyhook", sky_damping=4911.0, velocity_leak=4351.0, force_gain=0.001335,
+    travel_rate_gain=-11.11, height_gain=0.02251, height_Ti=0.01843, relative_damping=-643.6,
+    force_Ti=0.006645, force_leak=0.4141)
+
 #: the gain margin an independent search accepted (issue 8: "thin", ~1.3-1.5)
 RELAXED_GAIN_MARGIN = 1.4
 
@@ -64,6 +79,7 @@ COMFORT_DESIGNS: dict[str, tuple[ControllerParams, float, int, float]] = {
     "COMFORT_D0": (COMFORT_D0, 2.0, 0, math.inf),
     "COMFORT_D0_LATE_SAFE": (COMFORT_D0_LATE_SAFE, 2.0, 1, math.inf),
     "COMFORT_D0_RELAXED": (COMFORT_D0_RELAXED, RELAXED_GAIN_MARGIN, 0, math.inf),
+    "COMFORT_D0_10V": (COMFORT_D0_10V, 2.0, 0, RIG_VALVE_LIMIT),
 }
 
 #: the rig law: d = 1 (a digital controller's answer acts the next tick), +-10 V,
@@ -112,6 +128,7 @@ VARIANTS = tuple(
     for name, law, d, limits, substeps in (
         ("paper PI", PAPER_PI, 0, (RIG_VALVE_LIMIT, math.inf), 0),
         ("comfort", COMFORT_D0, 0, COMFORT_LIMITS, COMFORT_SUBSTEPS),
+        ("comfort, ±10 V search", COMFORT_D0_10V, 0, COMFORT_LIMITS, COMFORT_SUBSTEPS),
         ("comfort, late-answer safe", COMFORT_D0_LATE_SAFE, 0, COMFORT_LIMITS, COMFORT_SUBSTEPS),
         (f"comfort, GM {RELAXED_GAIN_MARGIN:g} only", COMFORT_D0_RELAXED, 0, COMFORT_LIMITS,
          COMFORT_SUBSTEPS),
