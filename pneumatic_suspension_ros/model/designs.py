@@ -41,15 +41,15 @@ COMFORT_D0_LATE_SAFE = ControllerParams(
     force_Ti=0.1065, force_leak=1.448)
 
 #: best d = 0 comfort law at the rig's +-10 V (gain margin >= 2, stable at half gain; no
-#: extra tick, as COMFORT_D0): scripts/design_laws.py comfort --limit 10 --cap 0.08, 170
-#: Nelder-Mead evaluations from COMFORT_D0 then 170 from the best of those, 20 sub-steps.
+#: extra tick, as COMFORT_D0): scripts/design_laws.py comfort --limit 10 --cap 0.08, 180
+#: Nelder-Mead evaluations from COMFORT_D0, then 170 from the best of those, 20 sub-steps.
 #: The capped hinge stops the random road's accelerations (out of reach at +-10 V) from
 #: outweighing the cells within reach. Wins 8 of 12 vs Pn at +-10 V with 20 and 100
 #: sub-steps (every displacement and the sine's accelerations; thinnest: random RMS z1
 #: 0.990), 9 at +-30 V and unlimited (the step's max acceleration too, 0.979); gain margin
-#: 2.79. A slow, firm skyhook (c_sky 4 900, T_v 4 400 s), a near-pure force integral and a
-#: fast ride-height integral (Ti_h 18 ms) trade the random road's accelerations for its
-#: displacements (docs/CONTROL.md)
+#: 2.79. A firm skyhook on a barely leaky velocity estimate (c_sky 4 900 N*s/m, T_v 4 400 s),
+#: a fast force integral (Ti_F 6.6 ms) and a fast ride-height integral (Ti_h 18 ms) trade
+#: the random road's accelerations for its displacements (docs/CONTROL.md)
 COMFORT_D0_10V = ControllerParams(
     law="skyhook", sky_damping=4911.0, velocity_leak=4351.0, force_gain=0.001335,
     travel_rate_gain=-11.11, height_gain=0.02251, height_Ti=0.01843, relative_damping=-643.6,
