@@ -69,8 +69,9 @@ def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
            "--mode", mode, "--duration", str(args.duration), "--out", str(out / mode)]
     if args.no_record:
         cmd.append("--no-record")
-    if args.sched_priority:
-        cmd += ["--sched-priority", str(args.sched_priority)]
+    # always said: run_suite's realtime default is SCHED_FIFO 20 where allowed, and
+    # issue 10's targets are for normal priority (0)
+    cmd += ["--sched-priority", str(args.sched_priority)]
     if args.params:
         cmd += ["--params", str(args.params)]
     t0 = time.monotonic()
