@@ -126,10 +126,16 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     assert "stale" in err.message
     assert ctrl.poll() is None, "the controller must outlive its plant"
     probe.spin(0.6)  # > flush_period: the failsafe is on disk before any SIGKILL below
-    return recorders, last_k_ns
+    return recorders, stamp_ns(zero.msg.header.stamp)
 
 
-def _check_bag(bag, last_k_ns: int) -> None:
+def _check_bag(bag, zero_ns: int) -> None:
+    """`zero_ns`: the stamp of the fail-safe the probe saw after the plant died.
+
+    Found by that stamp, not as "the first 0 V stamped after the probe's last
+    sample": over shared memory the dead plant's last samples reach the
+    controller unevenly (the probe's last can be 100+ ticks behind it), so an
+    earlier trip's 0 V, followed by answers, could pass for the fail-safe."""
     reader = BagReader(bag)
     counts = reader.topic_counts()
     assert counts.get("/sprung_accel", 0) >= 2000, counts
@@ -144,7 +150,7 @@ def _check_bag(bag, last_k_ns: int) -> None:
             last_accel_log = m.log_time
         elif zero_log is not None:
             after_zero.append(msg.effort[0])
-        elif msg.effort[0] == 0.0 and stamp_ns(msg.header.stamp) > last_k_ns:
+        elif msg.effort[0] == 0.0 and stamp_ns(msg.header.stamp) == zero_ns:
             zero_log = m.log_time
     assert last_accel_log is not None and zero_log is not None, "failsafe not in the bag"
     # in the bag as on the wire: nothing but 0 V once the fail-safe was sent
@@ -160,18 +166,18 @@ def test_plant_sigkill_controller_zero_volts_and_bag_closes(spawn, install_exe, 
                                                             tmp_path, ros_env,
                                                             transport) -> None:
     """The 0 V in time; the `closed` bag closes on SIGINT, the `killed` one is recovered."""
-    recorders, last_k_ns = _run(spawn, install_exe, probe, tmp_path, ros_env, transport)
+    recorders, zero_ns = _run(spawn, install_exe, probe, tmp_path, ros_env, transport)
     killed, killed_bag = recorders["killed"]
     os.killpg(killed.pid, signal.SIGKILL)  # the rig host loses power too
     killed.wait(5.0)
     closed, closed_bag = recorders["closed"]
     assert spawn.stop(closed) == 0
     assert (closed_bag / "metadata.yaml").exists()
-    _check_bag(closed_bag, last_k_ns)
+    _check_bag(closed_bag, zero_ns)
     result = recover_bag(killed_bag)
     print(result.describe())
     assert result.messages > 3000, result.describe()
-    _check_bag(killed_bag, last_k_ns)
+    _check_bag(killed_bag, zero_ns)
 
 
 def _bench():
