@@ -30,7 +30,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
-from collections.abc import MutableMapping
+from collections.abc import Mapping, MutableMapping
 from pathlib import Path
 
 PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
@@ -101,13 +101,18 @@ def _profile_path(text: str, kind: str = "udp-localhost") -> Path:
     return path
 
 
+def _rmw(env: Mapping[str, str]) -> str:
+    """The middleware rclpy will load (unset or empty: Jazzy's default, Fast DDS)."""
+    return env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") or "rmw_fastrtps_cpp"
+
+
 def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
     """Configure `env` (os.environ) so this process's participant uses UDP only.
 
     Returns what was done, for the node's log.
     """
     env = os.environ if env is None else env
-    rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") or "rmw_fastrtps_cpp"
+    rmw = _rmw(env)
     if not rmw.startswith("rmw_fastrtps"):
         return f"transport: left to {rmw}"
     for key in PROFILE_ENV:
@@ -161,8 +166,7 @@ def use_heartbeat_profile(env: MutableMapping[str, str] | None = None) -> str | 
     samples flow the heartbeats cost 20 small messages a second per reader.
     """
     env = os.environ if env is None else env
-    rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") or "rmw_fastrtps_cpp"
-    if not rmw.startswith("rmw_fastrtps") or any(env.get(k) for k in PROFILE_ENV):
+    if not _rmw(env).startswith("rmw_fastrtps") or any(env.get(k) for k in PROFILE_ENV):
         return None
     path = str(_profile_path(HEARTBEAT_PROFILE, "plant-heartbeat"))
     env["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
