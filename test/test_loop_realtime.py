@@ -30,13 +30,19 @@ def volts(k: int) -> float:
 def run(n: int, delay: int, latency: Callable[[int], int | None], *,
         active: bool = True, publish_cost: Callable[[int], int] = lambda k: 0,
         road_missing: frozenset[int] = frozenset(),
-        stop_at_ns: int | None = None) -> tuple[RealtimeLoop, RecordingPlant, LoopEnd]:
+        stop_at_ns: int | None = None,
+        failsafe: tuple[int, int] | None = None) -> tuple[RealtimeLoop, RecordingPlant, LoopEnd]:
+    """`failsafe` (at_ns, index): a 0 V command stamped as the answer to `index`, arriving
+    at `at_ns` (the controller's fail-safe, stamped ahead of the samples it had)."""
     st = PlantStats()
     answers, road = AnswerStore(st), RoadInput(st)
     io = FakeIO(publish_cost=publish_cost, stop_at_ns=stop_at_ns)
     for k in range(n + 1):
         if k not in road_missing:
             road.offer(k, 0.01 * k)  # the road is always ahead
+    if failsafe is not None:
+        at_ns, index = failsafe
+        io.at(at_ns, lambda: answers.offer(index, 0.0, io.t_ns))
 
     def controller(k: int, _sample: object) -> None:
         lat = latency(k)
@@ -124,24 +130,16 @@ def stalled_run(controller_alive: bool, held_too: bool = False
     trips meanwhile and sends a 0 V stamped 10 ticks ahead of the last sample it had.
     `held_too`: the stall held the controller as well, so its answer to sample 9 comes
     only after it (the whole host stopped)."""
-    st = PlantStats()
-    answers, road = AnswerStore(st), RoadInput(st)
-    n = 60
-    io = FakeIO(publish_cost=lambda k: 30 * MS if k == 10 else 0)
-    for k in range(n + 1):
-        road.offer(k, 0.0)
-    io.at(19 * MS + 500 * US, lambda: answers.offer(19, 0.0, io.t_ns))  # the fail-safe
+    def latency(k: int) -> int | None:
+        if held_too and k == 9:
+            return 31 * MS + 50 * US  # sent at 9 ms, answered once the stall ends (40 ms)
+        return 100 * US if controller_alive or k < 10 else None
 
-    def controller(k: int, _sample: object) -> None:
-        if controller_alive or k < 10:
-            at = 40 * MS + 50 * US if held_too and k == 9 else io.t_ns + 100 * US
-            io.at(at, lambda: answers.offer(k, volts(k), io.t_ns))
-
-    io.on_publish = controller
-    plant = RecordingPlant()
-    loop = RealtimeLoop(plant, io, Handshake(n, 1, True), road, answers, MS, WINDOW, st)
-    assert loop.run() is LoopEnd.FINISHED
-    return loop, plant, io
+    loop, plant, end = run(60, 1, latency, publish_cost=lambda k: 30 * MS if k == 10 else 0,
+                           failsafe=(19 * MS + 500 * US, 19))
+    assert end is LoopEnd.FINISHED
+    assert isinstance(loop.io, FakeIO)
+    return loop, plant, loop.io
 
 
 def test_the_ticks_a_stalled_plant_catches_up_step_with_their_own_answers() -> None:
