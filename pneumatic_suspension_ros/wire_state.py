@@ -106,17 +106,13 @@ class FluidPressureEncoder(_Encoder):
         self._finish(w, stamp_at, value_at)
 
 
-def decode_joint_state_heads(data: bytes | bytearray | memoryview
-                             ) -> tuple[int, int, tuple[float | None, float | None, float | None]]:
-    """(sec, nanosec, (position[0], velocity[0], effort[0])) of a sensor_msgs/JointState.
-
-    Why: the laws that read actuator_state use the first position (travel),
-    velocity (its rate) and effort (force) of the plant's one-joint message;
-    the controller takes it raw and reads just those. An empty array gives
-    None (not this layout: the caller refuses the reading). Any number of
-    names and values is walked over; errors as wire.decode_joint_state's.
-    """
-    return joint_state_heads(data)
+#: (sec, nanosec, (position[0], velocity[0], effort[0])) of a sensor_msgs/JointState.
+#: Why: the laws that read actuator_state use the first position (travel), velocity (its
+#: rate) and effort (force) of the plant's one-joint message; the controller takes it raw
+#: and reads just those. An empty array gives None (not this layout: the caller refuses the
+#: reading); errors as wire.decode_joint_state's. The walk is wire's (one for both), named
+#: here without a wrapper call on the controller's per-sample path.
+decode_joint_state_heads = joint_state_heads
 
 
 def decode_point_stamped_xyz(data: bytes | bytearray | memoryview
