@@ -44,6 +44,11 @@ STALE_TICKS = 5
 TOPICS = ["sprung_accel", "valve_voltage", "/diagnostics"]
 #: how late the 0 V may leave after the stale timeout, either transport (issue 9)
 SLACK_MS = 50.0
+#: how often the controller repeats its 0 V while stale
+REPEAT_S = 0.1
+#: the controller's log line naming its fail-safe command (nodes/pi_controller.py)
+FAILSAFE_RE = (r"fail-safe: 0 V sent ([0-9.]+) ms after the last good sample \(stamp (-?[0-9]+) "
+               r"ns, detected at ([0-9.]+) ms\); the 0 V is stamped (-?[0-9]+) ns")
 
 
 def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
@@ -60,7 +65,7 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     # the controller runs at real-time priority, as on a rig: the bound is the
     # fail-safe's, not the time-sharing scheduler's (which another busy process sets)
     ctrl = spawn([install_exe("pi_controller"), *common, "-p", f"stale_ticks:={STALE_TICKS}",
-                  "-p", "sched_priority:=50"], name="pi_controller", env=env)
+                  "-p", f"failsafe_period:={REPEAT_S}", "-p", "sched_priority:=50"], name="pi_controller", env=env)
     spawn([install_exe("road_profile"), *common], name="road_profile", env=env)
     accel = probe.subscribe(Imu, "sprung_accel")
     volts = probe.subscribe(JointState, "valve_voltage")
@@ -77,16 +82,24 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     t_kill = time.monotonic()
     print(f"killed at wall {time.time():.6f}")
     plant.wait(5.0)
-    probe.spin(0.5)
-    last_accel = accel[-1]
-    last_k_ns = stamp_ns(last_accel.msg.header.stamp)
-
-    def failsafe():
-        for r in volts:
-            if r.msg.effort[0] == 0.0 and stamp_ns(r.msg.header.stamp) > last_k_ns:
-                return r
-        return None
-    zero = probe.spin_until(failsafe, 5.0, "0 V after the plant died")
+    # the controller names its fail-safe command: the stamp of its last good sample and the
+    # 0 V's own. Not "the first 0 V stamped after the probe's last sample": the dead plant's
+    # last samples reach the probe and the controller unevenly and are never repaired (seen
+    # over shared memory: 139 ticks apart), so an earlier trip's 0 V could pass for it.
+    # A 0 V received a repeat period after the kill is a repeat of the final fail-safe
+    # (nothing resumes after it), so its log line is out by then, and the last such line.
+    def final_failsafe():
+        if not any(r.t > t_kill + REPEAT_S and r.msg.effort[0] == 0.0 for r in volts):
+            return None
+        found = re.findall(FAILSAFE_RE, spawn.output(ctrl))
+        return found[-1] if found else None
+    logged = probe.spin_until(final_failsafe, 5.0, "the fail-safe's log line")
+    sent_ms, last_k_ns, detected_ms, zero_ns = (float(logged[0]), int(logged[1]),
+                                                float(logged[2]), int(logged[3]))
+    zero = probe.spin_until(
+        lambda: next((r for r in volts if stamp_ns(r.msg.header.stamp) == zero_ns), None),
+        5.0, f"the fail-safe 0 V (stamp {zero_ns} ns) at the probe")
+    assert zero.msg.effort[0] == 0.0, zero.msg
     # the probe's own delivery is no measure (a Python executor behind two 1 kHz topics,
     # and a sample it loses from its queue is repaired only at the writer's next
     # heartbeat, up to seconds): the latency is checked in the controller's log and the bag
@@ -95,34 +108,31 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     found = re.findall(r"sprung_accel stale: no good sample for ([0-9.]+) ms",
                        spawn.output(ctrl))
     assert found, spawn.output(ctrl)[-2000:]
-    detected_ms = float(found[-1])
+    assert abs(float(found[-1]) - detected_ms) < 0.1, (found[-1], logged)
     # the fail-safe command is stamped where the plant would be by now: its stamp says,
-    # in ticks, how long after the last sample the controller sent it
-    ticks = (stamp_ns(zero.msg.header.stamp) - last_k_ns) // 1_000_000
-    print(f"controller: 0 V sent {detected_ms} ms after its last good sample, stamped "
-          f"{ticks} ticks after it (stale timeout {STALE_TICKS} ms)")
-    assert STALE_TICKS <= detected_ms < STALE_TICKS + SLACK_MS
-    # The stamp, measured from the controller's own last good sample: its last answer
-    # (the controller lives, so the probe gets every answer). Not from the probe's last
-    # sprung_accel: the dead plant's last samples reach the probe and the controller
-    # unevenly and are never repaired (seen: 139 ticks ahead, and 4 behind).
-    answers = [r for r in volts if r.t < zero.t]
+    # in ticks, how long after the last good sample the controller sent it
+    ticks = (zero_ns - last_k_ns) // 1_000_000
+    print(f"controller: 0 V sent {sent_ms} ms after its last good sample (detected at "
+          f"{detected_ms} ms), stamped {ticks} ticks after it (stale timeout {STALE_TICKS} ms)")
+    assert STALE_TICKS <= detected_ms <= sent_ms < STALE_TICKS + SLACK_MS, logged
+    assert STALE_TICKS <= ticks <= STALE_TICKS + SLACK_MS, ticks
+    # the controller lives, so the probe gets every command it sent: the answers before
+    # the fail-safe answer samples up to its last good one, never a later one
+    answers = [r for r in volts if r.t < zero.t and r.msg.effort[0] != 0.0]
     assert answers, "no answer before the fail-safe"
-    k_ctrl = stamp_ns(answers[-1].msg.header.stamp)
-    ticks_ctrl = (stamp_ns(zero.msg.header.stamp) - k_ctrl) // 1_000_000
-    assert STALE_TICKS <= ticks_ctrl <= STALE_TICKS + SLACK_MS, (ticks_ctrl, ticks)
+    assert stamp_ns(answers[-1].msg.header.stamp) <= last_k_ns, (answers[-1].msg, last_k_ns)
     # nothing but 0 V after the failsafe: no answer to a sample that never came
     after = [r.msg.effort[0] for r in volts if r.t >= zero.t]
     assert after and all(u == 0.0 for u in after)
     err = probe.wait_status("pi_controller", lambda s: s.level == ERROR, 3.0,
-                            since=last_accel.t, what="ERROR from pi_controller")
+                            since=t_kill, what="ERROR from pi_controller")
     assert "stale" in err.message
     assert ctrl.poll() is None, "the controller must outlive its plant"
     probe.spin(0.6)  # > flush_period: the failsafe is on disk before any SIGKILL below
-    return recorder, bag, last_k_ns
+    return recorder, bag, zero_ns
 
 
-def _check_bag(bag, last_k_ns: int) -> None:
+def _check_bag(bag, zero_ns: int) -> None:
     reader = BagReader(bag)
     counts = reader.topic_counts()
     assert counts.get("/sprung_accel", 0) >= 2000, counts
@@ -137,7 +147,8 @@ def _check_bag(bag, last_k_ns: int) -> None:
             last_accel_log = m.log_time
         elif zero_log is not None:
             after_zero.append(msg.effort[0])
-        elif msg.effort[0] == 0.0 and stamp_ns(msg.header.stamp) > last_k_ns:
+        elif stamp_ns(msg.header.stamp) == zero_ns:
+            assert msg.effort[0] == 0.0, msg
             zero_log = m.log_time
     assert last_accel_log is not None and zero_log is not None, "failsafe not in the bag"
     # in the bag as on the wire: nothing but 0 V once the fail-safe was sent
@@ -152,21 +163,21 @@ def _check_bag(bag, last_k_ns: int) -> None:
 def test_plant_sigkill_controller_zero_volts_and_bag_closes(spawn, install_exe, probe,
                                                             tmp_path, ros_env,
                                                             transport) -> None:
-    recorder, bag, last_k_ns = _run(spawn, install_exe, probe, tmp_path, ros_env, transport)
+    recorder, bag, zero_ns = _run(spawn, install_exe, probe, tmp_path, ros_env, transport)
     assert spawn.stop(recorder) == 0
     assert (bag / "metadata.yaml").exists()
-    _check_bag(bag, last_k_ns)
+    _check_bag(bag, zero_ns)
 
 
 def test_plant_sigkill_then_recorder_sigkill_bag_recovers(spawn, install_exe, probe,
                                                           tmp_path, ros_env) -> None:
-    recorder, bag, last_k_ns = _run(spawn, install_exe, probe, tmp_path, ros_env)
+    recorder, bag, zero_ns = _run(spawn, install_exe, probe, tmp_path, ros_env)
     os.killpg(recorder.pid, signal.SIGKILL)  # the rig host loses power too
     recorder.wait(5.0)
     result = recover_bag(bag)
     print(result.describe())
     assert result.messages > 3000, result.describe()
-    _check_bag(bag, last_k_ns)
+    _check_bag(bag, zero_ns)
 
 
 def _bench():

@@ -306,7 +306,7 @@ class PiControllerNode(SuspensionNode):
     def _enter_failsafe(self, now: int) -> None:
         self.failsafe = True
         self.law.reset()
-        self._send_zero(now)  # first: logging and diagnostics may take their time
+        zero_stamp = self._send_zero(now)  # first: logging and diagnostics may take their time
         wd = self.watchdog
         assert wd is not None
         age = wd.age_ns(now) or 0
@@ -317,16 +317,19 @@ class PiControllerNode(SuspensionNode):
             f"{self.stale_ns * 1e-6:g} ms): valve 0 V, integrator reset")
         self.get_logger().info(
             f"fail-safe: 0 V sent {sent * 1e-6:.3f} ms after the last good sample "
-            f"(stamp {wd.last_stamp_ns} ns, detected at {age * 1e-6:.3f} ms)")
+            f"(stamp {wd.last_stamp_ns} ns, detected at {age * 1e-6:.3f} ms); the 0 V is "
+            f"stamped {zero_stamp} ns")
         self.diagnostics.publish()  # the ERROR now, not at the next 1 Hz report
 
-    def _send_zero(self, now: int) -> None:
+    def _send_zero(self, now: int) -> int:
+        """Send 0 V; its stamp, so a log line can name the very command (tests, benchmarks)."""
         wd = self.watchdog
         elapsed = max((wd.age_ns(now) or 0) if wd is not None else 0, 0)
-        sec, nanosec = divmod(failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns),
-                              1_000_000_000)
+        stamp = failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns)
+        sec, nanosec = divmod(stamp, 1_000_000_000)
         self.pub.publish(self.encoder.encode(sec, nanosec, 0.0))
         self.zero_commands += 1
+        return stamp
 
     def _resume(self) -> None:
         """First good sample after a gap (or ever): start again from a reset integrator."""
