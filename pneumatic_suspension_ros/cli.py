@@ -31,7 +31,7 @@ from .model import (
     SuiteConfig,
     run_closed_loop,
 )
-from .model.batch import run_batch
+from .model.batch import run_batch, run_limit_ladders
 from .model.config_io import load_suite_config, save_suite_config
 from .model.tuning import LoopMargins
 from .model.paper import (
@@ -204,7 +204,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     def done(key: tuple[str, str]) -> None:
         print(f"  {key[0]:>6} {SHORT.get(key[1], key[1])}: done", file=sys.stderr)
 
-    from .model.designs import variant_runs
+    from .model.designs import variant_ladders, variant_runs
 
     laws = variant_runs()
     paper = paper_runs()
@@ -212,7 +212,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     runs = run_batch(paper, workers=args.jobs,
                      keep=() if args.no_plots else PLOTTED_SERIES, done=done)
     t_paper, c_paper = time.monotonic() - t0, _cpu_s() - c0
-    runs.update(run_batch(laws, workers=args.jobs, keep=(), done=done))
+    def reused(key: tuple[str, str], source: tuple[str, str]) -> None:
+        print(f"  {key[0]:>6} {key[1]}: as {source[1]} (the limit never acted)",
+              file=sys.stderr)
+
+    runs.update(run_limit_ladders(variant_ladders(), workers=args.jobs, keep=(), done=done,
+                                  reused=reused))
     t_laws = time.monotonic() - t0 - t_paper
     results = {key: runs[key].metrics for key in paper}
     series: dict[str, dict[str, dict]] = {}

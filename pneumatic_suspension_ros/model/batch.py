@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from typing import TypeVar
 
 from .params import ParameterError, SuiteConfig
@@ -70,3 +71,37 @@ def run_batch(runs: Mapping[K, SuiteConfig], *, workers: int = 2,
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     return {key: finished[key] for key in runs}
+
+
+def run_limit_ladders(ladders: Sequence[Sequence[tuple[K, SuiteConfig]]], *, workers: int = 2,
+                      keep: Sequence[str] | None = None,
+                      done: Callable[[K], None] | None = None,
+                      reused: Callable[[K, K], None] | None = None
+                      ) -> dict[K, SimulationResult]:
+    """`run_batch` of ladders: each the same run under wider and wider valve limits.
+
+    Why: a run on which the limit never acted (no output clipped, no integrator
+    held: SimulationResult.limited_ticks == 0) is, float for float, the run under
+    any wider limit, so that rung is not run again; `reused(key, source)` says
+    so. Rungs must be ordered by widening limit; each round runs the lowest rung
+    not yet settled of every ladder, in parallel.
+    """
+    finished: dict[K, SimulationResult] = {}
+    pending = [list(rungs) for rungs in ladders if rungs]
+    while pending:
+        got = run_batch({rungs[0][0]: rungs[0][1] for rungs in pending}, workers=workers,
+                        keep=keep, done=done)
+        finished.update(got)
+        climbing = []
+        for rungs in pending:
+            source, rest = rungs[0][0], rungs[1:]
+            if got[source].limited_ticks:
+                if rest:
+                    climbing.append(rest)
+                continue
+            for key, cfg in rest:
+                finished[key] = replace(got[source], config=cfg)
+                if reused is not None:
+                    reused(key, source)
+        pending = climbing
+    return {key: finished[key] for rungs in ladders for key, _ in rungs}

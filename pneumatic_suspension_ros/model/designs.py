@@ -143,6 +143,17 @@ def variant_runs() -> dict[tuple[str, str], SuiteConfig]:
     return {(case, v.label): v.config(case) for v in VARIANTS for case in CASES}
 
 
+def variant_ladders() -> list[list[tuple[tuple[str, str], SuiteConfig]]]:
+    """variant_runs as model.batch.run_limit_ladders' ladders: per case, the variants
+    that differ in their valve limit only, narrowest limit first."""
+    groups: dict[tuple, list[Variant]] = {}
+    for v in VARIANTS:
+        groups.setdefault((v.controller, v.delay_ticks, v.substeps), []).append(v)
+    return [[((case, v.label), v.config(case))
+             for v in sorted(group, key=lambda v: v.valve_limit)]
+            for group in groups.values() for case in CASES]
+
+
 def wins(ours: Mapping[str, Mapping[str, float]],
          other: Mapping[str, Mapping[str, float]]) -> tuple[int, int]:
     """(cells where ours is lower, cells compared): max and RMS of z1 and z1'' per case."""

@@ -80,11 +80,17 @@ class ControlLaw:
         self.dt = dt
         self.output = 0.0
         self.saturated = False
+        #: the valve limit acted on the last update (output clipped or an integrator
+        #: held); while it never does, any wider limit gives the same floats
+        self.limited = False
+        self._held = False
 
     def reset(self) -> None:
         """Forget every internal state (after a stale input, say)."""
         self.output = 0.0
         self.saturated = False
+        self.limited = False
+        self._held = False
 
     def set_gains(self, **changes: Any) -> None:
         """Change gains in flight; validated like a parameter file."""
@@ -102,6 +108,7 @@ class ControlLaw:
     def _clamp(self, u: float) -> float:
         p = self.params
         self.saturated = not (p.u_min <= u <= p.u_max)
+        self.limited, self._held = self.saturated or self._held, False
         self.output = min(max(u, p.u_min), p.u_max)
         return self.output
 
@@ -110,7 +117,10 @@ class ControlLaw:
         p = self.params
         if p.anti_windup < 0.5:
             return True
-        return not ((u > p.u_max and push > 0.0) or (u < p.u_min and push < 0.0))
+        if (u > p.u_max and push > 0.0) or (u < p.u_min and push < 0.0):
+            self._held = True
+            return False
+        return True
 
 
 def _inv(ti: float) -> float:
@@ -136,7 +146,8 @@ class PILaw(ControlLaw):
 
     def update(self, reading: SensorReading) -> float:
         self.output = self.pid.update(reading.sprung_accel)
-        self.saturated = self.pid.saturated
+        # the PID's flag is set before its anti-windup: whenever the limit could act
+        self.saturated = self.limited = self.pid.saturated
         return self.output
 
     def linear_model(self) -> LinearModel:

@@ -28,6 +28,9 @@ class SimulationResult:
     config: SuiteConfig
     series: dict[str, np.ndarray]
     metrics: dict[str, float]
+    #: ticks on which the valve limit acted on the law (ControlLaw.limited); none: the
+    #: run under any wider limit is this one (model.batch.run_limit_ladders)
+    limited_ticks: int = 0
 
 
 def build_plant(cfg: SuiteConfig) -> QuarterCarPlant:
@@ -59,6 +62,7 @@ def run_closed_loop(cfg: SuiteConfig,
     n = cfg.n_steps
     names = PlantSample.field_names()
     rows: list[list[float]] = []
+    limited = 0
     for k in range(n + 1):
         h = road.height_at(k)
         s = plant.sample(h)
@@ -67,6 +71,7 @@ def run_closed_loop(cfg: SuiteConfig,
             if accel_bias:
                 reading = replace(reading, sprung_accel=reading.sprung_accel + accel_bias)
             pending.append(law.update(reading))
+            limited += law.limited
         else:
             pending.append(0.0)
         u = pending.popleft()
@@ -79,4 +84,4 @@ def run_closed_loop(cfg: SuiteConfig,
             progress(k, n)
     data = np.array(rows) if rows else np.zeros((0, len(names)))
     series = {name: data[:, i] for i, name in enumerate(names)} if record else {}
-    return SimulationResult(cfg, series, metrics.summary())
+    return SimulationResult(cfg, series, metrics.summary(), limited)
