@@ -10,7 +10,7 @@ import pytest
 from scipy import signal
 
 from pneumatic_suspension_ros.model import ParameterError, RoadParams, make_road
-from pneumatic_suspension_ros.model.road import ISO8608_GD_N0
+from pneumatic_suspension_ros.model.road import ISO8608_GD_N0, iso8608_heights
 
 
 def test_sine_is_the_papers_case_1() -> None:
@@ -70,3 +70,19 @@ def test_csv_profile_interpolates_and_rejects_bad_files(tmp_path: Path) -> None:
             make_road(RoadParams(profile="csv", csv_path=str(bad)), 1e-3, 1.0)
     with pytest.raises(ParameterError, match="cannot read"):
         make_road(RoadParams(profile="csv", csv_path=str(tmp_path / "none.csv")), 1e-3, 1.0)
+
+
+@pytest.mark.parametrize(("road_class", "speed", "n", "seed"),
+                         [("A", 20.0, 3001, 3), ("E", 5.0, 257, 1), ("H", 30.0, 256, 7)])
+def test_iso8608_blocks_equal_the_direct_sum_of_cosines(road_class, speed, n, seed) -> None:
+    """The block product is only a faster way to the standard's sum of cosines."""
+    got = iso8608_heights(road_class, speed, 1e-3, n, seed)
+    n_lo, n_hi, bands = 0.011, 2.83, 2000
+    dn = (n_hi - n_lo) / bands
+    spatial = n_lo + dn * (np.arange(bands) + 0.5)
+    amplitude = np.sqrt(2.0 * ISO8608_GD_N0[road_class] * (spatial / 0.1) ** -2.0 * dn)
+    phase = np.random.default_rng(seed).uniform(0.0, 2.0 * np.pi, bands)
+    x = speed * 1e-3 * np.arange(n)
+    direct = (amplitude * np.cos(2 * np.pi * spatial * x[:, None] + phase)).sum(1)
+    assert got.shape == (n,)
+    np.testing.assert_allclose(got, direct - direct[0], rtol=0, atol=1e-12)

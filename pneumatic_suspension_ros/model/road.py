@@ -84,6 +84,9 @@ def iso8608_heights(road_class: str, speed: float, dt: float, n: int, seed: int)
 
     Gd(n) = Gd(n0) (n/n0)^-2 over 0.011..2.83 cycles/m (the standard's band),
     random phases from `seed`; the result is sampled in time at dt.
+    Why blocks: h[qB + r] = Re sum_j (A_j e^{i(w_j qB + phi_j)}) e^{i w_j r}, one
+    matrix product per block row instead of n x 2000 cosines (60 s: 3.6 s ->
+    0.05 s; the two sums agree to 1e-14 m).
     """
     if road_class not in ISO8608_GD_N0:
         raise ParameterError(f"road.iso_class: {road_class!r} is not one of A..H")
@@ -93,11 +96,15 @@ def iso8608_heights(road_class: str, speed: float, dt: float, n: int, seed: int)
     gd = ISO8608_GD_N0[road_class] * (spatial / ISO8608_N0) ** -2.0
     amplitude = np.sqrt(2.0 * gd * dn)
     phase = np.random.default_rng(seed).uniform(0.0, 2.0 * np.pi, n_bands)
-    x = speed * dt * np.arange(n)
-    heights = np.zeros(n)
-    for start in range(0, n, 20000):  # chunks bound the (n, bands) temporary
-        xs = x[start:start + 20000, None]
-        heights[start:start + 20000] = (amplitude * np.cos(2 * np.pi * spatial * xs + phase)).sum(1)
+    omega = 2.0 * np.pi * spatial * speed * dt   # rad per sample
+    block, rows = 256, 256                       # a (rows, bands) complex temporary: 8 MB
+    within = np.exp(1j * np.outer(omega, np.arange(block)))   # (bands, block)
+    heights = np.zeros(-(-n // block) * block)
+    for q0 in range(0, len(heights) // block, rows):
+        q = np.arange(q0, min(q0 + rows, len(heights) // block))
+        lead = amplitude * np.exp(1j * (np.outer(q * block, omega) + phase))
+        heights[q0 * block:(q[-1] + 1) * block] = (lead @ within).real.ravel()
+    heights = heights[:n]
     return heights - heights[0]  # start level, so the run starts at rest
 
 
