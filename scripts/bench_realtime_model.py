@@ -34,6 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from pneumatic_suspension_ros.launch.procs import LoggedProcess  # noqa: E402
 from pneumatic_suspension_ros.model.config_io import load_suite_config  # noqa: E402
 from pneumatic_suspension_ros.model.simulate import run_closed_loop  # noqa: E402
 
@@ -133,7 +134,10 @@ def main(argv: list[str] | None = None) -> int:
         for load in loads:
             busy = None
             if load != "quiet":
-                busy = subprocess.Popen([sys.executable, "-c", "while 1: pass"])
+                # a LoggedProcess dies with this bench, however it ends (an orphaned busy
+                # loop once ran on for hours and skewed every later figure)
+                busy = LoggedProcess([sys.executable, "-c", "while 1: pass"], name="busy",
+                                     log_path=Path(tmp) / "busy.log")
             try:
                 by_case = results.setdefault(load, {})
                 for label in args.cases:
