@@ -156,6 +156,31 @@ class Probe:
         rclpy.try_shutdown(context=self.context)
 
 
+def prime_answers(probe: Probe, send: Callable[[int], None], answers: list[Received],
+                  timeout: float = 20.0) -> int:
+    """Send samples 0, 1, ... (`send(k)`) until their answers reach the probe; the count.
+
+    Why: the probe's reader can match the controller's writer
+    (wait_for_matched_publishers) before that writer has matched the reader, and
+    an answer published in between is lost (VOLATILE): a test expecting every
+    answer waited 10 s for it (once in ~10 runs). Waits for the answer to the
+    last sample sent, then clears `answers`; the test goes on from the count.
+    """
+    end = time.monotonic() + timeout
+    k = 0
+    while not answers:
+        if time.monotonic() > end:
+            pytest.fail(f"no answer to {k} priming samples in {timeout} s", pytrace=False)
+        send(k)
+        k += 1
+        probe.spin(0.01)
+    last = (k - 1) * MS
+    probe.spin_until(lambda: any(stamp_ns(r.msg.header.stamp) == last for r in answers),
+                     timeout, f"the answer to priming sample {k - 1}")
+    answers.clear()
+    return k
+
+
 @pytest.fixture(name="probe")
 def probe_fixture(ros_env):
     """A Probe on the test's domain; import probe_fixture into a test module to use it."""

@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from hil_support import MS, set_stamp, stamp_ns
+from hil_support import MS, prime_answers, set_stamp, stamp_ns
 from hil_support import probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.model import ControllerParams, PIDController
 
@@ -58,7 +58,11 @@ def test_answers_each_sample_and_changes_gains_in_flight(spawn, install_exe, pro
         publish(k, a)
         expected.append((k * MS, ref.update(a)))
 
-    for k in range(20):
+    # samples at rest (a PI at rest stays there, the reference is fed them too) until
+    # the controller's writer has matched our reader; the test's samples follow them
+    k0 = prime_answers(probe, lambda k: send(k, 0.0), answers)
+    del expected[:]
+    for k in range(k0, k0 + 20):
         send(k, math.sin(k / 3.0))
     probe.spin_until(lambda: len(answers) >= 20, 10.0, "20 answers")
 
@@ -72,18 +76,20 @@ def test_answers_each_sample_and_changes_gains_in_flight(spawn, install_exe, pro
     assert good.successful, good.reason
     ref.params = ref.params.replace(kp=2.0)  # the integral carries over (bumpless)
 
-    for k in range(20, 40):
+    for k in range(k0 + 20, k0 + 40):
         send(k, math.sin(k / 3.0))
-    publish(39, 5.0)  # a repeat of stamp 39: never answered twice, never used
+    publish(k0 + 39, 5.0)  # a repeat of stamp 39: never answered twice, never used
     # one writer, reliable, in order: once the answer to 40 is in, an answer to the
     # repeat before it would be in too
-    send(40, math.sin(40 / 3.0))
-    probe.spin_until(lambda: any(stamp_ns(r.msg.header.stamp) == 40 * MS for r in answers),
-                     10.0, "the answer to sample 40")
+    send(k0 + 40, math.sin((k0 + 40) / 3.0))
+    probe.spin_until(
+        lambda: any(stamp_ns(r.msg.header.stamp) == (k0 + 40) * MS for r in answers),
+        10.0, "the answer to sample 40")
     got = [(stamp_ns(r.msg.header.stamp), r.msg.effort[0]) for r in answers]
     assert [r.msg.name for r in answers[:1]] == [["servo_valve"]]
     assert got == expected
-    st = probe.wait_status("pi_controller", lambda s: s.num("answered") >= 41, timeout=5.0)
+    st = probe.wait_status("pi_controller", lambda s: s.num("answered") >= k0 + 41,
+                           timeout=5.0)
     assert st.num("kp") == 2.0 and st.num("rejected_samples") == 1 and "rate_hz" in st.values
     assert spawn.stop(ctrl) == 0
 
@@ -137,17 +143,20 @@ def test_undecodable_bytes_are_refused_and_counted(spawn, install_exe, probe):
     probe.wait_for_matched_publishers("valve_voltage")
     enc = ImuEncoder("sprung_mass")
     ref = PIDController(ControllerParams(kp=0.5, Ti=0.2), 1e-3)
-    good = enc.encode(0, MS, 1.0)
+    k0 = prime_answers(probe, lambda k: pub.publish(enc.encode(0, k * MS, 0.0)), answers)
+    for _ in range(k0):
+        ref.update(0.0)
+    good = enc.encode(0, k0 * MS, 1.0)
     pub.publish(good)
     pub.publish(b"\x00\x07" + good[2:])     # another encapsulation
     pub.publish(good[:40])                  # cut inside the body
-    pub.publish(enc.encode(0, 2 * MS, -2.0))
+    pub.publish(enc.encode(0, (k0 + 1) * MS, -2.0))
     probe.spin_until(lambda: len(answers) >= 2, 10.0, "the answers to the two good samples")
     got = [(stamp_ns(r.msg.header.stamp), r.msg.effort[0]) for r in answers]
-    assert got == [(MS, ref.update(1.0)), (2 * MS, ref.update(-2.0))]
+    assert got == [(k0 * MS, ref.update(1.0)), ((k0 + 1) * MS, ref.update(-2.0))]
     st = probe.wait_status("pi_controller",
                            lambda s: s.values.get("undecodable_sprung_accel") == "2", 5.0)
-    assert st.num("answered") == 2 and st.num("rejected_samples") == 0
+    assert st.num("answered") == k0 + 2 and st.num("rejected_samples") == 0
     assert spawn.stop(ctrl) == 0
     assert spawn.output(ctrl).count("undecodable sample refused") == 1
 
