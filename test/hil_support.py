@@ -157,8 +157,10 @@ class Probe:
 
 
 def prime_answers(probe: Probe, send: Callable[[int], None], answers: list[Received],
-                  timeout: float = 20.0) -> int:
-    """Send samples 0, 1, ... (`send(k)`) until their answers reach the probe; the count.
+                  timeout: float = 20.0, stamp_of: Callable[[int], int] = lambda k: k * MS
+                  ) -> int:
+    """Send samples 0, 1, ... (`send(k)`, stamped `stamp_of(k)`) until their answers
+    reach the probe; the count.
 
     Why: the probe's reader can match the controller's writer
     (wait_for_matched_publishers) before that writer has matched the reader, and
@@ -174,7 +176,7 @@ def prime_answers(probe: Probe, send: Callable[[int], None], answers: list[Recei
         send(k)
         k += 1
         probe.spin(0.01)
-    last = (k - 1) * MS
+    last = stamp_of(k - 1)
     probe.spin_until(lambda: any(stamp_ns(r.msg.header.stamp) == last for r in answers),
                      timeout, f"the answer to priming sample {k - 1}")
     answers.clear()

@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from hil_support import ERROR, MS, OK, WARN, set_stamp, stamp_ns
+from hil_support import ERROR, MS, OK, WARN, prime_answers, set_stamp, stamp_ns
 from hil_support import probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.model import ControllerParams, PIDController
 
@@ -25,6 +25,8 @@ pytestmark = pytest.mark.timeout(60)
 
 KP, TI = 2.0, 0.5
 DT = 1e-3
+#: priming samples (Rig.connect) are stamped this many ticks before k = 0
+PRIMING = 100_000
 
 
 def start_controller(spawn, install_exe, *params: str, name: str = "pi_controller"):
@@ -48,9 +50,16 @@ class Rig:
     def connect(self) -> None:
         self.probe.wait_for_subscribers(self.pub)
         self.probe.wait_for_matched_publishers("valve_voltage")  # the answers' direction
+        # and the controller's writer matched our reader: samples at rest (a PI at rest
+        # stays there: no state, no count the tests look at) stamped before the tests' k = 0
+        prime_answers(self.probe, lambda k: self._publish((k - PRIMING) * MS, 0.0),
+                      self.answers, stamp_of=lambda k: (k - PRIMING) * MS)
 
     def send(self, k: int, accel: float) -> None:
-        set_stamp(self.msg, k * MS)
+        self._publish(k * MS, accel)
+
+    def _publish(self, stamp: int, accel: float) -> None:
+        set_stamp(self.msg, stamp)
         self.msg.linear_acceleration.z = accel
         self.pub.publish(self.msg)
 
