@@ -16,6 +16,7 @@ import argparse
 import json
 import signal
 import sys
+import time
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -54,10 +55,25 @@ def main() -> int:
 
     first_ns = args.from_sample * 1_000_000
 
+    matched = []
+
+    def wait_for_readers() -> None:
+        """Before the first answer: our writer matched every valve_voltage reader the graph
+        shows (the plant's among them). The plant subscribes only once it sees a publisher
+        and may run at once; an answer sent before our side of the match is lost, and a
+        0.3 s lockstep run (0.12 s of wall time) once ended before it: nothing to refuse."""
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and pub.get_subscription_count() < max(
+                1, node.count_subscribers("/valve_voltage")):
+            time.sleep(0.001)
+        matched.append(True)
+
     def on_sample(msg: Imu) -> None:
         out.header.stamp = msg.header.stamp
         t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if not args.no_answers and t_ns >= first_ns:
+            if not matched:
+                wait_for_readers()
             send(msg.header.stamp)
 
     node.create_subscription(Imu, "/sprung_accel", on_sample, QOS)

@@ -21,12 +21,6 @@ keep their shared memory among themselves and talk UDP to this one.
 Must run before rclpy.init (the participant is created there). A user's own
 Fast DDS profile file, or a non-Fast DDS middleware, is left as it is.
 
-The profile's writers send a heartbeat every 50 ms, not Fast DDS's 3 s: a
-reader acknowledges, and repairs a lost sample, only on a heartbeat, so a
-valve driver that missed one command got the 0 V after it up to 3 s late, and
-the controller's last 0 V on shutdown went unacknowledged within its 1 s wait
-in half the stops (measured: 3 of 6 in test_nodes_controller/test_run_suite).
-
 The plant's writers' heartbeat profile (use_heartbeat_profile) is here too:
 the same kind of file, written and respected the same way.
 """
@@ -65,11 +59,6 @@ UDP_LOCALHOST_PROFILE_TEMPLATE = """\
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
-    <data_writer profile_name="udp_localhost_writers" is_default_profile="true">
-      <times>
-        <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
-      </times>
-    </data_writer>
   </profiles>
 </dds>
 """
