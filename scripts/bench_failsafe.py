@@ -62,13 +62,12 @@ from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
     sourced_environ,
 )
 from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory  # noqa: E402
+from pneumatic_suspension_ros.nodes.pi_controller import FAILSAFE_LOG_RE  # noqa: E402
 
 PACKAGE = "pneumatic_suspension_ros"
 LIB = ROOT / "install" / PACKAGE / "lib" / PACKAGE
 CONFIG = ROOT / "config" / "rig_accel_only.yaml"
 DT_NS = 1_000_000
-SENT_RE = re.compile(r"fail-safe: 0 V sent ([0-9.]+) ms after the last good sample "
-                     r"\(stamp (-?[0-9]+) ns, detected at ([0-9.]+) ms\)")
 #: the detection line (every controller version): ROS log wall time, age at detection
 DETECT_RE = re.compile(r"\[ERROR\] \[([0-9.]+)\] \[pi_controller\]: sprung_accel stale: "
                        r"no good sample for ([0-9.]+) ms")
@@ -325,7 +324,7 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
             deadline = time.monotonic() + 5.0
             line = None
             while line is None and time.monotonic() < deadline:
-                after = [f for f in SENT_RE.findall(ctrl_log.read_text(errors="replace"))
+                after = [f for f in FAILSAFE_LOG_RE.findall(ctrl_log.read_text(errors="replace"))
                          if int(f[1]) >= last_stamp]
                 if after:
                     line = min(after, key=lambda f: int(f[1]))

@@ -52,8 +52,10 @@ class Rig:
         self.probe.wait_for_matched_publishers("valve_voltage")  # the answers' direction
         # and the controller's writer matched our reader: samples at rest (a PI at rest
         # stays there: no state, no count the tests look at) stamped before the tests' k = 0
-        prime_answers(self.probe, lambda k: self._publish((k - PRIMING) * MS, 0.0),
-                      self.answers, stamp_of=lambda k: (k - PRIMING) * MS)
+        def stamp(k: int) -> int:
+            return (k - PRIMING) * MS
+        prime_answers(self.probe, lambda k: self._publish(stamp(k), 0.0), self.answers,
+                      stamp_of=stamp)
 
     def send(self, k: int, accel: float) -> None:
         self._publish(k * MS, accel)

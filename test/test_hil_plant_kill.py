@@ -34,6 +34,7 @@ from hil_support import probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.bag import BagReader, Decoder
 from pneumatic_suspension_ros.bag.recover import recover_bag
 from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
+from pneumatic_suspension_ros.nodes.pi_controller import FAILSAFE_LOG_RE
 
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
@@ -46,9 +47,6 @@ TOPICS = ["sprung_accel", "valve_voltage", "/diagnostics"]
 SLACK_MS = 50.0
 #: how often the controller repeats its 0 V while stale
 REPEAT_S = 0.1
-#: the controller's log line naming its fail-safe command (nodes/pi_controller.py)
-FAILSAFE_RE = (r"fail-safe: 0 V sent ([0-9.]+) ms after the last good sample \(stamp (-?[0-9]+) "
-               r"ns, detected at ([0-9.]+) ms\); the 0 V is stamped (-?[0-9]+) ns")
 
 
 def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
@@ -65,7 +63,8 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     # the controller runs at real-time priority, as on a rig: the bound is the
     # fail-safe's, not the time-sharing scheduler's (which another busy process sets)
     ctrl = spawn([install_exe("pi_controller"), *common, "-p", f"stale_ticks:={STALE_TICKS}",
-                  "-p", f"failsafe_period:={REPEAT_S}", "-p", "sched_priority:=50"], name="pi_controller", env=env)
+                  "-p", f"failsafe_period:={REPEAT_S}", "-p", "sched_priority:=50"],
+                 name="pi_controller", env=env)
     spawn([install_exe("road_profile"), *common], name="road_profile", env=env)
     accel = probe.subscribe(Imu, "sprung_accel")
     volts = probe.subscribe(JointState, "valve_voltage")
@@ -91,7 +90,7 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     def final_failsafe():
         if not any(r.t > t_kill + REPEAT_S and r.msg.effort[0] == 0.0 for r in volts):
             return None
-        found = re.findall(FAILSAFE_RE, spawn.output(ctrl))
+        found = FAILSAFE_LOG_RE.findall(spawn.output(ctrl))
         return found[-1] if found else None
     logged = probe.spin_until(final_failsafe, 5.0, "the fail-safe's log line")
     sent_ms, last_k_ns, detected_ms, zero_ns = (float(logged[0]), int(logged[1]),

@@ -99,9 +99,10 @@ def iso8608_heights(road_class: str, speed: float, dt: float, n: int, seed: int)
     omega = 2.0 * np.pi * spatial * speed * dt   # rad per sample
     block, rows = 256, 256                       # a (rows, bands) complex temporary: 8 MB
     within = np.exp(1j * np.outer(omega, np.arange(block)))   # (bands, block)
-    heights = np.zeros(-(-n // block) * block)
-    for q0 in range(0, len(heights) // block, rows):
-        q = np.arange(q0, min(q0 + rows, len(heights) // block))
+    blocks = -(-n // block)
+    heights = np.zeros(blocks * block)
+    for q0 in range(0, blocks, rows):
+        q = np.arange(q0, min(q0 + rows, blocks))
         lead = amplitude * np.exp(1j * (np.outer(q * block, omega) + phase))
         heights[q0 * block:(q[-1] + 1) * block] = (lead @ within).real.ravel()
     heights = heights[:n]

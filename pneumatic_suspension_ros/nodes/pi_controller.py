@@ -32,6 +32,7 @@ do not decode are refused, counted (undecodable_*) and logged once.
 from __future__ import annotations
 
 import math
+import re
 import time
 
 from rcl_interfaces.msg import SetParametersResult
@@ -58,6 +59,12 @@ from .rig_end import end_params, make_run_end
 
 #: lockstep: how long the first answer waits for the plant's valve reader
 _FIRST_ANSWER_WAIT = 5.0
+#: the fail-safe's log line (_enter_failsafe): sent ms, last good stamp ns, detected ms,
+#: the 0 V's own stamp ns ('' from a controller that did not log it yet); read by
+#: scripts/bench_failsafe.py and test/test_hil_plant_kill.py
+FAILSAFE_LOG_RE = re.compile(r"fail-safe: 0 V sent ([0-9.]+) ms after the last good sample "
+                             r"\(stamp (-?[0-9]+) ns, detected at ([0-9.]+) ms\)"
+                             r"(?:; the 0 V is stamped (-?[0-9]+) ns)?")
 #: the longest the loop sleeps without looking at the watchdog and the stop flag
 _MAX_POLL = 0.05
 #: what main() did to the middleware's transports, logged by the node
