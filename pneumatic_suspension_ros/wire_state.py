@@ -15,6 +15,8 @@ the same message, but with zero padding bytes. Plain Python, no ROS.
     FluidPressureEncoder(frame_id).encode(sec, nanosec, pressure)   variance 0
     decode_joint_state_heads(data) -> (sec, nanosec, (position[0], velocity[0], effort[0]))
         what the controller reads of actuator_state (None for an empty array)
+    JointStatePositions().decode(data) -> (sec, nanosec, names, positions)
+        what rms_metrics reads of suspension_state (names parsed once per layout)
     decode_point_stamped_xyz(data) -> (sec, nanosec, (x, y, z))     rig_adapter's ride height
     decode_fluid_pressure(data) -> (sec, nanosec, fluid_pressure)   rig_adapter's dP
 """
@@ -26,7 +28,9 @@ from collections.abc import Sequence
 
 from .wire import (
     _F64,
+    _HEADER,
     _STAMP,
+    _U32,
     _after_header,
     _align8,
     _CdrWriter,
@@ -35,7 +39,8 @@ from .wire import (
     joint_state_heads,
 )
 
-__all__ = ["FluidPressureEncoder", "JointStateArrayEncoder", "decode_fluid_pressure",
+__all__ = ["FluidPressureEncoder", "JointStateArrayEncoder", "JointStatePositions",
+           "decode_fluid_pressure",
            "decode_joint_state_heads", "decode_point_stamped_xyz"]
 
 _XYZ = struct.Struct("<3d")
@@ -113,6 +118,59 @@ class FluidPressureEncoder(_Encoder):
 #: reading); errors as wire.decode_joint_state's. The walk is wire's (one for both), named
 #: here without a wrapper call on the controller's per-sample path.
 decode_joint_state_heads = joint_state_heads
+
+
+class JointStatePositions:
+    """(sec, nanosec, names, positions) of sensor_msgs/JointState bytes; velocity and
+    effort are not read.
+
+    Why a class: rms_metrics reads the plant's suspension_state, 18 names and
+    18 positions, every tick; rclpy's deserialization builds 18 strings and a
+    message each time. Here the name block is walked once and kept with its
+    bytes: a message whose name block is those same bytes has the same names
+    and positions at the same offset, so only the stamp and one unpack remain.
+    A message cut short or a name without its NUL is a ValueError naming the
+    field (wire.joint_state_heads walks a new layout).
+    """
+
+    _WHAT = "sensor_msgs/JointState"
+
+    def __init__(self) -> None:
+        self._start = -1                 # where the name block starts
+        self._block = b""                # its bytes: name count, lengths, names
+        self._names: tuple[str, ...] = ()
+
+    def decode(self, data: bytes | bytearray | memoryview
+               ) -> tuple[int, int, tuple[str, ...], tuple[float, ...]]:
+        sec, nanosec, at = _after_header(data, self._WHAT)
+        start = at + (-(at - _HEADER) & 3)
+        block = self._block
+        if start != self._start or data[start:start + len(block)] != block:
+            self._learn(data, start)
+            block = self._block
+        at = start + len(block)
+        at += -(at - _HEADER) & 3
+        size = len(data)
+        if at + 4 > size:
+            raise _short(self._WHAT, at + 4, data, "the position count")
+        count = _U32.unpack_from(data, at)[0]
+        at += 4
+        if not count:
+            return sec, nanosec, self._names, ()
+        at = _align8(at)
+        if at + 8 * count > size:
+            raise _short(self._WHAT, at + 8 * count, data, f"{count} position values")
+        return sec, nanosec, self._names, struct.unpack_from(f"<{count}d", data, at)
+
+    def _learn(self, data: bytes | bytearray | memoryview, start: int) -> None:
+        joint_state_heads(data)  # the whole layout is valid, or a ValueError naming why
+        at, names = start + 4, []
+        for _ in range(_U32.unpack_from(data, start)[0]):
+            at += -(at - _HEADER) & 3
+            n = _U32.unpack_from(data, at)[0]
+            names.append(bytes(data[at + 4:at + 3 + n]).decode("utf-8", "replace"))
+            at += 4 + n
+        self._start, self._block, self._names = start, bytes(data[start:at]), tuple(names)
 
 
 def decode_point_stamped_xyz(data: bytes | bytearray | memoryview

@@ -7,10 +7,15 @@ alone, because they depend on the machine and on its load; next to the round
 trip rate of two processes that do nothing but answer each other, with the
 same QoS and transport, they become a ratio that holds across machines.
 
-Two variants, each in fresh processes, for --seconds (5) after a warm-up:
+Three variants, each in fresh processes, for --seconds (5) after a warm-up:
   raw     raw=True subscriptions, publish() of bytes serialized once (no
           per-message (de)serialization at all: the DDS + rclpy floor);
-  object  message objects both ways, the stamp set and read per message.
+  object  message objects both ways, the stamp set and read per message;
+  udp     raw, with the echo on the controller's transport: UDP on 127.0.0.1
+          only (nodes/dds_transport.avoid_shared_memory, which pi_controller
+          installs for its fail-safe: docs/HIL.md). The suite's loop crosses
+          plant <-> controller on that transport, so this is its own floor;
+          raw is what shared memory would give.
 The ping sends the suite's loop pair by default (sensor_msgs/Imu out,
 sensor_msgs/JointState back; --message float64 for std_msgs/Float64 both ways),
 on QOS_SAMPLES of nodes/common.py (RELIABLE, KEEP_LAST 1000, VOLATILE), with
@@ -54,7 +59,7 @@ from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
     sourced_environ,
 )
 
-VARIANTS = ("raw", "object")
+VARIANTS = ("raw", "object", "udp")
 #: --message: (ping type, pong type) as "package/msg/Name"
 MESSAGES = {
     "loop": ("sensor_msgs/msg/Imu", "sensor_msgs/msg/JointState"),
@@ -152,11 +157,14 @@ def _open(role: str, variant: str, message: str, prefix: str) -> tuple[Any, ...]
     out_topic, in_topic = f"{prefix}_ping", f"{prefix}_pong"
     if role == "echo":
         out_topic, in_topic = in_topic, out_topic
+    if variant == "udp" and role == "echo":  # the controller's participant (before init)
+        from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
+        avoid_shared_memory()
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f"floor_{role}", context=context)
     pub = node.create_publisher(out_t, out_topic, QOS_SAMPLES)
-    raw = variant == "raw"
+    raw = variant in ("raw", "udp")
     waiter: _Waiter | None = None
 
     def callback(msg: Any) -> None:
@@ -187,7 +195,7 @@ def run_echo(variant: str, message: str, prefix: str, lifetime_s: float) -> int:
     end = time.monotonic() + lifetime_s
     _matched(pub, sub, end)
     print("ready", flush=True)
-    raw = serialize_message(pong) if variant == "raw" else None
+    raw = serialize_message(pong) if variant in ("raw", "udp") else None
     publish = pub.publish
     while not stop and time.monotonic() < end:
         for msg in waiter.wait(0.1):
@@ -207,7 +215,7 @@ def run_ping(variant: str, message: str, prefix: str, seconds: float, warmup_s: 
 
     context, node, pub, sub, waiter, ping = _open("ping", variant, message, prefix)
     _matched(pub, sub, time.monotonic() + START_TIMEOUT_S)
-    raw = serialize_message(ping) if variant == "raw" else None
+    raw = serialize_message(ping) if variant in ("raw", "udp") else None
     publish, wait, clock = pub.publish, waiter.wait, time.monotonic_ns
     rtts: list[int] = []
     timeouts = 0
@@ -277,6 +285,8 @@ def ros_environ() -> dict[str, str]:
 def transport_text(env: dict[str, str]) -> str:
     """What Fast DDS will use, from the variables that change it."""
     text = env.get("FASTDDS_BUILTIN_TRANSPORTS") or "DEFAULT (SHM + UDPv4)"
+    if env.get("ROS_AUTOMATIC_DISCOVERY_RANGE"):
+        text += f", discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
     profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE") or env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
     return f"{env.get('RMW_IMPLEMENTATION', 'rmw default')}, FASTDDS_BUILTIN_TRANSPORTS=" \
         f"{text}" + (f", profile {profile}" if profile else "")
@@ -326,8 +336,11 @@ def measure_floor(seconds: float = 5.0, variants: tuple[str, ...] = VARIANTS,
     env = dict(ros_environ() if env is None else env)
     domain_id, lock_fd = reserve_domain_id()
     work = Path(tempfile.mkdtemp(prefix="bench_floor_"))
+    # discovery on this host, as run_suite.sh gives the nodes (rmw then sets up shared
+    # memory + UDP on 127.0.0.1, and the udp variant's echo the controller's profile)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_LOG_DIR=str(work / "ros_log"),
-               PYTHONUNBUFFERED="1")
+               PYTHONUNBUFFERED="1", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env.pop("ROS_STATIC_PEERS", None)
     result: dict[str, Any] = {
         "seconds": seconds, "message": "->".join(MESSAGES[message]),
         "transport": transport_text(env), "domain_id": domain_id,

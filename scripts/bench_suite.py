@@ -2,8 +2,9 @@
 """Benchmark the node suite: lockstep real-time factor and realtime timing (case 2).
 
 First measures the machine's floor (scripts/bench_floor.py: two bare rclpy
-processes ping-ponging the loop's messages, raw and as objects, same QoS and
-transport), then runs scripts/run_suite.sh twice on the random road (integrated): lockstep
+processes ping-ponging the loop's messages, raw and as objects on shared
+memory, and raw with the echo on the controller's UDP-only transport, which
+is the loop's own; same QoS and discovery), then runs scripts/run_suite.sh twice on the random road (integrated): lockstep
 (four nodes + bag_recorder unless --no-record) and realtime, then prints
   lockstep: wall time of the loop, real-time factor, sample->valve latency;
   realtime: achieved tick rate, overruns/late ticks, drift of sim time vs wall
@@ -95,8 +96,10 @@ def _ratio(a: float, b: float) -> float:
 def floor_ratios(ls: dict, rt: dict, floor: dict) -> dict[str, float]:
     """Suite figure / floor figure: tick rate over round trips/s, latency over RTT."""
     out: dict[str, float] = {}
-    for variant in ("raw", "object"):
-        f = floor[variant]
+    for variant in ("raw", "object", "udp"):
+        f = floor.get(variant)
+        if f is None:
+            continue
         out[f"lockstep_rate_{variant}"] = _ratio(ls["tick_rate_hz"], f["round_trips_per_s"])
         for mode, stats in (("lockstep", ls), ("realtime", rt)):
             for q in ("p50", "p99"):
@@ -157,13 +160,16 @@ def main(argv: list[str] | None = None) -> int:
         ("lockstep tick rate / floor round trip rate",
          f"{ls['tick_rate_hz']:.1f} ticks/s: {ratios['lockstep_rate_raw']:.3f} of raw "
          f"({floor['raw']['round_trips_per_s']:.1f}/s), {ratios['lockstep_rate_object']:.3f} "
-         f"of object ({floor['object']['round_trips_per_s']:.1f}/s)"),
+         f"of object ({floor['object']['round_trips_per_s']:.1f}/s), "
+         f"{ratios['lockstep_rate_udp']:.3f} of udp, the loop's transport "
+         f"({floor['udp']['round_trips_per_s']:.1f}/s)"),
         ("lockstep latency p50/p99 / floor RTT p50/p99",
          f"{ratios['lockstep_p50_raw']:.2f}/{ratios['lockstep_p99_raw']:.2f} x raw, "
          f"{ratios['lockstep_p50_object']:.2f}/{ratios['lockstep_p99_object']:.2f} x object"),
         ("realtime latency p50/p99 / floor RTT p50/p99",
          f"{ratios['realtime_p50_raw']:.2f}/{ratios['realtime_p99_raw']:.2f} x raw, "
-         f"{ratios['realtime_p50_object']:.2f}/{ratios['realtime_p99_object']:.2f} x object"),
+         f"{ratios['realtime_p50_object']:.2f}/{ratios['realtime_p99_object']:.2f} x object, "
+         f"{ratios['realtime_p50_udp']:.2f}/{ratios['realtime_p99_udp']:.2f} x udp"),
         ("recorded / samples missing", f"{ls['recorded']}/{rt['recorded']}, "
          f"{ls['missing']}/{rt['missing']}"),
         ("load average at start", f"{load:.2f} on {os.cpu_count()} CPUs (floor: "

@@ -4,12 +4,18 @@
 #
 #   scripts/run_suite.sh [--case sine|random|step|1|2|3] [--config passive|pneumatic|integrated]
 #                        [--mode lockstep|realtime] [--duration S] [--params FILE]
-#                        [--out DIR] [--no-record] [--sched-priority N] [--network]
+#                        [--out DIR] [--no-record | --record-all] [--sched-priority N]
+#                        [--network]
 #
 # Defaults: case 2 (random), integrated, lockstep, the case's paper duration,
 # config/case<N>_<case>_<config>[_realtime: realtime integrated].yaml, out dir runs/.
 # Each run gets <out>/<date>-<time>_<case>_<config>_<mode>/ with params.yaml (the
 # file the nodes ran), node logs, metrics.json, plant_stats.json, bag/ (when recording).
+# The bag holds road_height, sprung_accel, valve_voltage, suspension_state (every
+# plant quantity), actuator_state when the law reads it, suspension_metrics and
+# /diagnostics; --record-all adds sprung_displacement, air_spring_pressure and
+# actuator_state, which repeat suspension_state's values (the plant then publishes
+# them every tick, which costs the loop: README "Benchmarks").
 #
 # Nodes start with `ros2 run pneumatic_suspension_ros <exe>` when ros2 is on PATH,
 # else as the installed executables (install/pneumatic_suspension_ros/lib/...,
@@ -51,6 +57,7 @@ usage() { awk 'NR > 1 && /^set -euo pipefail/ { exit } NR > 1 { sub(/^# ?/, "");
 die() { echo "run_suite: error: $*" >&2; exit 2; }
 
 case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
+record_all=0
 config_set=0 mode_set=0 prio=auto network=0
 rig=0 rig_ns=/rig rig_adapter_params="" rig_adapter=1 rig_rebase=0   # --rig mode (docs/HIL.md)
 rig_start_timeout=60 rig_idle_timeout=5
@@ -70,6 +77,7 @@ while [ $# -gt 0 ]; do
         --params) params="${2:?--params needs a value}"; shift 2 ;;
         --out) out="${2:?--out needs a value}"; shift 2 ;;
         --no-record) record=0; shift ;;
+        --record-all) record_all=1; shift ;;
         --sched-priority) prio="${2:?--sched-priority needs a value}"; shift 2 ;;
         --network) network=1; shift ;;   # discovery beyond this host (docs/HIL.md)
         -h|--help) usage; exit 0 ;;
@@ -110,6 +118,9 @@ for t in "$rig_start_timeout" "$rig_idle_timeout"; do
         die "--rig-start-timeout/--rig-idle-timeout must be a positive number of seconds, not '$t'"
     fi
 done
+if [ "$record_all" = 1 ] && { [ "$record" = 0 ] || [ "$rig" = 1 ]; }; then
+    die "--record-all is for a recorded simulated run (not with --no-record or --rig)"
+fi
 if [ "$rig" = 1 ]; then   # --rig mode (docs/HIL.md): a rig runs in real time, with its actuator
     if [ "$mode" = lockstep ] && [ "$mode_set" = 1 ]; then die "--rig runs in realtime mode only"; fi
     mode=realtime config=integrated case_name=rig mode_set=1 config_set=1
@@ -298,6 +309,7 @@ label="case${case_no}_${case_name}_${config}"
 graph_args=(--configuration "$config" --mode "$mode" --record "$record"
             --needs-actuator "$needs_actuator" --prio "$prio" --run-dir "$run_dir"
             --label "$label" --case-name "$case_name")
+if [ "$record_all" = 1 ]; then graph_args+=(--record-all); fi
 # the graph's node parameters (summary/stats paths, how many readers each lockstep
 # writer waits for, sched priorities) go into the run's params.yaml
 sets_text=$(launch sets "${graph_args[@]}") || die "cannot compute the node graph (see above)"

@@ -18,6 +18,7 @@ import pytest
 
 from pneumatic_suspension_ros.launch import __main__ as launch_cli
 from pneumatic_suspension_ros.launch.graph import (
+    SAMPLE_TOPICS,
     EndRule,
     Graph,
     NodeSpec,
@@ -192,18 +193,26 @@ def test_ros_environ_isolates_a_domain_on_this_host():
 
 # ------------------------------------------------------------------ graph
 
-@pytest.mark.parametrize(("configuration", "record", "needs", "want"), [
-    # (valve, road, state, accel, displacement, pressure, actuator): run_suite.sh's table before it moved here
-    ("passive", False, False, (0, 1, 1, 0, 0, 0, 0)),
-    ("passive", True, False, (1, 2, 2, 1, 1, 1, 0)),
-    ("pneumatic", True, False, (1, 2, 2, 1, 1, 1, 0)),
-    ("integrated", False, False, (1, 1, 1, 1, 0, 0, 0)),
-    ("integrated", True, False, (2, 2, 2, 2, 1, 1, 1)),
-    ("integrated", False, True, (1, 1, 1, 1, 0, 0, 1)),
-    ("integrated", True, True, (2, 2, 2, 2, 1, 1, 2)),
+@pytest.mark.parametrize(("configuration", "record", "needs", "record_all", "want"), [
+    # (valve, road, state, accel, displacement, pressure, actuator)
+    ("passive", False, False, False, (0, 1, 1, 0, 0, 0, 0)),
+    # the default bag: the loop's topics and suspension_state, not the topics repeating it
+    ("passive", True, False, False, (1, 2, 2, 1, 0, 0, 0)),
+    ("pneumatic", True, False, False, (1, 2, 2, 1, 0, 0, 0)),
+    ("integrated", False, False, False, (1, 1, 1, 1, 0, 0, 0)),
+    ("integrated", True, False, False, (2, 2, 2, 2, 0, 0, 0)),
+    ("integrated", False, True, False, (1, 1, 1, 1, 0, 0, 1)),
+    ("integrated", True, True, False, (2, 2, 2, 2, 0, 0, 2)),
+    # --record-all: run_suite.sh's table before it moved here
+    ("passive", True, False, True, (1, 2, 2, 1, 1, 1, 0)),
+    ("pneumatic", True, False, True, (1, 2, 2, 1, 1, 1, 0)),
+    ("integrated", True, False, True, (2, 2, 2, 2, 1, 1, 1)),
+    ("integrated", True, True, True, (2, 2, 2, 2, 1, 1, 2)),
+    ("integrated", False, True, True, (1, 1, 1, 1, 0, 0, 1)),  # nothing recorded
 ])
-def test_every_lockstep_writer_waits_for_each_of_its_readers(configuration, record, needs, want):
-    c = subscriber_counts(configuration, record, needs)
+def test_every_lockstep_writer_waits_for_each_of_its_readers(configuration, record, needs,
+                                                             record_all, want):
+    c = subscriber_counts(configuration, record, needs, record_all=record_all)
     got = (c["pi_controller"]["wait_valve_subscribers"], c["road_profile"]["wait_subscribers"],
            c["plant"]["wait_state_subscribers"], c["plant"]["wait_accel_subscribers"],
            c["plant"]["wait_displacement_subscribers"], c["plant"]["wait_pressure_subscribers"],
@@ -235,8 +244,37 @@ def test_the_suite_graph_starts_readers_first_and_ends_with_plant_then_metrics(t
     assert "plant.wait_accel_subscribers=2" in sets and "pi_controller.sched_priority=20" in sets
     assert not any(s.startswith("rms_metrics.sched_priority") for s in sets)
     words = " ".join(g.nodes[2].args)
-    assert "'actuator_state'" in words and "'/diagnostics'" in words and "case=random" in words
+    assert "'suspension_state'" in words and "'/diagnostics'" in words and "case=random" in words
     assert "actuator_state" not in recorded_topics("pneumatic")
+    assert "actuator_state" not in recorded_topics("integrated")  # the PI law does not read it
+    assert "actuator_state" in recorded_topics("integrated", needs_actuator=True)
+    assert "actuator_state" not in recorded_topics("pneumatic", True, record_all=True)
+    assert set(recorded_topics("integrated", record_all=True)) == {
+        *SAMPLE_TOPICS, "actuator_state", "suspension_metrics", "/diagnostics"}
+
+
+def test_every_topic_the_recorder_reads_is_one_the_plant_waits_for(tmp_path):
+    """The graph's recorder topics and the plant's waits agree (a recorded topic the plant
+    did not wait for loses its first samples; a waited one never recorded stalls lockstep)."""
+    plant_topic = {"wait_state_subscribers": "suspension_state",
+                   "wait_accel_subscribers": "sprung_accel",
+                   "wait_displacement_subscribers": "sprung_displacement",
+                   "wait_pressure_subscribers": "air_spring_pressure",
+                   "wait_actuator_subscribers": "actuator_state"}
+    for record_all in (False, True):
+        for needs in (False, True):
+            with_rec = subscriber_counts("integrated", True, needs, record_all=record_all)
+            without = subscriber_counts("integrated", False, needs)
+            by_recorder = {plant_topic[k] for k, n in with_rec["plant"].items()
+                           if n > without["plant"][k]}
+            topics = set(recorded_topics("integrated", needs, record_all))
+            assert by_recorder == topics & set(plant_topic.values()), (record_all, needs)
+            g = suite_graph(configuration="integrated", mode="lockstep", record=True,
+                            needs_actuator=needs, params=tmp_path / "p.yaml", run_dir=tmp_path,
+                            label="x", record_all=record_all)
+            words = " ".join(g.nodes[2].args)
+            assert all(f"'{t}'" in words for t in topics)
+            assert ("'sprung_displacement'" in words) == record_all
     with pytest.raises(ValueError, match="'active'"):
         suite_graph(configuration="active", mode="lockstep", record=False, needs_actuator=False,
                     params=tmp_path, run_dir=tmp_path, label="x")

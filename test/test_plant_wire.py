@@ -27,6 +27,7 @@ from pneumatic_suspension_ros.wire import decode_point_stamped  # noqa: E402
 from pneumatic_suspension_ros.wire_state import (  # noqa: E402
     FluidPressureEncoder,
     JointStateArrayEncoder,
+    JointStatePositions,
 )
 
 FIELDS = PlantSample.field_names()
@@ -180,3 +181,41 @@ def test_the_plants_raw_valve_input_reads_what_the_message_held(
         assert raw.inputs.valve_gate.summary() == old.inputs.valve_gate.summary()
         assert raw.inputs.answers.take(k) == old.inputs.answers.take(k)
         assert raw.inputs.stats == old.inputs.stats and raw.valve_undecodable == 0
+
+
+def _joint_state(names: list[str], position: list[float], k: int = 7,
+                 frame: str = "sprung_mass", velocity: list[float] | None = None) -> bytes:
+    msg = JointState()
+    msg.header.stamp = Time(sec=k // 1000, nanosec=(k % 1000) * 1_000_000)
+    msg.header.frame_id = frame
+    msg.name, msg.position = names, position
+    msg.velocity = [1.5] * min(len(names), 2) if velocity is None else velocity
+    return serialize_message(msg)
+
+
+def test_metrics_reads_suspension_state_as_rclpy_wrote_it() -> None:
+    """rms_metrics' raw decode: the plant's bytes and rclpy's give the same names and
+    positions; a new layout (other names, other frame) is walked again, not misread."""
+    s = _sample(3.0)
+    plant_bytes = SampleEncoders("sprung_mass").state_bytes(0, 3_000_000, s)
+    decoder = JointStatePositions()
+    for data in (plant_bytes, _joint_state(list(PlantSample.field_names()), s.values(), 3)):
+        sec, nanosec, names, values = decoder.decode(data)
+        assert (sec, nanosec) == (0, 3_000_000)
+        assert names == PlantSample.field_names() and list(values) == s.values()
+    for names, position, frame in ((["a", "bb"], [1.0, 2.0], "f"), (["a", "bc"], [3.0], "f"),
+                                   (["a", "bc"], [], "longer_frame"), ([], [], "f")):
+        got = decoder.decode(_joint_state(names, position, frame=frame))
+        assert got == (0, 7_000_000, tuple(names), tuple(position)), (names, position, frame)
+
+
+def test_metrics_decode_refuses_bytes_that_are_not_a_joint_state() -> None:
+    data = _joint_state(["a", "bb"], [1.0, 2.0], velocity=[])
+    decoder = JointStatePositions()
+    decoder.decode(data)  # learnt: the cut below must still be seen
+    end = data.rindex(struct.pack("<d", 2.0)) + 8  # velocity and effort are not read
+    for cut in range(end):
+        with pytest.raises(ValueError, match="sensor_msgs/JointState|too short"):
+            decoder.decode(data[:cut])
+    with pytest.raises(ValueError, match="sensor_msgs/JointState: name"):
+        JointStatePositions().decode(data.replace(b"bb\x00", b"bbb"))

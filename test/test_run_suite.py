@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -36,8 +37,9 @@ pytestmark = pytest.mark.timeout(180)
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 SCRIPT = REPO_ROOT / "scripts" / "run_suite.sh"
-SAMPLE_TOPICS = ("/road_height", "/sprung_accel", "/sprung_displacement",
-                 "/air_spring_pressure", "/suspension_state", "/valve_voltage")
+#: the default bag's per-tick topics (launch.graph.recorded_topics); --record-all adds these
+SAMPLE_TOPICS = ("/road_height", "/sprung_accel", "/suspension_state", "/valve_voltage")
+REPEATING_TOPICS = ("/sprung_displacement", "/air_spring_pressure", "/actuator_state")
 
 
 def domain_processes(env: dict[str, str]) -> list[str]:
@@ -96,6 +98,7 @@ def test_lockstep_run_records_and_matches_the_reference(lockstep_run):
         assert stamps[:1001] == want, (topic, len(stamps), stamps[:3])
         assert len(stamps) == 1001 or (topic == "/valve_voltage" and len(stamps) <= 1003), \
             (topic, len(stamps), stamps[1001:])
+    assert not set(REPEATING_TOPICS) & set(reader.topic_counts()), reader.topic_counts()
     for log in ("plant", "pi_controller", "road_profile", "rms_metrics", "bag_recorder"):
         assert (run / f"{log}.log").exists(), log
 
@@ -103,7 +106,8 @@ def test_lockstep_run_records_and_matches_the_reference(lockstep_run):
 def test_ctrl_c_stops_every_node_and_keeps_the_bag(spawn, ros_env, probe, tmp_path):
     out = tmp_path / "runs"
     suite = spawn(["bash", SCRIPT, "--case", "random", "--config", "integrated", "--mode",
-                   "realtime", "--duration", "60", "--out", out], name="run_suite")
+                   "realtime", "--duration", "60", "--out", out, "--record-all"],
+                  name="run_suite")
 
     def recorder_ready() -> bool:
         logs = list(out.glob("*/bag_recorder.log"))
@@ -125,6 +129,8 @@ def test_ctrl_c_stops_every_node_and_keeps_the_bag(spawn, ros_env, probe, tmp_pa
     bag = BagReader(run / "bag")
     counts = bag.topic_counts()
     assert counts.get("/sprung_accel", 0) > 1000, counts
+    for topic in REPEATING_TOPICS:  # --record-all (the realtime law reads actuator_state)
+        assert counts.get(topic, 0) > 1000, (topic, counts)
     doc = json.loads((run / "metrics.json").read_text())
     assert not doc["complete"] and doc["samples"] > 1000
 
@@ -174,3 +180,12 @@ def test_a_30_s_realtime_random_run_with_the_defaults_stays_bounded(spawn, ros_e
     trips = [line for line in (run / "pi_controller.log").read_text().splitlines()
              if "stale" in line or "summary" in line]
     assert doc["metrics"]["sprung_displacement_max"] < 0.100, (doc["metrics"], stats, trips)
+
+
+@pytest.mark.parametrize("extra", [["--no-record"], ["--rig"]])
+def test_record_all_without_a_simulated_recording_is_refused(extra):
+    """--record-all names what it needs instead of recording nothing (or a rig's topics)."""
+    proc = subprocess.run(["bash", str(SCRIPT), "--record-all", *extra], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "--record-all is for a recorded simulated run" in proc.stderr

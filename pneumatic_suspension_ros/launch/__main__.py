@@ -1,7 +1,7 @@
 """run_suite.sh's launch part: ``python -m pneumatic_suspension_ros.launch CMD ...``.
 
-  sets  --configuration C --mode M --record 0|1 --needs-actuator 0|1 --prio N
-        --run-dir D --label L
+  sets  --configuration C --mode M --record 0|1 [--record-all] --needs-actuator 0|1
+        --prio N --run-dir D --label L
       print the node parameters the graph decides (``node.key=value``, one a line),
       for ``run_params --set``
   suite (the same options) --case-name NAME [--exe-dir DIR]
@@ -51,6 +51,8 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--configuration", required=True, choices=CONFIGURATIONS)
         s.add_argument("--mode", required=True, choices=MODES)
         s.add_argument("--record", required=True, type=_flag)
+        s.add_argument("--record-all", action="store_true",
+                       help="record every per-tick topic, not only the loop's and the state")
         s.add_argument("--needs-actuator", required=True, type=_flag)
         s.add_argument("--prio", type=int, default=0)
         s.add_argument("--run-dir", required=True, type=Path)
@@ -90,7 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             graph = suite_graph(configuration=args.configuration, mode=args.mode,
                                 record=args.record, needs_actuator=args.needs_actuator,
                                 params=params, run_dir=args.run_dir, label=args.label,
-                                case_name=args.case_name, prio=args.prio)
+                                case_name=args.case_name, prio=args.prio,
+                                record_all=args.record_all)
     except ValueError as exc:
         print(f"launch: error: {exc}", file=sys.stderr)
         return 2

@@ -23,6 +23,8 @@ LOOP_NODES = ("plant", "pi_controller", "road_profile")
 #: the 1 kHz sample topics of a simulated run (actuator_state: integrated only)
 SAMPLE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
                  "suspension_state", "valve_voltage")
+#: what the recorder records by default: the loop's messages and the full state
+LOOP_RECORDED = ("road_height", "sprung_accel", "suspension_state", "valve_voltage")
 #: how long rms_metrics may take to exit by itself after the plant's final sample
 METRICS_GRACE_S = 10.0
 #: how long a node stopped at the end of a run gets after SIGINT
@@ -89,7 +91,8 @@ def _check(configuration: str, mode: str, prio: int) -> None:
 
 
 def subscriber_counts(configuration: str, record: bool, needs_actuator: bool,
-                      metrics_source: str = "suspension_state") -> dict[str, dict[str, int]]:
+                      metrics_source: str = "suspension_state", *,
+                      record_all: bool = False) -> dict[str, dict[str, int]]:
     """How many readers each lockstep writer waits for, by node and parameter.
 
     road_height: the plant, + the recorder; suspension_state: rms_metrics
@@ -98,9 +101,12 @@ def subscriber_counts(configuration: str, record: bool, needs_actuator: bool,
     sprung_displacement: rms_metrics (sprung_topics), + the recorder;
     air_spring_pressure: the recorder only; valve_voltage: the plant
     (integrated), + the recorder; actuator_state: the controller when its law
-    reads it, + the recorder (integrated runs). Why per topic: the plant sends
-    a topic nobody was waited for only once it saw a subscriber (refreshed
-    every 50 ms), so a reader left out here loses the first samples.
+    reads it, + the recorder (integrated runs). The recorder counts on a topic
+    only where it records it (:func:`recorded_topics`: sprung_displacement,
+    air_spring_pressure and an unread actuator_state with ``record_all``
+    only). Why per topic: the plant sends a topic nobody was waited for only
+    once it saw a subscriber (refreshed every 50 ms), so a reader left out
+    here loses the first samples.
     """
     _check(configuration, "lockstep", 0)
     if metrics_source not in ("suspension_state", "sprung_topics"):
@@ -109,24 +115,44 @@ def subscriber_counts(configuration: str, record: bool, needs_actuator: bool,
     rec = int(bool(record))
     integrated = configuration == "integrated"
     sprung = int(metrics_source == "sprung_topics")
+    recorded = set(recorded_topics(configuration, needs_actuator, record_all)) if rec else set()
+
+    def also(topic: str) -> int:  # the recorder, where it reads the topic
+        return int(topic in recorded)
+
     return {
         "pi_controller": {"wait_valve_subscribers": rec + int(integrated)},
         "road_profile": {"wait_subscribers": 1 + rec},
         "plant": {
             "wait_state_subscribers": 1 - sprung + rec,
             "wait_accel_subscribers": int(integrated) + sprung + rec,
-            "wait_displacement_subscribers": sprung + rec,
-            "wait_pressure_subscribers": rec,
-            "wait_actuator_subscribers": int(bool(needs_actuator)) + (rec if integrated else 0),
+            "wait_displacement_subscribers": sprung + also("sprung_displacement"),
+            "wait_pressure_subscribers": also("air_spring_pressure"),
+            "wait_actuator_subscribers": int(bool(needs_actuator)) + also("actuator_state"),
         },
     }
 
 
-def recorded_topics(configuration: str) -> list[str]:
-    """What bag_recorder records in a simulated run."""
-    topics = list(SAMPLE_TOPICS)
-    if configuration == "integrated":
-        topics.append("actuator_state")
+def recorded_topics(configuration: str, needs_actuator: bool = False,
+                    record_all: bool = False) -> list[str]:
+    """What bag_recorder records in a simulated run.
+
+    By default the loop's own messages (road_height, sprung_accel,
+    valve_voltage, actuator_state where the law reads it) and
+    suspension_state, which holds every PlantSample field:
+    sprung_displacement, air_spring_pressure and an unread actuator_state
+    repeat its values, and recording them made the plant publish three more
+    messages a tick (lockstep 1.34-1.42x -> 1.54-1.86x real time,
+    scripts/bench_suite.py). ``record_all``: every per-tick topic.
+    """
+    if record_all:
+        topics = list(SAMPLE_TOPICS)
+        if configuration == "integrated":
+            topics.append("actuator_state")
+    else:
+        topics = list(LOOP_RECORDED)
+        if configuration == "integrated" and needs_actuator:
+            topics.append("actuator_state")
     return topics + ["suspension_metrics", "/diagnostics"]
 
 
@@ -137,7 +163,7 @@ def _topic_list(topics: list[str]) -> str:
 
 def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: bool,
                 params: Path, run_dir: Path, label: str, case_name: str = "",
-                prio: int = 0) -> Graph:
+                prio: int = 0, record_all: bool = False) -> Graph:
     """The simulated loop: rms_metrics, pi_controller, [bag_recorder], road_profile, plant.
 
     Every node reads ``params`` (the run folder's params.yaml, which must hold
@@ -150,7 +176,8 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
         "rms_metrics": {"summary_path": str(run_dir / "metrics.json"), "label": label},
         "plant": {"stats_path": str(run_dir / "plant_stats.json")},
     }
-    for node, counts in subscriber_counts(configuration, record, needs_actuator).items():
+    for node, counts in subscriber_counts(configuration, record, needs_actuator,
+                                          record_all=record_all).items():
         node_params.setdefault(node, {}).update(counts)
     if prio:
         for node in LOOP_NODES:
@@ -163,7 +190,7 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
                   f"mode={mode}"]
         nodes.append(NodeSpec("bag_recorder", "bag_recorder", (
             "--ros-args", "-p", f"output:={run_dir / 'bag'}",
-            "-p", f"topics:={_topic_list(recorded_topics(configuration))}",
+            "-p", f"topics:={_topic_list(recorded_topics(configuration, needs_actuator, record_all))}",
             "-p", f"custom_data:={_topic_list(custom)}")))
     nodes += [NodeSpec("road_profile", "road_profile", file_args),
               NodeSpec("plant", "plant", file_args)]

@@ -67,6 +67,7 @@ NODE_PARAMETERS: dict[str, set[str]] = {
                       "failsafe_period", "wait_valve_subscribers", "start_timeout",
                       "idle_timeout", "actuator_pairing", "actuator_max_age_ticks"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete",
+                    "take_period",
                     "start_timeout", "idle_timeout"},
     # nodes/bag_recorder.py, bag_player.py
     "bag_recorder": {"output", "topics", "exclude", "exclude_regex", "include_hidden",

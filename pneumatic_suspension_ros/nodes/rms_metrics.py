@@ -20,11 +20,12 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import Imu, JointState
 
 from ..model.metrics import TRACKED, RunningMetrics, format_table
+from ..wire import decode_imu, decode_point_stamped
+from ..wire_state import JointStatePositions
 from .diagnostics import OK, WARN, Diagnostics
 from .params import NodeParam
 from .process import EXIT_ERROR, run_node
 from .qos import QOS_STATUS
-from .stamps import index_of
 from .suspension_node import SampleInput, SuspensionNode
 from .rig_end import end_params, make_run_end
 
@@ -45,6 +46,9 @@ class RmsMetricsNode(SuspensionNode):
         NodeParam("label", "", "run label in the summary table ('' : configuration name)"),
         NodeParam("publish_period", 1.0, "suspension_metrics period", 0.01, 3600.0, "s"),
         NodeParam("exit_on_complete", True, "exit 0 after the final sample (k = N)"),
+        NodeParam("take_period", 0.005, "take the queued samples every this long (0: each "
+                  "on arrival; the reader's history holds what comes meanwhile)", 0.0, 0.1,
+                  "s"),
         *end_params(),
     )
 
@@ -59,7 +63,8 @@ class RmsMetricsNode(SuspensionNode):
         self.written = False
         self.source = self.param("source")
         self.label = self.param("label") or self.run_params.configuration
-        self._names: list[str] | None = None
+        self.undecodable = 0  # samples whose bytes were not the message (also rejected)
+        self._state = JointStatePositions()
         self._pending_accel: dict[int, float] = {}
         self._pending_disp: dict[int, float] = {}
         self.inputs: list[SampleInput] = (
@@ -88,24 +93,51 @@ class RmsMetricsNode(SuspensionNode):
         self.next_k = k + 1
         return True
 
-    def _on_state(self, msg: JointState) -> None:
+    def _index(self, sec: int, nanosec: int) -> int:
+        """Sample index of a stamp k*dt (rounded, as stamps.index_of)."""
+        return (sec * 1_000_000_000 + nanosec + self.dt_ns // 2) // self.dt_ns
+
+    def _undecodable(self, topic: str, exc: ValueError) -> None:
+        """Bytes that are not the message: rejected, logged once."""
+        if not self.undecodable:
+            self.get_logger().warning(f"{topic}: undecodable sample rejected ({exc})")
+        self.undecodable += 1
+        self.rejected += 1
+
+    def _on_state(self, data: bytes) -> None:
+        """A suspension_state sample (CDR: stamp, names and positions read)."""
         self.run_end.sample(time.monotonic_ns())
-        k = index_of(msg.header.stamp, self.dt_ns)
-        if self._names is None or len(msg.name) != len(self._names):
-            self._names = list(msg.name)  # set once per publisher; values are positional
+        try:
+            sec, nanosec, names, values = self._state.decode(data)
+        except ValueError as exc:
+            self._undecodable("suspension_state", exc)
+            return
+        k = self._index(sec, nanosec)
         if not self._accept(k):
             return
-        self.metrics.update(dict(zip(self._names, msg.position)))
+        self.metrics.update(dict(zip(names, values)))
         self._check_complete(k)
 
-    def _on_accel(self, msg: Imu) -> None:
+    def _on_accel(self, data: bytes) -> None:
+        """A sprung_accel sample (CDR: stamp and linear_acceleration.z read)."""
         self.run_end.sample(time.monotonic_ns())
-        self._pending_accel[index_of(msg.header.stamp, self.dt_ns)] = msg.linear_acceleration.z
+        try:
+            sec, nanosec, accel = decode_imu(data)
+        except ValueError as exc:
+            self._undecodable("sprung_accel", exc)
+            return
+        self._pending_accel[self._index(sec, nanosec)] = accel
         self._pair()
 
-    def _on_disp(self, msg: PointStamped) -> None:
+    def _on_disp(self, data: bytes) -> None:
+        """A sprung_displacement sample (CDR: stamp and point.z read)."""
         self.run_end.sample(time.monotonic_ns())
-        self._pending_disp[index_of(msg.header.stamp, self.dt_ns)] = msg.point.z
+        try:
+            sec, nanosec, z = decode_point_stamped(data)
+        except ValueError as exc:
+            self._undecodable("sprung_displacement", exc)
+            return
+        self._pending_disp[self._index(sec, nanosec)] = z
         self._pair()
 
     def _pair(self) -> None:
@@ -194,6 +226,8 @@ class RmsMetricsNode(SuspensionNode):
         values: dict[str, object] = {
             "samples": self.metrics.count, "samples_expected": self.N + 1,
             "missing_samples": self.missing, "rejected_samples": self.rejected}
+        if self.undecodable:
+            values["undecodable_samples"] = self.undecodable
         for key in ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms_mm"):
             values[key] = s.get(key, math.nan)
         return level, "complete" if self.complete else "collecting", values
@@ -210,10 +244,12 @@ class RmsMetricsNode(SuspensionNode):
         self.finish(EXIT_ERROR)
 
     def run(self) -> int:
-        return self.spin_hot_until_done(self.open_sample_inputs(self.inputs),
+        raw = [topic for _, topic, _ in self.inputs]  # decoded by wire / wire_state
+        return self.spin_hot_until_done(self.open_sample_inputs(self.inputs, raw=raw),
                                         service_period=0.05,
                                         between=self._check_end if self.run_end.enabled
-                                        else None)
+                                        else None,
+                                        batch_period=self.param("take_period"))
 
     def on_shutdown(self) -> None:
         if not self.written:

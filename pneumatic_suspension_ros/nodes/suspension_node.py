@@ -259,12 +259,17 @@ class SuspensionNode(ParamNode):
     def spin_hot_until_done(self, subscriptions: Sequence[Any] | None,
                             service_period: float = 0.02,
                             poll: float | Callable[[], float] = 0.05,
-                            between: Callable[[], None] | None = None) -> int:
+                            between: Callable[[], None] | None = None,
+                            batch_period: float = 0.0,
+                            sleep: Callable[[float], None] = time.sleep) -> int:
         """run() for a node that reacts to 1 kHz samples: HotLoop until finished.
 
         `between` runs after every wake-up (at least every `poll` seconds; a
         callable `poll` is asked before each wait, so a watchdog can wake at
-        its own deadline).
+        its own deadline). A node with no deadline per sample (rms_metrics)
+        gives a `batch_period`: after each wake-up it sleeps that long, so
+        the samples meanwhile queue in its reader and are taken together,
+        one wake-up per period instead of one per sample.
         """
         if subscriptions is None:  # stopped (or gave up) while waiting for its inputs
             self.on_shutdown()
@@ -275,6 +280,8 @@ class SuspensionNode(ParamNode):
                 hot.spin(poll() if callable(poll) else poll)
                 if between is not None:
                     between()
+                if batch_period > 0.0:
+                    sleep(batch_period)
         finally:
             hot.close()
         self.on_shutdown()
