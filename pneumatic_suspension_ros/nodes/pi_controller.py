@@ -51,7 +51,7 @@ from .diagnostics import ERROR, OK, WARN, Diagnostics
 from .params import NodeParam
 from .process import run_node
 from .qos import QOS_SAMPLES
-from .scheduling import sched_priority_param
+from .scheduling import cpu_affinity_param, pin_process, sched_priority_param
 from .suspension_node import SuspensionNode
 from .dds_transport import avoid_shared_memory
 from .rig_end import end_params, make_run_end
@@ -79,6 +79,7 @@ class PiControllerNode(SuspensionNode):
     MUTABLE_GROUPS = ("controller",)
     NODE_PARAMS = (
         sched_priority_param(),
+        cpu_affinity_param(),
         NodeParam("stale_ticks", 10,
                   "0 V and ERROR when no good sprung_accel came for longer than this many "
                   "ticks (realtime: steady clock; lockstep: sim time)", 1, 1_000_000, "ticks"),
@@ -415,6 +416,9 @@ class PiControllerNode(SuspensionNode):
         subs = self.open_sample_inputs(inputs, raw=raw)
         if subs is not None and self.pairing and not self.pairs.exact:
             self._actuator_sub = subs[0]
+        if subs is not None:  # beside the plant, on the other CPU (every DDS thread too)
+            pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
+                        self.get_logger())
         return self.spin_hot_until_done(subs, poll=self._poll_timeout, between=self._between)
 
     def on_shutdown(self) -> None:
