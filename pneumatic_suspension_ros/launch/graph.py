@@ -121,11 +121,11 @@ def subscriber_counts(configuration: str, record: bool, needs_actuator: bool,
         return int(topic in recorded)
 
     return {
-        "pi_controller": {"wait_valve_subscribers": rec + int(integrated)},
-        "road_profile": {"wait_subscribers": 1 + rec},
+        "pi_controller": {"wait_valve_subscribers": int(integrated) + also("valve_voltage")},
+        "road_profile": {"wait_subscribers": 1 + also("road_height")},
         "plant": {
-            "wait_state_subscribers": 1 - sprung + rec,
-            "wait_accel_subscribers": int(integrated) + sprung + rec,
+            "wait_state_subscribers": 1 - sprung + also("suspension_state"),
+            "wait_accel_subscribers": int(integrated) + sprung + also("sprung_accel"),
             "wait_displacement_subscribers": sprung + also("sprung_displacement"),
             "wait_pressure_subscribers": also("air_spring_pressure"),
             "wait_actuator_subscribers": int(bool(needs_actuator)) + also("actuator_state"),
