@@ -18,7 +18,12 @@ the absolute figures do not.
 
     python scripts/bench_suite.py [--duration 20] [--no-record] [--sched-priority N]
                                   [--floor-seconds 5] [--out DIR] [--json FILE]
-                                  [--params FILE] [--fastdds-profile FILE]
+                                  [--params FILE] [--fastdds-profile FILE] [--busy]
+
+--busy runs the suite (not the floor) with one other busy process on the
+machine (`python -c 'while 1: pass'`, started and killed here): the load
+issue 10's "one busy process" target is stated for. Without it the target
+lines judge whatever load the run had (printed beside them).
 
 --params FILE runs the suite with that params file (e.g. a copy of
 config/case2_random_integrated.yaml with plant: cpu_affinity: "off", to
@@ -44,17 +49,21 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 from bench_floor import measure_floor, summary_lines  # noqa: E402
 
+from pneumatic_suspension_ros.launch.procs import LoggedProcess  # noqa: E402
+
 TARGETS = {"lockstep_rtf": 1.0, "realtime_tick_rate": 999.0, "realtime_drift_ms": 5.0}
-#: issue 10 item 3: (name, text, met(lockstep, realtime, ratios)); the quiet-machine ones
-#: can only be judged when the load average printed with them is low
+#: issue 10 item 3: (text, the load it is stated for, met(lockstep, realtime, ratios)); a
+#: quiet-machine one can only be judged when the load average printed with it is low
 ISSUE10_TARGETS = (
-    ("lockstep >= 2x real time (stretch 3x)", lambda ls, rt, r: ls["real_time_factor"] >= 2.0),
-    ("lockstep >= 0.5 of the raw ping-pong rate", lambda ls, rt, r: r["lockstep_rate_raw"] >= 0.5),
-    ("realtime >= 99 % answers inside the window (quiet machine)",
+    ("lockstep >= 2x real time (stretch 3x)", "quiet",
+     lambda ls, rt, r: ls["real_time_factor"] >= 2.0),
+    ("lockstep >= 0.5 of the raw ping-pong rate", "quiet",
+     lambda ls, rt, r: r["lockstep_rate_raw"] >= 0.5),
+    ("realtime >= 99 % answers inside the window (quiet machine)", "quiet",
      lambda ls, rt, r: inside_window(rt) >= 0.99),
-    ("realtime sample->command p99 < 1 ms (quiet machine)",
+    ("realtime sample->command p99 < 1 ms (quiet machine)", "quiet",
      lambda ls, rt, r: rt["latency_p99_ms"] < 1.0),
-    ("realtime >= 97 % inside the window (one busy process)",
+    ("realtime >= 97 % inside the window (one busy process)", "busy",
      lambda ls, rt, r: inside_window(rt) >= 0.97),
 )
 
@@ -122,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="params file for the suite (default: case 2 integrated's)")
     p.add_argument("--fastdds-profile", type=Path, default=None,
                    help="FASTDDS_DEFAULT_PROFILES_FILE for floor and suite")
+    p.add_argument("--busy", action="store_true",
+                   help="one busy process beside the suite (not the floor)")
     args = p.parse_args(argv)
     for opt, path in (("--params", args.params), ("--fastdds-profile", args.fastdds_profile)):
         if path is not None and not path.is_file():
@@ -131,14 +142,25 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.floor_seconds > 0 and math.isfinite(args.floor_seconds)):
         p.error(f"--floor-seconds {args.floor_seconds!r}: need a positive number")
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_suite_"))
+    out.mkdir(parents=True, exist_ok=True)
     try:
         floor = measure_floor(args.floor_seconds)
     except RuntimeError as exc:
         raise SystemExit(str(exc)) from exc
     print("\n".join(summary_lines(floor)), flush=True)
-    load = os.getloadavg()[0]
-    ls = run("lockstep", args, out)
-    rt = run("realtime", args, out)
+    busy = None
+    if args.busy:  # a LoggedProcess dies with this bench, however it ends
+        busy = LoggedProcess([sys.executable, "-c", "while 1: pass"], name="busy",
+                             log_path=out / "busy.log")
+        time.sleep(1.0)  # on the CPU before the suite starts
+    try:
+        load = os.getloadavg()[0]
+        ls = run("lockstep", args, out)
+        rt = run("realtime", args, out)
+    finally:
+        if busy is not None:
+            busy.kill()
+            busy.wait()
     ratios = floor_ratios(ls, rt, floor)
     rows = [
         ("lockstep loop wall time", f"{ls['wall_time_s']:.2f} s for {ls['sim_time_s']:.1f} s "
@@ -180,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{'no recorder' if args.no_record else '+ bag_recorder'}, "
           f"sched_priority {args.sched_priority}"
           + (f", params {args.params}" if args.params else "")
+          + (", one busy process" if args.busy else "")
           + (f", Fast DDS profile {args.fastdds_profile}" if args.fastdds_profile else ""))
     for name, value in rows:
         print(f"  {name:<{width}}  {value}")
@@ -187,9 +210,15 @@ def main(argv: list[str] | None = None) -> int:
           and rt["tick_rate_hz"] >= TARGETS["realtime_tick_rate"]
           and abs(rt["drift_ms"]) < TARGETS["realtime_drift_ms"])
     print(f"  targets {'met' if ok else 'NOT met'}; run folders in {out}")
-    print(f"  issue 10 targets (load average {load:.2f} on {os.cpu_count()} CPUs):")
-    for text, met in ISSUE10_TARGETS:
-        print(f"    {'met    ' if met(ls, rt, ratios) else 'NOT met'}  {text}")
+    print(f"  issue 10 targets (load average {load:.2f} on {os.cpu_count()} CPUs"
+          + (", one busy process started here" if args.busy else "") + "):")
+    for text, load_kind, met in ISSUE10_TARGETS:
+        if (load_kind == "busy") != args.busy:  # stated for the other load
+            verdict = "n/a    "
+            text += " (run with --busy)" if load_kind == "busy" else " (not judged: --busy)"
+        else:
+            verdict = "met    " if met(ls, rt, ratios) else "NOT met"
+        print(f"    {verdict}  {text}")
     if args.json:
         args.json.write_text(json.dumps({"lockstep": ls, "realtime": rt, "load": load,
                                          "floor": floor, "ratios": ratios}, indent=2))
