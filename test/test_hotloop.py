@@ -208,8 +208,9 @@ def test_hot_loop_keeps_gc_off_until_close(node: Any) -> None:
 
 
 @pytest.mark.parametrize("setting, mode, cpus, plant, controller", [
-    ("auto", "realtime", {0, 1}, 0, 1),
-    ("auto", "realtime", {2, 5, 7}, 2, 5),
+    ("auto", "realtime", {0, 1}, 0, None),   # auto pins the plant only (AUTO_PINNED)
+    ("auto", "realtime", {2, 5, 7}, 2, None),
+    ("on", "realtime", {2, 5, 7}, 2, 5),
     ("auto", "lockstep", {0, 1}, None, None),
     ("on", "lockstep", {0, 1}, 0, 1),
     ("off", "realtime", {0, 1}, None, None),

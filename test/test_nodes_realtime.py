@@ -84,11 +84,10 @@ def test_realtime_loop_closes(spawn, install_exe, tmp_path):
     # the controller's voltages reached the plant: the plant timed answers to its
     # samples and suspension_state carries the voltages it applied
     assert integrated.stats["latency_samples"] > 0, integrated.stats
-    if len(os.sched_getaffinity(0)) >= 2:  # cpu_affinity auto: on in realtime, CPUs apart
-        pinned = {node: re.search(r"pinned to CPU (\d+)", integrated.logs[node])
-                  for node in ("plant", "pi_controller")}
-        assert all(pinned.values()), {n: integrated.logs[n][-800:] for n in pinned}
-        assert pinned["plant"].group(1) != pinned["pi_controller"].group(1)
+    if len(os.sched_getaffinity(0)) >= 2:  # cpu_affinity auto: the plant pinned in realtime
+        assert re.search(r"plant pinned to CPU \d+", integrated.logs["plant"]), \
+            integrated.logs["plant"][-800:]
+        assert "pinned" not in integrated.logs["pi_controller"]  # auto leaves it free
     assert integrated.metrics["metrics"]["valve_voltage_rms"] > 0.0
     assert integrated.metrics["metrics"]["actuator_force_rms"] > 0.0
     # no valve in the pneumatic configuration: nothing applied, nothing refused as bad

@@ -416,7 +416,7 @@ class PiControllerNode(SuspensionNode):
         subs = self.open_sample_inputs(inputs, raw=raw)
         if subs is not None and self.pairing and not self.pairs.exact:
             self._actuator_sub = subs[0]
-        if subs is not None:  # beside the plant, on the other CPU (every DDS thread too)
+        if subs is not None:  # cpu_affinity on: the CPU beside the plant's (DDS threads too)
             pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
                         self.get_logger())
         return self.spin_hot_until_done(subs, poll=self._poll_timeout, between=self._between)

@@ -15,6 +15,10 @@ from .params import NodeParam
 
 #: which of the allowed CPUs each loop role takes (index into the sorted allowed set)
 AFFINITY_ROLES = {"plant": 0, "controller": 1}
+#: the roles `auto` pins in realtime. Not the controller: pinned beside the plant it made
+#: SCHED_FIFO realtime runs worse (stale trips, max |z1| +150-180 %, README "Benchmarks"),
+#: and at normal priority it changed nothing measurable (docs/NODES.md, "Hot path")
+AUTO_PINNED = ("plant",)
 
 
 def sched_priority_param() -> NodeParam:
@@ -26,8 +30,9 @@ def sched_priority_param() -> NodeParam:
 def cpu_affinity_param() -> NodeParam:
     return NodeParam("cpu_affinity", "auto",
                      "pin every thread of the process to one CPU (plant and controller on "
-                     "different ones): auto = on in realtime when the machine has >= 2 "
-                     "CPUs, off in lockstep", choices=("auto", "on", "off"))
+                     "different ones): auto = on for the plant in realtime when the machine "
+                     "has >= 2 CPUs, else off (the controller: on only when asked)",
+                     choices=("auto", "on", "off"))
 
 
 def affinity_cpu(role: str, setting: str, mode: str,
@@ -44,7 +49,8 @@ def affinity_cpu(role: str, setting: str, mode: str,
     if setting not in ("auto", "on", "off"):
         raise ValueError(f"cpu_affinity {setting!r}: expected auto, on or off")
     cpus = sorted(os.sched_getaffinity(0) if allowed is None else allowed)
-    if setting == "off" or len(cpus) < 2 or (setting == "auto" and mode != "realtime"):
+    if setting == "off" or len(cpus) < 2 or (setting == "auto" and (
+            mode != "realtime" or role not in AUTO_PINNED)):
         return None
     return cpus[AFFINITY_ROLES[role] % len(cpus)]
 
@@ -114,5 +120,5 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
     return True
 
 
-__all__ = ["AFFINITY_ROLES", "NORMAL_PRIORITY_THREADS", "affinity_cpu", "cpu_affinity_param",
+__all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "NORMAL_PRIORITY_THREADS", "affinity_cpu", "cpu_affinity_param",
            "pin_process", "sched_priority_param", "set_realtime_priority"]
