@@ -220,3 +220,33 @@ def test_every_node_reports_health_at_about_1_hz(spawn, install_exe, probe, tmp_
                    if math.isfinite(s.num("rate_hz")))
     print(f"pi_controller rate_hz reports: {rates}")
     assert rates and 500 < rates[len(rates) // 2] < 1500, rates
+
+
+def test_metrics_rejects_bytes_that_are_not_a_joint_state(spawn, install_exe, probe) -> None:
+    """rms_metrics reads suspension_state raw: a sample that does not decode is rejected,
+    counted on /diagnostics and logged once naming the topic; good samples still count."""
+    from rclpy.serialization import serialize_message
+
+    from pneumatic_suspension_ros.model.plant import PlantSample
+
+    metrics = spawn([install_exe("rms_metrics"), "--ros-args", "-p", "mode:=realtime",
+                     "-p", "duration:=1.0", "-p", "exit_on_complete:=false"],
+                    name="rms_metrics")
+    pub = probe.publisher(JointState, "suspension_state")
+    probe.wait_for_subscribers(pub)
+    probe.wait_status("rms_metrics", lambda s: True, 20.0)  # up and reporting
+    good = JointState()
+    good.name = list(PlantSample.field_names())
+    for k in range(3):
+        good.position = [k * 1e-3] + [0.5] * (len(good.name) - 1)
+        set_stamp(good, k * MS)
+        pub.publish(serialize_message(good))
+        pub.publish(b"\x00\x01\x00\x00" + bytes(5))  # CDR, but cut inside the header
+    st = probe.wait_status("rms_metrics", lambda s: s.values.get("undecodable_samples") == "3",
+                           20.0, what="the three undecodable samples counted")
+    assert st.num("samples") == 3 and st.num("rejected_samples") == 3, st.values
+    assert st.level == WARN
+    spawn.stop(metrics)
+    log = spawn.output(metrics)
+    assert log.count("suspension_state: undecodable sample rejected (sensor_msgs/JointState:") \
+        == 1, log[-2000:]

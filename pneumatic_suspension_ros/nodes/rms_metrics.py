@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from array import array
 from pathlib import Path
 
@@ -120,24 +121,22 @@ class RmsMetricsNode(SuspensionNode):
 
     def _on_accel(self, data: bytes) -> None:
         """A sprung_accel sample (CDR: stamp and linear_acceleration.z read)."""
-        self.run_end.sample(time.monotonic_ns())
-        try:
-            sec, nanosec, accel = decode_imu(data)
-        except ValueError as exc:
-            self._undecodable("sprung_accel", exc)
-            return
-        self._pending_accel[self._index(sec, nanosec)] = accel
-        self._pair()
+        self._on_sprung(data, decode_imu, self._pending_accel, "sprung_accel")
 
     def _on_disp(self, data: bytes) -> None:
         """A sprung_displacement sample (CDR: stamp and point.z read)."""
+        self._on_sprung(data, decode_point_stamped, self._pending_disp, "sprung_displacement")
+
+    def _on_sprung(self, data: bytes, decode: Callable[[bytes], tuple[int, int, float]],
+                   pending: dict[int, float], topic: str) -> None:
+        """One sample of the sprung_topics pair: kept until its partner came (_pair)."""
         self.run_end.sample(time.monotonic_ns())
         try:
-            sec, nanosec, z = decode_point_stamped(data)
+            sec, nanosec, value = decode(data)
         except ValueError as exc:
-            self._undecodable("sprung_displacement", exc)
+            self._undecodable(topic, exc)
             return
-        self._pending_disp[self._index(sec, nanosec)] = z
+        pending[self._index(sec, nanosec)] = value
         self._pair()
 
     def _pair(self) -> None:
