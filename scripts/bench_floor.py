@@ -60,6 +60,8 @@ from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
 )
 
 VARIANTS = ("raw", "object", "udp")
+#: the variants that publish pre-serialized bytes and take raw
+RAW_VARIANTS = ("raw", "udp")
 #: --message: (ping type, pong type) as "package/msg/Name"
 MESSAGES = {
     "loop": ("sensor_msgs/msg/Imu", "sensor_msgs/msg/JointState"),
@@ -164,7 +166,7 @@ def _open(role: str, variant: str, message: str, prefix: str) -> tuple[Any, ...]
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f"floor_{role}", context=context)
     pub = node.create_publisher(out_t, out_topic, QOS_SAMPLES)
-    raw = variant in ("raw", "udp")
+    raw = variant in RAW_VARIANTS
     waiter: _Waiter | None = None
 
     def callback(msg: Any) -> None:
@@ -195,7 +197,7 @@ def run_echo(variant: str, message: str, prefix: str, lifetime_s: float) -> int:
     end = time.monotonic() + lifetime_s
     _matched(pub, sub, end)
     print("ready", flush=True)
-    raw = serialize_message(pong) if variant in ("raw", "udp") else None
+    raw = serialize_message(pong) if variant in RAW_VARIANTS else None
     publish = pub.publish
     while not stop and time.monotonic() < end:
         for msg in waiter.wait(0.1):
@@ -215,7 +217,7 @@ def run_ping(variant: str, message: str, prefix: str, seconds: float, warmup_s: 
 
     context, node, pub, sub, waiter, ping = _open("ping", variant, message, prefix)
     _matched(pub, sub, time.monotonic() + START_TIMEOUT_S)
-    raw = serialize_message(ping) if variant in ("raw", "udp") else None
+    raw = serialize_message(ping) if variant in RAW_VARIANTS else None
     publish, wait, clock = pub.publish, waiter.wait, time.monotonic_ns
     rtts: list[int] = []
     timeouts = 0

@@ -27,6 +27,7 @@ from .diagnostics import OK, WARN, Diagnostics
 from .params import NodeParam
 from .process import EXIT_ERROR, run_node
 from .qos import QOS_STATUS
+from .stamps import index_of_parts
 from .suspension_node import SampleInput, SuspensionNode
 from .rig_end import end_params, make_run_end
 
@@ -66,6 +67,7 @@ class RmsMetricsNode(SuspensionNode):
         self.label = self.param("label") or self.run_params.configuration
         self.undecodable = 0  # samples whose bytes were not the message (also rejected)
         self._state = JointStatePositions()
+        self._dt_ns = self.dt_ns  # once: the property rounds on every call
         self._pending_accel: dict[int, float] = {}
         self._pending_disp: dict[int, float] = {}
         self.inputs: list[SampleInput] = (
@@ -94,10 +96,6 @@ class RmsMetricsNode(SuspensionNode):
         self.next_k = k + 1
         return True
 
-    def _index(self, sec: int, nanosec: int) -> int:
-        """Sample index of a stamp k*dt (rounded, as stamps.index_of)."""
-        return (sec * 1_000_000_000 + nanosec + self.dt_ns // 2) // self.dt_ns
-
     def _undecodable(self, topic: str, exc: ValueError) -> None:
         """Bytes that are not the message: rejected, logged once."""
         if not self.undecodable:
@@ -113,7 +111,7 @@ class RmsMetricsNode(SuspensionNode):
         except ValueError as exc:
             self._undecodable("suspension_state", exc)
             return
-        k = self._index(sec, nanosec)
+        k = index_of_parts(sec, nanosec, self._dt_ns)
         if not self._accept(k):
             return
         self.metrics.update(dict(zip(names, values)))
@@ -136,7 +134,7 @@ class RmsMetricsNode(SuspensionNode):
         except ValueError as exc:
             self._undecodable(topic, exc)
             return
-        pending[self._index(sec, nanosec)] = value
+        pending[index_of_parts(sec, nanosec, self._dt_ns)] = value
         self._pair()
 
     def _pair(self) -> None:

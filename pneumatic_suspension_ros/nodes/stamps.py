@@ -14,7 +14,12 @@ def stamp_of(t_ns: int, msg: Time | None = None) -> Time:
 
 def index_of(stamp: Time, dt_ns: int) -> int:
     """Sample index k of a header stamp k*dt (rounded: a stamp off by < dt/2 is still k)."""
-    return (stamp.sec * 1_000_000_000 + stamp.nanosec + dt_ns // 2) // dt_ns
+    return index_of_parts(stamp.sec, stamp.nanosec, dt_ns)
 
 
-__all__ = ["index_of", "stamp_of"]
+def index_of_parts(sec: int, nanosec: int, dt_ns: int) -> int:
+    """index_of for a stamp decoded from CDR bytes (wire: sec and nanosec, no message)."""
+    return (sec * 1_000_000_000 + nanosec + dt_ns // 2) // dt_ns
+
+
+__all__ = ["index_of", "index_of_parts", "stamp_of"]

@@ -260,8 +260,7 @@ class SuspensionNode(ParamNode):
                             service_period: float = 0.02,
                             poll: float | Callable[[], float] = 0.05,
                             between: Callable[[], None] | None = None,
-                            batch_period: float = 0.0,
-                            sleep: Callable[[float], None] = time.sleep) -> int:
+                            batch_period: float = 0.0) -> int:
         """run() for a node that reacts to 1 kHz samples: HotLoop until finished.
 
         `between` runs after every wake-up (at least every `poll` seconds; a
@@ -281,7 +280,7 @@ class SuspensionNode(ParamNode):
                 if between is not None:
                     between()
                 if batch_period > 0.0:
-                    sleep(batch_period)
+                    time.sleep(batch_period)
         finally:
             hot.close()
         self.on_shutdown()
