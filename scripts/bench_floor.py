@@ -28,6 +28,13 @@ missing; the result says which).
 
     python scripts/bench_floor.py [--seconds 5] [--variant raw|object|both]
                                   [--message loop|float64] [--json [FILE]]
+                                  [--cpu-wake-latency on|off]
+
+--cpu-wake-latency on holds the 0 us PM QoS request on /dev/cpu_dma_latency
+while measuring (nodes/scheduling.hold_cpu_wake_latency, what plant and
+pi_controller hold by default): idle CPUs poll instead of sleeping, so the
+floor is measured as a realtime suite runs; off (default) as the machine
+idles by itself. Refused (not root) is an error naming the file.
 
 Printed: round trips/s and RTT p50/p99/p99.9 per variant; --json writes the
 same dict (to FILE, or to stdout alone without FILE). As a module:
@@ -53,6 +60,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+from pneumatic_suspension_ros.nodes.scheduling import hold_cpu_wake_latency  # noqa: E402
 from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
     ProcessGroup,
     StopDeadlines,
@@ -332,9 +340,42 @@ def measure_variant(variant: str, seconds: float, env: dict[str, str], work: Pat
         return json.loads(lines[-1])
 
 
+class _Refusals:
+    """hold_cpu_wake_latency's logger here: what it says, kept for the error."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def info(self, text: str) -> None:
+        self.lines.append(text)
+
+    warning = info
+
+
 def measure_floor(seconds: float = 5.0, variants: tuple[str, ...] = VARIANTS,
-                  message: str = "loop", env: dict[str, str] | None = None) -> dict[str, Any]:
-    """Round trips/s and RTT percentiles of each variant, with what they were measured on."""
+                  message: str = "loop", env: dict[str, str] | None = None,
+                  wake: bool = False) -> dict[str, Any]:
+    """Round trips/s and RTT percentiles of each variant, with what they were measured on.
+
+    `wake`: with the 0 us PM QoS request held (RuntimeError where refused).
+    """
+    held = None
+    if wake:
+        said = _Refusals()
+        held = hold_cpu_wake_latency("on", said)
+        if held is None:
+            raise RuntimeError(f"bench_floor: {'; '.join(said.lines)}")
+    try:
+        result = _measure_floor(seconds, variants, message, env)
+    finally:
+        if held is not None:
+            held.close()
+    result["cpu_wake_latency"] = "on" if wake else "off"
+    return result
+
+
+def _measure_floor(seconds: float, variants: tuple[str, ...], message: str,
+                   env: dict[str, str] | None) -> dict[str, Any]:
     env = dict(ros_environ() if env is None else env)
     domain_id, lock_fd = reserve_domain_id()
     work = Path(tempfile.mkdtemp(prefix="bench_floor_"))
@@ -359,9 +400,11 @@ def measure_floor(seconds: float = 5.0, variants: tuple[str, ...] = VARIANTS,
 
 def summary_lines(floor: dict[str, Any]) -> list[str]:
     """The printed table of measure_floor's result."""
+    idle = ("0 us PM QoS request held: idle CPUs poll"
+            if floor.get("cpu_wake_latency") == "on" else "idle CPUs as the machine has them")
     lines = [f"bench_floor: 2 bare rclpy processes, {floor['message']}, {floor['seconds']:g} s "
-             f"per variant, QOS_SAMPLES, {floor['transport']}, load {floor['load']:.2f} "
-             f"on {floor['cpus']} CPUs"]
+             f"per variant, QOS_SAMPLES, {floor['transport']}, {idle}, load "
+             f"{floor['load']:.2f} on {floor['cpus']} CPUs"]
     for variant in VARIANTS:
         f = floor.get(variant)
         if f is None:
@@ -382,6 +425,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="loop: Imu -> JointState (the suite's pair); float64: Float64 both ways")
     p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
                    help="write the figures as JSON to FILE (stdout without FILE)")
+    p.add_argument("--cpu-wake-latency", choices=("on", "off"), default="off",
+                   help="hold the 0 us PM QoS request while measuring (off)")
     # the two processes' own arguments (the bench starts them)
     p.add_argument("--role", choices=("ping", "echo"), help=argparse.SUPPRESS)
     p.add_argument("--prefix", default="floor", help=argparse.SUPPRESS)
@@ -396,7 +441,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--seconds {args.seconds!r}: need a positive number")
     variants = VARIANTS if args.variant == "both" else (args.variant,)
     try:
-        floor = measure_floor(args.seconds, variants, args.message)
+        floor = measure_floor(args.seconds, variants, args.message,
+                              wake=args.cpu_wake_latency == "on")
     except RuntimeError as exc:
         print(exc, file=sys.stderr)
         return 1

@@ -16,9 +16,18 @@ as a ratio to the floor: the lockstep tick rate over the bare round trip rate
 percentiles over the bare RTT percentiles. The ratios hold across machines;
 the absolute figures do not.
 
+Each suite figure is set against the floor in the same state of the CPUs'
+idle: plant and pi_controller hold a 0 us PM QoS request while they run
+(cpu_wake_latency auto, where /dev/cpu_dma_latency is writable: idle CPUs
+poll, so a message wakes its reader at once; nodes/scheduling.py), so the
+floor is measured with it too (bench_floor --cpu-wake-latency on), and
+without it for reference (the machine as it idles by itself; the figures of
+earlier stops). --cpu-wake-latency on|off is run_suite.sh's option.
+
     python scripts/bench_suite.py [--duration 20] [--no-record] [--sched-priority N]
                                   [--floor-seconds 5] [--out DIR] [--json FILE]
                                   [--params FILE] [--fastdds-profile FILE] [--busy]
+                                  [--cpu-wake-latency auto|on|off]
 
 --busy runs the suite (not the floor) with one other busy process on the
 machine (`python -c 'while 1: pass'`, started and killed here): the load
@@ -48,6 +57,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 from bench_floor import measure_floor, summary_lines  # noqa: E402
+
+from pneumatic_suspension_ros.nodes.scheduling import (  # noqa: E402
+    CPU_DMA_LATENCY,
+    wake_latency_wanted,
+)
 
 from pneumatic_suspension_ros.launch.procs import LoggedProcess  # noqa: E402
 
@@ -81,7 +95,8 @@ def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
         cmd.append("--no-record")
     # always said: run_suite's realtime default is SCHED_FIFO 20 where allowed, and
     # issue 10's targets are for normal priority (0)
-    cmd += ["--sched-priority", str(args.sched_priority)]
+    cmd += ["--sched-priority", str(args.sched_priority),
+            "--cpu-wake-latency", args.cpu_wake_latency]
     if args.params:
         cmd += ["--params", str(args.params)]
     t0 = time.monotonic()
@@ -117,6 +132,11 @@ def floor_ratios(ls: dict, rt: dict, floor: dict) -> dict[str, float]:
     return out
 
 
+def wake_held(setting: str) -> bool:
+    """Whether the suite's loop nodes hold the PM QoS request (as they decide it)."""
+    return wake_latency_wanted(setting) and os.access(CPU_DMA_LATENCY, os.W_OK)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds (20)")
@@ -133,6 +153,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="FASTDDS_DEFAULT_PROFILES_FILE for floor and suite")
     p.add_argument("--busy", action="store_true",
                    help="one busy process beside the suite (not the floor)")
+    p.add_argument("--cpu-wake-latency", choices=("auto", "on", "off"), default="auto",
+                   help="plant's and pi_controller's cpu_wake_latency (auto: realtime only)")
     args = p.parse_args(argv)
     for opt, path in (("--params", args.params), ("--fastdds-profile", args.fastdds_profile)):
         if path is not None and not path.is_file():
@@ -143,11 +165,15 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--floor-seconds {args.floor_seconds!r}: need a positive number")
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_suite_"))
     out.mkdir(parents=True, exist_ok=True)
+    held = wake_held(args.cpu_wake_latency)
+    floors: dict[bool, dict] = {}
     try:
-        floor = measure_floor(args.floor_seconds)
+        for wake in sorted({held, False}):
+            floors[wake] = measure_floor(args.floor_seconds, wake=wake)
+            print("\n".join(summary_lines(floors[wake])), flush=True)
     except RuntimeError as exc:
         raise SystemExit(str(exc)) from exc
-    print("\n".join(summary_lines(floor)), flush=True)
+    floor = floors[held]  # the suite's own state
     busy = None
     if args.busy:  # a LoggedProcess dies with this bench, however it ends
         busy = LoggedProcess([sys.executable, "-c", "while 1: pass"], name="busy",
@@ -162,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             busy.kill()
             busy.wait()
     ratios = floor_ratios(ls, rt, floor)
+    bare = floors[False]["raw"]["round_trips_per_s"]
     rows = [
         ("lockstep loop wall time", f"{ls['wall_time_s']:.2f} s for {ls['sim_time_s']:.1f} s "
          f"simulated (whole script {ls['script_wall_s']:.1f} s)"),
@@ -179,12 +206,17 @@ def main(argv: list[str] | None = None) -> int:
          f"{rt['latency_p50_ms']:.3f}/{rt['latency_p99_ms']:.3f}/{rt['latency_p999_ms']:.3f} ms"),
         ("realtime answers later than answer_window", f"{rt['late_answers']} "
          f"({100 * inside_window(rt):.1f} % inside)"),
+        ("idle CPUs (PM QoS request)",
+         f"{'polling' if held else 'sleeping'} (cpu_wake_latency {args.cpu_wake_latency}); "
+         "the ratios are to the floor measured so"),
         ("lockstep tick rate / floor round trip rate",
          f"{ls['tick_rate_hz']:.1f} ticks/s: {ratios['lockstep_rate_raw']:.3f} of raw "
          f"({floor['raw']['round_trips_per_s']:.1f}/s), {ratios['lockstep_rate_object']:.3f} "
          f"of object ({floor['object']['round_trips_per_s']:.1f}/s), "
          f"{ratios['lockstep_rate_udp']:.3f} of udp, the loop's transport "
-         f"({floor['udp']['round_trips_per_s']:.1f}/s)"),
+         f"({floor['udp']['round_trips_per_s']:.1f}/s)"
+         + (f"; {_ratio(ls['tick_rate_hz'], bare):.3f} of raw with idle CPUs sleeping "
+            f"({bare:.1f}/s)" if held else "")),
         ("lockstep latency p50/p99 / floor RTT p50/p99",
          f"{ratios['lockstep_p50_raw']:.2f}/{ratios['lockstep_p99_raw']:.2f} x raw, "
          f"{ratios['lockstep_p50_object']:.2f}/{ratios['lockstep_p99_object']:.2f} x object"),
@@ -200,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     width = max(len(name) for name, _ in rows)
     print(f"bench_suite: case 2 random, integrated, {args.duration:g} s, "
           f"{'no recorder' if args.no_record else '+ bag_recorder'}, "
-          f"sched_priority {args.sched_priority}"
+          f"sched_priority {args.sched_priority}, cpu_wake_latency {args.cpu_wake_latency}"
           + (f", params {args.params}" if args.params else "")
           + (", one busy process" if args.busy else "")
           + (f", Fast DDS profile {args.fastdds_profile}" if args.fastdds_profile else ""))
@@ -221,7 +253,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"    {verdict}  {text}")
     if args.json:
         args.json.write_text(json.dumps({"lockstep": ls, "realtime": rt, "load": load,
-                                         "floor": floor, "ratios": ratios}, indent=2))
+                                         "floor": floor,
+                                         "floors": {"off": floors[False],
+                                                    "on": floors.get(True)},
+                                         "held": held, "ratios": ratios}, indent=2))
     return 0
 
 

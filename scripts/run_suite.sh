@@ -5,7 +5,7 @@
 #   scripts/run_suite.sh [--case sine|random|step|1|2|3] [--config passive|pneumatic|integrated]
 #                        [--mode lockstep|realtime] [--duration S] [--params FILE]
 #                        [--out DIR] [--no-record | --record-all] [--sched-priority N]
-#                        [--network]
+#                        [--cpu-wake-latency auto|on|off] [--network]
 #
 # Defaults: case 2 (random), integrated, lockstep, the case's paper duration,
 # config/case<N>_<case>_<config>[_realtime: realtime integrated].yaml, out dir runs/.
@@ -26,7 +26,10 @@
 # the code the tests and benchmarks use too. Every node is stopped (SIGINT, then
 # TERM, KILL) at the end or on Ctrl-C. --sched-priority N runs plant, pi_controller and road_profile
 # at SCHED_FIFO N (root/CAP_SYS_NICE); realtime runs default to 20 where allowed,
-# --sched-priority 0 runs them at normal priority.
+# --sched-priority 0 runs them at normal priority. --cpu-wake-latency sets plant's and
+# pi_controller's cpu_wake_latency (a 0 us PM QoS request on /dev/cpu_dma_latency held
+# while they run, so idle CPUs poll instead of sleeping): auto (default) = on in realtime
+# where the device is writable, on = in lockstep too, off = never (docs/NODES.md).
 # Exit status: 0 when every node exited cleanly, else 1.
 #
 # --- rig mode (docs/HIL.md) -------------------------------------------------------
@@ -58,7 +61,7 @@ die() { echo "run_suite: error: $*" >&2; exit 2; }
 
 case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
 record_all=0
-config_set=0 mode_set=0 prio=auto network=0
+config_set=0 mode_set=0 prio=auto network=0 wake=auto
 rig=0 rig_ns=/rig rig_adapter_params="" rig_adapter=1 rig_rebase=0   # --rig mode (docs/HIL.md)
 rig_start_timeout=60 rig_idle_timeout=5
 while [ $# -gt 0 ]; do
@@ -79,6 +82,7 @@ while [ $# -gt 0 ]; do
         --no-record) record=0; shift ;;
         --record-all) record_all=1; shift ;;
         --sched-priority) prio="${2:?--sched-priority needs a value}"; shift 2 ;;
+        --cpu-wake-latency) wake="${2:?--cpu-wake-latency needs a value}"; shift 2 ;;
         --network) network=1; shift ;;   # discovery beyond this host (docs/HIL.md)
         -h|--help) usage; exit 0 ;;
         *) usage >&2; die "unknown argument: $1" ;;
@@ -110,6 +114,8 @@ fi
 if ! [[ "$prio" =~ ^[0-9]+$ ]] || [ "$prio" -gt 99 ]; then
     die "--sched-priority must be 0..99, not '$prio'"
 fi
+case "$wake" in auto|on|off) ;; *)
+    die "--cpu-wake-latency must be auto, on or off, not '$wake'" ;; esac
 if [ -n "$duration" ] && ! [[ "$duration" =~ ^[0-9]+([.][0-9]*)?$ ]]; then
     die "--duration must be a number of seconds, not '$duration'"
 fi
@@ -287,7 +293,7 @@ if [ "$rig" = 1 ]; then
     echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir, params $params"
     rig_args=(--run-dir "$run_dir" --needs-actuator "$needs_actuator" --record "$record"
               --rig-ns "$rig_ns" --start-timeout "$rig_start_timeout"
-              --idle-timeout "$rig_idle_timeout" --prio "$prio"
+              --idle-timeout "$rig_idle_timeout" --prio "$prio" --wake "$wake"
               --run-seconds "${duration:-$(file_setting duration)}")
     if [ -n "$duration" ]; then rig_args+=(--duration "$duration"); fi
     if [ "$rig_adapter" = 0 ]; then rig_args+=(--no-adapter); fi
@@ -307,7 +313,7 @@ fi
 
 label="case${case_no}_${case_name}_${config}"
 graph_args=(--configuration "$config" --mode "$mode" --record "$record"
-            --needs-actuator "$needs_actuator" --prio "$prio" --run-dir "$run_dir"
+            --needs-actuator "$needs_actuator" --prio "$prio" --wake "$wake" --run-dir "$run_dir"
             --label "$label" --case-name "$case_name")
 if [ "$record_all" = 1 ]; then graph_args+=(--record-all); fi
 # the graph's node parameters (summary/stats paths, how many readers each lockstep

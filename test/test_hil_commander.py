@@ -70,9 +70,13 @@ def test_lockstep_plant_obeys_only_its_commander_node_and_equals_the_reference(
 
 def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_naming_it(
         spawn, install_exe, tmp_path, probe) -> None:
-    # the intruder answers from sample 50 on: the controller is heard first (the default
-    # rule, commander_node empty), then every tick is raced by the intruder
-    intruder = start_intruder(spawn, "--from-sample", "50")
+    # the intruder answers from sample 1 on: the controller is heard first (the default
+    # rule, commander_node empty) because in lockstep sample 1 goes out only after the
+    # commander's answer to sample 0 came in; then every tick is raced by the intruder.
+    # (From sample 50 it once answered none: it had 50 samples to take through
+    # spin_once and its writer's match to wait for before its first answer, and the
+    # 500-tick run took 0.19 s of wall at 2 630 ticks/s with idle CPUs polling.)
+    intruder = start_intruder(spawn, "--from-sample", "1")
     # the plant waits for the probe too (suspension_state: metrics + probe), so the probe's
     # /diagnostics reader, discovered with it, hears the plant's last word
     probe.subscribe(JointState, "suspension_state")
@@ -82,8 +86,8 @@ def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_n
     assert spawn.stop(intruder) == 0
     assert run.codes["plant"] == 0 and run.codes["rms_metrics"] == 0, describe(run)
     st = run.stats
-    # (not every one of samples 50..500: the intruder's reader may match after the first)
-    assert st["intruder_voltages"] > 0, describe(run)
+    # (not every one of samples 1..500: the intruder's writer may match after the first)
+    assert st["intruder_voltages"] > 0, (describe(run), spawn.output(intruder))
     assert st["answers_on_time"] == cfg.n_steps + 1 and st["answers_duplicate"] == 0
     ref = run_closed_loop(cfg, record=False).metrics
     got = run.metrics["metrics"]

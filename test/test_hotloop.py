@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import gc
 import os
+import struct
 import time
 from typing import Any
 
@@ -21,7 +22,12 @@ from sensor_msgs.msg import Imu  # noqa: E402
 
 from pneumatic_suspension_ros.nodes.hot_loop import GcQuiet, HotLoop  # noqa: E402
 from pneumatic_suspension_ros.nodes.qos import QOS_SAMPLES  # noqa: E402
-from pneumatic_suspension_ros.nodes.scheduling import affinity_cpu, pin_process  # noqa: E402
+from pneumatic_suspension_ros.nodes.scheduling import (  # noqa: E402
+    affinity_cpu,
+    hold_cpu_wake_latency,
+    pin_process,
+    wake_latency_wanted,
+)
 from pneumatic_suspension_ros.wire import ImuEncoder, decode_imu  # noqa: E402
 
 
@@ -34,7 +40,6 @@ class _Log:
 
     def warning(self, text: str) -> None:
         self.lines.append(("warning", text))
-
 
 @pytest.fixture
 def node(monkeypatch: pytest.MonkeyPatch) -> Any:
@@ -259,5 +264,133 @@ def test_service_collects_the_young_generation_past_the_limit(node: Any) -> None
         hot.service()
         assert hot.gc_collections == before + 1 and gc.get_count()[0] < 1000
         del junk
+    finally:
+        hot.close()
+
+
+@pytest.mark.parametrize("setting,wanted", [("auto", True), ("on", True), ("off", False)])
+def test_wake_latency_wanted(setting: str, wanted: bool) -> None:
+    assert wake_latency_wanted(setting) is wanted
+
+
+def test_wake_latency_bad_setting_names_the_value(tmp_path: Any) -> None:
+    with pytest.raises(ValueError, match="'always'"):
+        wake_latency_wanted("always")
+    with pytest.raises(ValueError, match="'False'"):
+        hold_cpu_wake_latency("False", _Log(), path=str(tmp_path / "x"))
+
+
+def test_the_wake_latency_request_is_a_0_held_until_close(tmp_path: Any) -> None:
+    """What the kernel reads: one native int32 of 0 written to the open file; closing
+    the file is what drops the request."""
+    path = tmp_path / "cpu_dma_latency"
+    path.write_bytes(b"")
+    log = _Log()
+    held = hold_cpu_wake_latency("auto", log, path=str(path))
+    assert held is not None
+    assert path.read_bytes() == struct.pack("i", 0)
+    fd = held.fd
+    os.fstat(fd)  # open while held
+    held.close()
+    with pytest.raises(OSError):
+        os.fstat(fd)
+    held.close()  # twice is harmless
+    assert log.lines == [("info", f"cpu_wake_latency auto: holding a 0 us PM QoS request "
+                                  f"on {path}")]
+
+
+def test_the_wake_latency_request_not_wanted_touches_nothing(tmp_path: Any) -> None:
+    log = _Log()
+    path = tmp_path / "absent"
+    assert hold_cpu_wake_latency("off", log, path=str(path)) is None
+    assert log.lines == [] and not path.exists()
+
+
+@pytest.mark.parametrize("setting,level", [("auto", "info"), ("on", "warning")])
+def test_a_refused_wake_latency_request_is_logged_and_the_run_goes_on(
+        tmp_path: Any, setting: str, level: str) -> None:
+    """No device (another kernel) or no permission (not root): logged, naming the file
+    and why; a warning only when it was asked for explicitly."""
+    log = _Log()
+    path = tmp_path / "no" / "cpu_dma_latency"
+    assert hold_cpu_wake_latency(setting, log, path=str(path)) is None
+    ((got_level, text),) = log.lines
+    assert got_level == level and str(path) in text and "No such file" in text, log.lines
+
+
+# ------------------------------------------------------------- service_after
+
+class _Clock:
+    def __init__(self) -> None:
+        self.ns = 0
+
+    def __call__(self) -> int:
+        return self.ns
+
+
+def _service_after_loop(node: Any, after: bool) -> tuple[HotLoop, Any, Any, _Clock, list[str]]:
+    events: list[str] = []
+    answered_pub = node.create_publisher(Imu, "hot_answered", QOS_SAMPLES)
+    other_pub = node.create_publisher(Imu, "hot_other", QOS_SAMPLES)
+    answered = node.create_subscription(Imu, "hot_answered", lambda m: events.append("answered"),
+                                        QOS_SAMPLES, raw=True)
+    other = node.create_subscription(Imu, "hot_other", lambda m: events.append("other"),
+                                     QOS_SAMPLES, raw=True)
+    clock = _Clock()
+    hot = HotLoop(node, [answered, other], service_period=0.02, quiet_gc=False,
+                  service_after=[answered] if after else (), clock=clock)
+    hot.service = lambda budget=8: events.append("service")  # type: ignore[method-assign]
+    end = time.monotonic() + 10.0
+    while min(answered_pub.get_subscription_count(), other_pub.get_subscription_count()) < 1 \
+            and time.monotonic() < end:
+        time.sleep(0.01)
+    return hot, answered_pub, other_pub, clock, events
+
+
+def _deliver(hot: HotLoop, pub: Any, events: list[str], what: str) -> None:
+    pub.publish(ImuEncoder("sprung_mass").encode(0, 0, 0.0))
+    end = time.monotonic() + 10.0
+    while what not in events and time.monotonic() < end:
+        hot.spin(0.05)
+    assert what in events, events
+
+
+def test_service_after_runs_right_after_an_answered_sample_not_before_a_wait(node: Any) -> None:
+    """Why: a service() call as the next sample arrives delays its answer."""
+    hot, answered_pub, other_pub, clock, events = _service_after_loop(node, after=True)
+    try:
+        clock.ns = 1_000_000
+        hot.spin(0.0)
+        assert events == []  # due (never serviced), but no answer yet and not overdue
+        _deliver(hot, other_pub, events, "other")
+        assert events == ["other"]  # another input's sample does not open the idle time
+        _deliver(hot, answered_pub, events, "answered")
+        assert events == ["other", "answered", "service"]  # after the sample, in that spin
+        events.clear()
+        clock.ns += 1_000_000  # 1 ms later: not due again
+        _deliver(hot, answered_pub, events, "answered")
+        assert events == ["answered"]
+        events.clear()
+        clock.ns += 25_000_000  # past the period: due, but it waits for an answer...
+        hot.spin(0.0)
+        assert events == []
+        clock.ns += 20_000_000  # ...until one more period has passed without one
+        hot.spin(0.0)
+        assert events == ["service"]
+    finally:
+        hot.close()
+
+
+def test_without_service_after_service_runs_before_the_wait_when_due(node: Any) -> None:
+    hot, answered_pub, _other, clock, events = _service_after_loop(node, after=False)
+    try:
+        hot.spin(0.0)
+        assert events == ["service"]  # due at start
+        events.clear()
+        _deliver(hot, answered_pub, events, "answered")
+        assert events == ["answered"]  # not due: 0 ns on the clock since
+        clock.ns = 20_000_000
+        hot.spin(0.0)
+        assert events == ["answered", "service"]
     finally:
         hot.close()

@@ -35,6 +35,7 @@ from pneumatic_suspension_ros.launch.procs import (
     ros_environ,
 )
 from pneumatic_suspension_ros.launch.run import Interrupted, run_graph, shell_code
+from pneumatic_suspension_ros.run_params import parse_setting
 
 PY = sys.executable
 #: prints "up", then waits for SIGINT and exits 0 (a node stopped at the end of a run)
@@ -304,6 +305,33 @@ def test_the_rig_graph_remaps_to_the_rig_and_bounds_the_run(tmp_path):
     assert bare.ends[0].timeout == 10 + 60 + 5 + 20
     with pytest.raises(ValueError, match="idle_timeout"):
         RigOptions(idle_timeout=0.0)
+
+
+def test_the_wake_setting_reaches_plant_and_controller_as_a_string(tmp_path):
+    """--cpu-wake-latency: auto leaves the nodes' own default; on/off go to plant and
+    pi_controller quoted (bare YAML reads on/off as booleans, which the string
+    parameter refuses), in the params file and on the rig's command lines alike."""
+    common = dict(configuration="integrated", mode="realtime", record=False,
+                  needs_actuator=False, params=tmp_path / "p.yaml", run_dir=tmp_path, label="x")
+    assert not any(".cpu_wake_latency=" in s for s in suite_graph(**common).sets())
+    sets = suite_graph(**common, wake="off").sets()
+    assert {s for s in sets if ".cpu_wake_latency=" in s} == {
+        'plant.cpu_wake_latency="off"', 'pi_controller.cpu_wake_latency="off"'}
+    # run_suite writes them with run_params --set: they must come back as the string
+    assert {parse_setting(s) for s in sets if ".cpu_wake_latency=" in s} == {
+        ("plant", "cpu_wake_latency", "off"), ("pi_controller", "cpu_wake_latency", "off")}
+    rig = rig_graph(params=tmp_path / "p.yaml", run_dir=tmp_path, needs_actuator=False,
+                    record=False, duration=None, run_seconds=2.0, wake="on",
+                    rig=RigOptions(adapter=False))
+    args = {n.name: n.args for n in rig.nodes}
+    assert 'pi_controller:cpu_wake_latency:="on"' in args["pi_controller"]
+    assert not any("cpu_wake_latency:=" in a for a in args["rms_metrics"])
+    for bad in ("sometimes", "ON"):
+        with pytest.raises(ValueError, match=repr(bad)):
+            suite_graph(**common, wake=bad)
+        with pytest.raises(ValueError, match=repr(bad)):
+            rig_graph(params=tmp_path, run_dir=tmp_path, needs_actuator=False, record=False,
+                      duration=None, run_seconds=2.0, wake=bad, rig=RigOptions())
 
 
 def test_the_cli_prints_the_graphs_node_parameters(tmp_path, capsys):

@@ -7,6 +7,8 @@ the same metrics (in fact bit for bit: same samples, same order, same sums).
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from hil_support import probe_fixture, stamp_ns  # noqa: F401
@@ -63,6 +65,11 @@ def test_lockstep_suite_equals_offline_reference(spawn, install_exe, tmp_path, n
     assert st["answers_missing"] == 0
     if cfg.configuration.value == "integrated":  # sample N's answer too, not the last d
         assert st["answers_on_time"] == cfg.n_steps + 1 - delay
+    # cpu_wake_latency auto: both loop nodes hold the PM QoS request where it is allowed
+    said = ("holding a 0 us PM QoS request on /dev/cpu_dma_latency"
+            if os.access("/dev/cpu_dma_latency", os.W_OK) else "/dev/cpu_dma_latency refused")
+    for node in ("plant", "pi_controller"):
+        assert f"cpu_wake_latency auto: {said}" in run.logs[node], run.logs[node][-800:]
 
 
 def test_one_tick_of_delay_changes_the_integrated_run():

@@ -88,6 +88,13 @@ def test_realtime_loop_closes(spawn, install_exe, tmp_path):
         assert re.search(r"plant pinned to CPU \d+", integrated.logs["plant"]), \
             integrated.logs["plant"][-800:]
         assert "pinned" not in integrated.logs["pi_controller"]  # auto leaves it free
+    # cpu_wake_latency auto: both loop nodes hold the PM QoS request where it is allowed,
+    # and say why not where it is not
+    said = ("holding a 0 us PM QoS request on /dev/cpu_dma_latency"
+            if os.access("/dev/cpu_dma_latency", os.W_OK) else "/dev/cpu_dma_latency refused")
+    for node in ("plant", "pi_controller"):
+        assert f"cpu_wake_latency auto: {said}" in integrated.logs[node], \
+            integrated.logs[node][-800:]
     assert integrated.metrics["metrics"]["valve_voltage_rms"] > 0.0
     assert integrated.metrics["metrics"]["actuator_force_rms"] > 0.0
     # no valve in the pneumatic configuration: nothing applied, nothing refused as bad

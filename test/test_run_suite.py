@@ -22,6 +22,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 
 from conftest import REPO_ROOT, exited, wait_until
 from hil_support import probe_fixture  # noqa: F401
@@ -189,3 +190,27 @@ def test_record_all_without_a_simulated_recording_is_refused(extra):
                           text=True, timeout=60)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "--record-all is for a recorded simulated run" in proc.stderr
+
+
+def test_a_bad_cpu_wake_latency_is_refused_naming_it():
+    proc = subprocess.run(["bash", str(SCRIPT), "--cpu-wake-latency", "sometimes"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "--cpu-wake-latency must be auto, on or off, not 'sometimes'" in proc.stderr
+
+
+def test_cpu_wake_latency_off_reaches_both_loop_nodes(spawn, ros_env, tmp_path):
+    """--cpu-wake-latency off: neither plant nor pi_controller holds the PM QoS request
+    (auto holds it where allowed: test_nodes_lockstep); the run folder's params say so."""
+    out = tmp_path / "runs"
+    suite = spawn(["bash", SCRIPT, "--case", "step", "--config", "integrated", "--duration",
+                   "0.2", "--no-record", "--cpu-wake-latency", "off", "--out", out],
+                  name="run_suite")
+    assert suite.wait(240) == 0, spawn.output(suite)[-4000:]
+    run = run_folder(out)
+    for node in ("plant", "pi_controller"):
+        assert "cpu_wake_latency" not in (run / f"{node}.log").read_text()
+    params = yaml.safe_load((run / "params.yaml").read_text())
+    off = sorted(node for node, section in params.items()
+                 if section["ros__parameters"].get("cpu_wake_latency") == "off")
+    assert off == ["pi_controller", "plant"], params

@@ -1,14 +1,14 @@
 """run_suite.sh's launch part: ``python -m pneumatic_suspension_ros.launch CMD ...``.
 
   sets  --configuration C --mode M --record 0|1 [--record-all] --needs-actuator 0|1
-        --prio N --run-dir D --label L
+        --prio N [--wake auto|on|off] --run-dir D --label L
       print the node parameters the graph decides (``node.key=value``, one a line),
       for ``run_params --set``
   suite (the same options) --case-name NAME [--exe-dir DIR]
       run the simulated loop on <run-dir>/params.yaml; exit 0 / 1 / 130
   rig   --run-dir D --needs-actuator 0|1 --record 0|1 --run-seconds S [--duration S]
         [--rig-ns NS] [--no-adapter] [--adapter-params F] [--rebase]
-        [--start-timeout S] [--idle-timeout S] [--prio N] [--exe-dir DIR]
+        [--start-timeout S] [--idle-timeout S] [--prio N] [--wake W] [--exe-dir DIR]
       run the loop on a rig (docs/HIL.md); exit 0 / 1 / 130
 
 Without --exe-dir nodes start with ``ros2 run``. Node logs: <run-dir>/<node>.log.
@@ -55,6 +55,8 @@ def _parser() -> argparse.ArgumentParser:
                        help="record every per-tick topic, not only the loop's and the state")
         s.add_argument("--needs-actuator", required=True, type=_flag)
         s.add_argument("--prio", type=int, default=0)
+        s.add_argument("--wake", default="auto",
+                       help="plant's and pi_controller's cpu_wake_latency (auto, on, off)")
         s.add_argument("--run-dir", required=True, type=Path)
         s.add_argument("--label", required=True)
         s.add_argument("--case-name", default="")
@@ -72,6 +74,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--start-timeout", type=_seconds, default=60.0)
     r.add_argument("--idle-timeout", type=_seconds, default=5.0)
     r.add_argument("--prio", type=int, default=0)
+    r.add_argument("--wake", default="auto",
+                   help="pi_controller's cpu_wake_latency (auto, on, off)")
     r.add_argument("--exe-dir", type=Path)
     return p
 
@@ -84,7 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             graph = rig_graph(
                 params=params, run_dir=args.run_dir, needs_actuator=args.needs_actuator,
                 record=args.record, duration=args.duration, run_seconds=args.run_seconds,
-                prio=args.prio, rig=RigOptions(
+                prio=args.prio, wake=args.wake, rig=RigOptions(
                     ns=args.rig_ns, adapter=not args.no_adapter,
                     adapter_params=args.adapter_params, rebase=args.rebase,
                     start_timeout=args.start_timeout, idle_timeout=args.idle_timeout))
@@ -93,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 record=args.record, needs_actuator=args.needs_actuator,
                                 params=params, run_dir=args.run_dir, label=args.label,
                                 case_name=args.case_name, prio=args.prio,
-                                record_all=args.record_all)
+                                record_all=args.record_all, wake=args.wake)
     except ValueError as exc:
         print(f"launch: error: {exc}", file=sys.stderr)
         return 2

@@ -12,14 +12,20 @@ reader counted here is matched (docs/NODES.md). ROS-free: plain data.
 from __future__ import annotations
 
 from collections.abc import Mapping
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
+
+import yaml
 
 CONFIGURATIONS = ("passive", "pneumatic", "integrated")
 MODES = ("lockstep", "realtime")
 #: the nodes a realtime loop runs at SCHED_FIFO when asked (--sched-priority)
 LOOP_NODES = ("plant", "pi_controller", "road_profile")
+#: the nodes that hold the PM QoS request (their cpu_wake_latency; --cpu-wake-latency)
+WAKE_NODES = ("plant", "pi_controller")
+WAKE_SETTINGS = ("auto", "on", "off")
 #: the 1 kHz sample topics of a simulated run (actuator_state: integrated only)
 SAMPLE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
                  "suspension_state", "valve_voltage")
@@ -76,9 +82,19 @@ class Graph:
 
 
 def _yaml_word(value: object) -> str:
+    """`value` as YAML that reads back as itself: a string YAML takes for another
+    type (on, off, 1) is quoted."""
     if isinstance(value, bool):
         return "true" if value else "false"
+    if isinstance(value, str) and yaml.safe_load(value) != value:
+        return json.dumps(value)
     return str(value)
+
+
+def _check_wake(wake: str) -> None:
+    if wake not in WAKE_SETTINGS:
+        raise ValueError(f"cpu wake latency must be one of {', '.join(WAKE_SETTINGS)}, "
+                         f"not {wake!r}")
 
 
 def _check(configuration: str, mode: str, prio: int) -> None:
@@ -163,7 +179,7 @@ def _topic_list(topics: list[str]) -> str:
 
 def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: bool,
                 params: Path, run_dir: Path, label: str, case_name: str = "",
-                prio: int = 0, record_all: bool = False) -> Graph:
+                prio: int = 0, record_all: bool = False, wake: str = "auto") -> Graph:
     """The simulated loop: rms_metrics, pi_controller, [bag_recorder], road_profile, plant.
 
     Every node reads ``params`` (the run folder's params.yaml, which must hold
@@ -171,6 +187,7 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
     then rms_metrics within :data:`METRICS_GRACE_S`; the rest are stopped.
     """
     _check(configuration, mode, prio)
+    _check_wake(wake)
     run_dir = Path(run_dir)
     node_params: dict[str, dict[str, object]] = {
         "rms_metrics": {"summary_path": str(run_dir / "metrics.json"), "label": label},
@@ -182,6 +199,9 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
     if prio:
         for node in LOOP_NODES:
             node_params[node]["sched_priority"] = prio
+    if wake != "auto":
+        for node in WAKE_NODES:
+            node_params.setdefault(node, {})["cpu_wake_latency"] = wake
     file_args = ("--ros-args", "--params-file", str(params))
     nodes = [NodeSpec("rms_metrics", "rms_metrics", file_args),
              NodeSpec("pi_controller", "pi_controller", file_args)]
@@ -232,7 +252,7 @@ def _seconds(value: float) -> str:
 def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: bool,
               record: bool, duration: str | None, run_seconds: float,
               mode: Literal["realtime"] = "realtime", configuration: str = "integrated",
-              prio: int = 0) -> Graph:
+              prio: int = 0, wake: str = "auto") -> Graph:
     """The loop on a rig: rms_metrics, pi_controller, [bag_recorder], [rig_adapter]; no plant.
 
     Every node gets ``params`` and node-scoped overrides (``-p node:key:=value``:
@@ -241,6 +261,7 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
     run + both timeouts + 20 s, which fails the run; the rest are stopped.
     """
     _check(configuration, mode, prio)
+    _check_wake(wake)
     run_dir, ns = Path(run_dir), rig.ns
 
     def overrides(node: str) -> list[str]:
@@ -249,6 +270,8 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
             words += ["-p", f"{node}:duration:={duration}"]
         if node in LOOP_NODES and prio:
             words += ["-p", f"{node}:sched_priority:={prio}"]
+        if node in WAKE_NODES and wake != "auto":
+            words += ["-p", f"{node}:cpu_wake_latency:={_yaml_word(wake)}"]
         return words
 
     def ends(node: str) -> list[str]:

@@ -61,10 +61,10 @@ NODE_PARAMETERS: dict[str, set[str]] = {
               "wait_actuator_subscribers",
               "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
               "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height",
-              "cpu_affinity"},
+              "cpu_affinity", "cpu_wake_latency"},
     # the input guards (docs/HIL.md)
-    "pi_controller": {"sched_priority", "cpu_affinity", "stale_ticks", "max_abs_accel",
-                      "failsafe_period", "wait_valve_subscribers", "start_timeout",
+    "pi_controller": {"sched_priority", "cpu_affinity", "cpu_wake_latency", "stale_ticks",
+                      "max_abs_accel", "failsafe_period", "wait_valve_subscribers", "start_timeout",
                       "idle_timeout", "actuator_pairing", "actuator_max_age_ticks"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete",
                     "take_period",

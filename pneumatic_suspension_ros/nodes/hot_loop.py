@@ -57,6 +57,18 @@ class HotLoop:
     that is logged once (`fallback` says why); a `with_gid` callback then
     gets the message alone (sender None), and the log line says so.
 
+    `service_after` (subscriptions): service() runs right after one of
+    their samples was dispatched, not before a wait: the loop's nodes name
+    the input they answer (the controller sprung_accel, the plant
+    valve_voltage), after which the next sample is most of a tick away; a
+    service() call costs 0.1-1 ms (the executor rebuilds its wait set over
+    every entity) and, run as a sample arrived, it delayed that sample's
+    answer (realtime, 15 s: a plant service() overlapped 3.2 % of all
+    sample->answer windows and 21-31 % of the top 1 %; with service_after
+    0.2 % of all). Without such a sample for one more period (waiting for
+    peers, a fail-safe) it runs before the wait again. `clock` (monotonic
+    ns) is injected for the tests.
+
     The garbage collector is kept out of the tick (`quiet_gc`, on by
     default): at start everything alive is collected and frozen (gc.freeze),
     then automatic collection is off while the loop runs; a young-generation
@@ -70,13 +82,16 @@ class HotLoop:
 
     def __init__(self, node: Node, subscriptions: Sequence[Any],
                  service_period: float = 0.02, private: bool = True,
-                 quiet_gc: bool = True) -> None:
+                 quiet_gc: bool = True, service_after: Sequence[Any] = (),
+                 clock: Callable[[], int] = time.monotonic_ns) -> None:
         self.node = node
         self.subs = list(subscriptions)
         self.executor = SingleThreadedExecutor(context=node.context)
         self.executor.add_node(node)
         self.service_period_ns = int(service_period * 1e9)
         self._next_service = 0
+        self._after = {sub.handle.pointer for sub in service_after}
+        self._clock = clock
         self._stack = ExitStack()
         self._ws = None
         self.fallback = "" if private else "private=False"
@@ -108,10 +123,9 @@ class HotLoop:
 
     def spin(self, timeout: float) -> None:
         """Dispatch whatever hot samples arrive within `timeout` s (0: poll)."""
-        now = time.monotonic_ns()
-        if now >= self._next_service:
-            self._next_service = now + self.service_period_ns
-            self.service()
+        now = self._clock()
+        if now >= self._next_service + (self.service_period_ns if self._after else 0):
+            self._service(now)
             timeout = 0.0  # the caller's condition may hold now: let it look first
         ws = self._ws
         if ws is None:
@@ -124,8 +138,10 @@ class HotLoop:
         ready = ws.get_ready_entities("subscription")
         if not ready:
             return
+        answered = False
         for pointer, handle, msg_type, raw, callback, gid_take in self._takes:
             if pointer in ready:
+                answered = answered or pointer in self._after
                 if gid_take is not None:  # callback(message, publisher GID)
                     while (taken := gid_take()) is not None:
                         callback(*taken)
@@ -135,6 +151,12 @@ class HotLoop:
                     if taken is None:
                         break
                     callback(taken[0])
+        if answered and (now := self._clock()) >= self._next_service:
+            self._service(now)
+
+    def _service(self, now: int) -> None:
+        self._next_service = now + self.service_period_ns
+        self.service()
 
     def _gid_taker(self, sub: Any) -> Callable[[], tuple[Any, bytes] | None] | None:
         """For a subscription marked `with_gid` (its callback takes (msg, gid)): the

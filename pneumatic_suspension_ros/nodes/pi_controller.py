@@ -51,7 +51,13 @@ from .diagnostics import ERROR, OK, WARN, Diagnostics
 from .params import NodeParam
 from .process import run_node
 from .qos import QOS_SAMPLES
-from .scheduling import cpu_affinity_param, pin_process, sched_priority_param
+from .scheduling import (
+    cpu_affinity_param,
+    cpu_wake_latency_param,
+    hold_cpu_wake_latency,
+    pin_process,
+    sched_priority_param,
+)
 from .suspension_node import SuspensionNode
 from .dds_transport import avoid_shared_memory
 from .rig_end import end_params, make_run_end
@@ -80,6 +86,7 @@ class PiControllerNode(SuspensionNode):
     NODE_PARAMS = (
         sched_priority_param(),
         cpu_affinity_param(),
+        cpu_wake_latency_param(),
         NodeParam("stale_ticks", 10,
                   "0 V and ERROR when no good sprung_accel came for longer than this many "
                   "ticks (realtime: steady clock; lockstep: sim time)", 1, 1_000_000, "ticks"),
@@ -416,10 +423,20 @@ class PiControllerNode(SuspensionNode):
         subs = self.open_sample_inputs(inputs, raw=raw)
         if subs is not None and self.pairing and not self.pairs.exact:
             self._actuator_sub = subs[0]
-        if subs is not None:  # cpu_affinity on: the CPU beside the plant's (DDS threads too)
+        wake, answered = None, []
+        if subs is not None:
+            # HotLoop services the node after an answer, not as the next sample comes
+            answered = [subs[[topic for _, topic, _ in inputs].index("sprung_accel")]]
+            # cpu_affinity on: the CPU beside the plant's (DDS threads too)
             pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
                         self.get_logger())
-        return self.spin_hot_until_done(subs, poll=self._poll_timeout, between=self._between)
+            wake = hold_cpu_wake_latency(self.param("cpu_wake_latency"), self.get_logger())
+        try:
+            return self.spin_hot_until_done(subs, poll=self._poll_timeout,
+                                            between=self._between, service_after=answered)
+        finally:
+            if wake is not None:
+                wake.close()
 
     def on_shutdown(self) -> None:
         """Leave the valve at 0 V: a last command, acknowledged before the process goes."""

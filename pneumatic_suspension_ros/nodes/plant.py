@@ -31,7 +31,13 @@ from .params import node_params
 from .process import EXIT_ERROR, STOP, run_node
 from .publisher_gid import GraphNames
 from .qos import QOS_CLOCK, QOS_SAMPLES
-from .scheduling import cpu_affinity_param, pin_process, sched_priority_param
+from .scheduling import (
+    cpu_affinity_param,
+    cpu_wake_latency_param,
+    hold_cpu_wake_latency,
+    pin_process,
+    sched_priority_param,
+)
 from .stamps import stamp_of
 from .suspension_node import SuspensionNode
 
@@ -44,7 +50,8 @@ class PlantNode(SuspensionNode):
     NAME = "plant"
     GROUPS = ("vehicle", "air_spring", "actuator")
     USE_SIM_TIME_IN_LOCKSTEP = False  # the plant is the clock source
-    NODE_PARAMS = (*node_params(PlantSettings), sched_priority_param(), cpu_affinity_param())
+    NODE_PARAMS = (*node_params(PlantSettings), sched_priority_param(), cpu_affinity_param(),
+                   cpu_wake_latency_param())
 
     def __init__(self) -> None:
         super().__init__()
@@ -114,12 +121,16 @@ class PlantNode(SuspensionNode):
         sub_road, self.sub_valve = subs
         self.sub_valve.with_gid = True  # HotLoop: core.on_valve(bytes, publisher GID)
         pin_process("plant", self.param("cpu_affinity"), self.run_params.mode, self.get_logger())
-        self.hot = HotLoop(self, [self.sub_valve, sub_road])  # also: gc off until close()
+        wake = hold_cpu_wake_latency(self.param("cpu_wake_latency"), self.get_logger())
+        # also: gc off until close(); the rest of the node serviced after an answer came
+        self.hot = HotLoop(self, [self.sub_valve, sub_road], service_after=[self.sub_valve])
         try:
             if self.core.run() is Outcome.FAILED:
                 self.finish(EXIT_ERROR)
         finally:
             self.hot.close()
+            if wake is not None:
+                wake.close()
         self.on_shutdown()
         return self.exit_code
 

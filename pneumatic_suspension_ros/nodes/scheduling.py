@@ -1,4 +1,5 @@
-"""Where a loop process runs: CPU affinity by role and SCHED_FIFO priority.
+"""Where a loop process runs: CPU affinity by role, SCHED_FIFO priority, and how
+deep an idle CPU may sleep (a PM QoS request on /dev/cpu_dma_latency).
 
 Why per process and for every thread: the middleware's receive threads wake
 the node's wait set, so they must neither queue behind other processes nor
@@ -8,6 +9,7 @@ run on another CPU than the data they hand over.
 from __future__ import annotations
 
 import os
+import struct
 from collections.abc import Callable, Collection
 from typing import Any
 
@@ -33,6 +35,75 @@ def cpu_affinity_param() -> NodeParam:
                      "different ones): auto = on for the plant in realtime when the machine "
                      "has >= 2 CPUs, else off (the controller: on only when asked)",
                      choices=("auto", "on", "off"))
+
+
+def cpu_wake_latency_param() -> NodeParam:
+    return NodeParam("cpu_wake_latency", "auto",
+                     "hold a PM QoS request of 0 us on /dev/cpu_dma_latency while running, so "
+                     "that an idle CPU polls instead of sleeping and a message wakes its "
+                     "reader at once: auto = where the device is writable (root, or a udev "
+                     "rule), on = the same but a refusal is a warning, off = never",
+                     choices=("auto", "on", "off"))
+
+
+#: the kernel's PM QoS file: while a process holds it open with a value written, no CPU
+#: enters an idle state that takes longer than that many microseconds to leave
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+
+
+def wake_latency_wanted(setting: str) -> bool:
+    """Whether `setting` asks for the PM QoS request (in either mode).
+
+    Why lockstep too: every hop of a lockstep tick wakes a reader on the other
+    CPU, and its CPUs are busy anyway (lockstep 1.63-2.04x -> 2.08-2.49x real
+    time, 3 alternating pairs), so what polling costs is small there.
+    """
+    if setting not in ("auto", "on", "off"):
+        raise ValueError(f"cpu_wake_latency {setting!r}: expected auto, on or off")
+    return setting != "off"
+
+
+class CpuWakeLatency:
+    """A held PM QoS request: 0 us until close() (or the process's end) drops it.
+
+    Why: an idle CPU that halts (a VM's vCPU exits to the host) takes tens of
+    microseconds to wake for the next message, on every hop of the loop.
+    Measured here (2 vCPUs under KVM, cpuidle haltpoll, which polls for a 0
+    request): the floor's ping-pong 5 150-5 620 -> 10 700-11 080 round trips/s,
+    lockstep 1.63-2.04x -> 2.08-2.49x real time (docs/NODES.md, "Hot path").
+    """
+
+    def __init__(self, fd: int, path: str) -> None:
+        self.fd, self.path = fd, path
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+def hold_cpu_wake_latency(setting: str, logger: Any,
+                          path: str = CPU_DMA_LATENCY) -> CpuWakeLatency | None:
+    """The request of `setting`, held; None when not wanted or refused (logged: a
+    warning when asked for with on, info under auto)."""
+    if not wake_latency_wanted(setting):
+        return None
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as exc:
+        say = logger.warning if setting == "on" else logger.info
+        say(f"cpu_wake_latency {setting}: {path} refused ({exc.strerror or exc}); idle CPUs "
+            "may sleep deep, which delays each message's wake-up (docs/NODES.md)")
+        return None
+    try:
+        os.write(fd, struct.pack("i", 0))
+    except OSError as exc:
+        os.close(fd)
+        logger.warning(f"cpu_wake_latency {setting}: writing {path} failed "
+                       f"({exc.strerror or exc}); no request held")
+        return None
+    logger.info(f"cpu_wake_latency {setting}: holding a 0 us PM QoS request on {path}")
+    return CpuWakeLatency(fd, path)
 
 
 def affinity_cpu(role: str, setting: str, mode: str,
@@ -120,5 +191,7 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
     return True
 
 
-__all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "NORMAL_PRIORITY_THREADS", "affinity_cpu", "cpu_affinity_param",
-           "pin_process", "sched_priority_param", "set_realtime_priority"]
+__all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "CPU_DMA_LATENCY", "NORMAL_PRIORITY_THREADS",
+           "CpuWakeLatency", "affinity_cpu", "cpu_affinity_param", "cpu_wake_latency_param",
+           "hold_cpu_wake_latency", "pin_process", "sched_priority_param",
+           "set_realtime_priority", "wake_latency_wanted"]

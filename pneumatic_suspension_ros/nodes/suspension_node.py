@@ -260,7 +260,8 @@ class SuspensionNode(ParamNode):
                             service_period: float = 0.02,
                             poll: float | Callable[[], float] = 0.05,
                             between: Callable[[], None] | None = None,
-                            batch_period: float = 0.0) -> int:
+                            batch_period: float = 0.0,
+                            service_after: Sequence[Any] = ()) -> int:
         """run() for a node that reacts to 1 kHz samples: HotLoop until finished.
 
         `between` runs after every wake-up (at least every `poll` seconds; a
@@ -268,12 +269,15 @@ class SuspensionNode(ParamNode):
         its own deadline). A node with no deadline per sample (rms_metrics)
         gives a `batch_period`: after each wake-up it sleeps that long, so
         the samples meanwhile queue in its reader and are taken together,
-        one wake-up per period instead of one per sample.
+        one wake-up per period instead of one per sample. `service_after`:
+        the inputs after whose samples HotLoop services the rest of the node
+        (HotLoop's docstring).
         """
         if subscriptions is None:  # stopped (or gave up) while waiting for its inputs
             self.on_shutdown()
             return self.exit_code
-        hot = HotLoop(self, subscriptions, service_period=service_period)
+        hot = HotLoop(self, subscriptions, service_period=service_period,
+                      service_after=service_after)
         try:
             while not self.done and not STOP:
                 hot.spin(poll() if callable(poll) else poll)
