@@ -394,3 +394,13 @@ def test_without_service_after_service_runs_before_the_wait_when_due(node: Any) 
         assert events == ["answered", "service"]
     finally:
         hot.close()
+
+
+def test_a_failed_wake_latency_write_holds_nothing_and_says_so() -> None:
+    """/dev/full opens and refuses every write (ENOSPC): the request is not held."""
+    if not os.access("/dev/full", os.W_OK):
+        pytest.skip("no writable /dev/full")
+    log = _Log()
+    assert hold_cpu_wake_latency("auto", log, path="/dev/full") is None
+    ((level, text),) = log.lines
+    assert level == "warning" and "writing /dev/full failed" in text, log.lines
