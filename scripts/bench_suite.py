@@ -60,6 +60,7 @@ from bench_floor import measure_floor, summary_lines  # noqa: E402
 
 from pneumatic_suspension_ros.nodes.scheduling import (  # noqa: E402
     CPU_DMA_LATENCY,
+    SETTINGS,
     wake_latency_wanted,
 )
 
@@ -153,8 +154,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="FASTDDS_DEFAULT_PROFILES_FILE for floor and suite")
     p.add_argument("--busy", action="store_true",
                    help="one busy process beside the suite (not the floor)")
-    p.add_argument("--cpu-wake-latency", choices=("auto", "on", "off"), default="auto",
-                   help="plant's and pi_controller's cpu_wake_latency (auto: realtime only)")
+    p.add_argument("--cpu-wake-latency", choices=SETTINGS, default="auto",
+                   help="plant's and pi_controller's cpu_wake_latency (auto: where "
+                        f"{CPU_DMA_LATENCY} is writable)")
     args = p.parse_args(argv)
     for opt, path in (("--params", args.params), ("--fastdds-profile", args.fastdds_profile)):
         if path is not None and not path.is_file():

@@ -11,8 +11,8 @@ reader counted here is matched (docs/NODES.md). ROS-free: plain data.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -25,7 +25,7 @@ MODES = ("lockstep", "realtime")
 LOOP_NODES = ("plant", "pi_controller", "road_profile")
 #: the nodes that hold the PM QoS request (their cpu_wake_latency; --cpu-wake-latency)
 WAKE_NODES = ("plant", "pi_controller")
-WAKE_SETTINGS = ("auto", "on", "off")
+WAKE_SETTINGS = ("auto", "on", "off")  # nodes.scheduling.SETTINGS (launch imports no ROS)
 #: the 1 kHz sample topics of a simulated run (actuator_state: integrated only)
 SAMPLE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
                  "suspension_state", "valve_voltage")

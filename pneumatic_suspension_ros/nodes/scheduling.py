@@ -15,6 +15,8 @@ from typing import Any
 
 from .params import NodeParam
 
+#: the values of cpu_affinity and cpu_wake_latency
+SETTINGS = ("auto", "on", "off")
 #: which of the allowed CPUs each loop role takes (index into the sorted allowed set)
 AFFINITY_ROLES = {"plant": 0, "controller": 1}
 #: the roles `auto` pins in realtime. Not the controller: pinned beside the plant it made
@@ -34,7 +36,7 @@ def cpu_affinity_param() -> NodeParam:
                      "pin every thread of the process to one CPU (plant and controller on "
                      "different ones): auto = on for the plant in realtime when the machine "
                      "has >= 2 CPUs, else off (the controller: on only when asked)",
-                     choices=("auto", "on", "off"))
+                     choices=SETTINGS)
 
 
 def cpu_wake_latency_param() -> NodeParam:
@@ -43,7 +45,7 @@ def cpu_wake_latency_param() -> NodeParam:
                      "that an idle CPU polls instead of sleeping and a message wakes its "
                      "reader at once: auto = where the device is writable (root, or a udev "
                      "rule), on = the same but a refusal is a warning, off = never",
-                     choices=("auto", "on", "off"))
+                     choices=SETTINGS)
 
 
 #: the kernel's PM QoS file: while a process holds it open with a value written, no CPU
@@ -58,7 +60,7 @@ def wake_latency_wanted(setting: str) -> bool:
     CPU, and its CPUs are busy anyway (lockstep 1.63-2.04x -> 2.08-2.49x real
     time, 3 alternating pairs), so what polling costs is small there.
     """
-    if setting not in ("auto", "on", "off"):
+    if setting not in SETTINGS:
         raise ValueError(f"cpu_wake_latency {setting!r}: expected auto, on or off")
     return setting != "off"
 
@@ -117,7 +119,7 @@ def affinity_cpu(role: str, setting: str, mode: str,
     if role not in AFFINITY_ROLES:
         raise ValueError(f"cpu_affinity role {role!r}: expected one of "
                          f"{', '.join(AFFINITY_ROLES)}")
-    if setting not in ("auto", "on", "off"):
+    if setting not in SETTINGS:
         raise ValueError(f"cpu_affinity {setting!r}: expected auto, on or off")
     cpus = sorted(os.sched_getaffinity(0) if allowed is None else allowed)
     if setting == "off" or len(cpus) < 2 or (setting == "auto" and (
@@ -192,6 +194,6 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
 
 
 __all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "CPU_DMA_LATENCY", "NORMAL_PRIORITY_THREADS",
-           "CpuWakeLatency", "affinity_cpu", "cpu_affinity_param", "cpu_wake_latency_param",
-           "hold_cpu_wake_latency", "pin_process", "sched_priority_param",
-           "set_realtime_priority", "wake_latency_wanted"]
+           "SETTINGS", "CpuWakeLatency", "affinity_cpu", "cpu_affinity_param",
+           "cpu_wake_latency_param", "hold_cpu_wake_latency", "pin_process",
+           "sched_priority_param", "set_realtime_priority", "wake_latency_wanted"]
