@@ -110,6 +110,39 @@ def test_records_every_message_and_finishes_on_sigint(spawn, install_exe, tmp_pa
 
 
 @pytest.mark.timeout(60)
+def test_drain_after_a_topic_records_every_message_and_drains_on_it(spawn, install_exe,
+                                                                     tmp_path):
+    bag = tmp_path / "after"
+    rec = start_recorder(spawn, install_exe, bag, "-p", "diagnostics_period:=0.2",
+                         "-p", "topics:=['sprung_accel', 'road_height', '/suspension_state', "
+                         "'/diagnostics']", "-p", "drain_after:=suspension_state")
+    published = run_publisher(spawn, duration=2.0)
+    assert spawn.stop(rec) == 0
+    out = spawn.output(rec)
+    assert "draining right after each /suspension_state message, at most every 0.005 s" in out
+    check_bag(bag, published)
+    statuses = [TS.deserialize_cdr(m.data, m.msgtype).status[0]
+                for m in BagReader(bag).messages(topics=["/diagnostics"])]
+    values = {kv.key: kv.value for kv in statuses[-1].values}
+    # 2 s of a 1 kHz trigger, drains >= 5 ms apart: at most 400 of them came on it (a
+    # drain per message would be 2000); a wait that never saw the trigger would count none
+    assert 100 <= int(values["drains_on_trigger"]) <= 401, values
+
+
+@pytest.mark.timeout(30)
+def test_drain_after_a_topic_not_recorded_is_refused(spawn, install_exe, tmp_path):
+    bag = tmp_path / "refused"
+    rec = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
+                 "-p", "topics:=['sprung_accel']", "-p", "drain_after:=valve_voltage"],
+                name="recorder")
+    assert rec.wait(timeout=20) == 1
+    out = spawn.output(rec)
+    assert "drain_after: /valve_voltage is not among the recorded topics ['/sprung_accel']" \
+        in out, out
+    assert not bag.exists()
+
+
+@pytest.mark.timeout(60)
 def test_all_topics_and_sigterm(spawn, install_exe, tmp_path):
     bag = tmp_path / "all"
     rec = start_recorder(spawn, install_exe, bag, "-p", "diagnostics_period:=0.2",

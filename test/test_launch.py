@@ -18,6 +18,7 @@ import pytest
 
 from pneumatic_suspension_ros.launch import __main__ as launch_cli
 from pneumatic_suspension_ros.launch.graph import (
+    DRAIN_AFTER,
     SAMPLE_TOPICS,
     EndRule,
     Graph,
@@ -246,6 +247,10 @@ def test_the_suite_graph_starts_readers_first_and_ends_with_plant_then_metrics(t
     assert not any(s.startswith("rms_metrics.sched_priority") for s in sets)
     words = " ".join(g.nodes[2].args)
     assert "'suspension_state'" in words and "'/diagnostics'" in words and "case=random" in words
+    # drained right after the controller's answer, which every recording holds
+    assert "drain_after:=valve_voltage" in words
+    assert all(DRAIN_AFTER in recorded_topics(c, n, a) for c in ("passive", "integrated")
+               for n in (False, True) for a in (False, True))
     assert "actuator_state" not in recorded_topics("pneumatic")
     assert "actuator_state" not in recorded_topics("integrated")  # the PI law does not read it
     assert "actuator_state" in recorded_topics("integrated", needs_actuator=True)
@@ -296,6 +301,8 @@ def test_the_rig_graph_remaps_to_the_rig_and_bounds_the_run(tmp_path):
     assert "rig_adapter:start_timeout:=4 " in args["rig_adapter"]
     assert "idle_timeout:=1.5" in args["rms_metrics"]
     assert "'/bench/delta_p'" in args["bag_recorder"] and "'actuator_state'" in args["bag_recorder"]
+    assert "drain_after:=/bench/valve_cmd" in args["bag_recorder"]
+    assert "'/bench/valve_cmd'" in args["bag_recorder"]
     bare = rig_graph(params=tmp_path, run_dir=tmp_path, needs_actuator=False, record=False,
                      duration=None, run_seconds=10.0, rig=RigOptions(adapter=False))
     args = {n.name: " ".join(n.args) for n in bare.nodes}

@@ -31,6 +31,8 @@ SAMPLE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spri
                  "suspension_state", "valve_voltage")
 #: what the recorder records by default: the loop's messages and the full state
 LOOP_RECORDED = ("road_height", "sprung_accel", "suspension_state", "valve_voltage")
+#: the recorder drains right after this one, the loop's last message of a tick (bag/pacing.py)
+DRAIN_AFTER = "valve_voltage"
 #: how long rms_metrics may take to exit by itself after the plant's final sample
 METRICS_GRACE_S = 10.0
 #: how long a node stopped at the end of a run gets after SIGINT
@@ -211,6 +213,7 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
         nodes.append(NodeSpec("bag_recorder", "bag_recorder", (
             "--ros-args", "-p", f"output:={run_dir / 'bag'}",
             "-p", f"topics:={_topic_list(recorded_topics(configuration, needs_actuator, record_all))}",
+            "-p", f"drain_after:={DRAIN_AFTER}",
             "-p", f"custom_data:={_topic_list(custom)}")))
     nodes += [NodeSpec("road_profile", "road_profile", file_args),
               NodeSpec("plant", "plant", file_args)]
@@ -323,6 +326,7 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
         topics = rig_topics + sensed + [f"{ns}/valve_cmd", "suspension_metrics", "/diagnostics"]
         nodes.append(NodeSpec("bag_recorder", "bag_recorder", (
             "--ros-args", "-p", f"output:={run_dir / 'bag'}", "-p", f"topics:={_topic_list(topics)}",
+            "-p", f"drain_after:={ns}/valve_cmd",
             "-p", "custom_data:=['label=rig','configuration=integrated','mode=realtime']")))
     if adapter is not None:  # the writer last: its readers are up when the rig's samples flow
         nodes.append(adapter)

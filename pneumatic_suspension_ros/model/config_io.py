@@ -72,7 +72,8 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     # nodes/bag_recorder.py, bag_player.py
     "bag_recorder": {"output", "topics", "exclude", "exclude_regex", "include_hidden",
                      "discovery_period", "queue_depth", "chunk_size", "flush_period",
-                     "compression", "custom_data", "poll_period", "diagnostics_period"},
+                     "compression", "custom_data", "poll_period", "drain_after",
+                     "diagnostics_period"},
     "bag_player": {"bag", "rate", "topics", "remap", "start_offset", "loop", "clock",
                    "clock_frequency", "delay", "wait_for_subscribers", "wait_timeout",
                    "queue_depth", "allow_command_topics", "command_check_time"},

@@ -11,6 +11,9 @@ this node's own loop rather than by executor callbacks: at 5 kHz the
 executor's per-message overhead costs several times the CPU of a direct
 take (see docs/BAGS.md). Each drain writes, in receive-time order, every
 message received before the drain began, so the file is in log-time order.
+With `drain_after` (a loop's last message of a tick, valve_voltage) a drain
+follows that message, so the recorder works in the loop's idle part of the
+tick (bag/pacing.py says why).
 
 A chunk reaches the file every `chunk_size` bytes or `flush_period` seconds,
 whichever comes first: a SIGKILLed recorder loses at most that much
@@ -24,7 +27,7 @@ import heapq
 import itertools
 import re
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -38,6 +41,7 @@ from rclpy.subscription import Subscription
 from ..bag.cdr import header_stamp_ns
 from ..bag.errors import BagError
 from ..bag.msgdef import starts_with_header
+from ..bag.pacing import DrainPacer
 from ..bag.writer import BagWriter
 from ..model.params import ParameterError
 from .bag_ros import adapted_qos, message_class, qos_from_rclpy
@@ -90,6 +94,9 @@ class BagRecorder(ParamNode):
                   "(the report reads label, case, configuration)"),
         NodeParam("poll_period", 0.005, "time between drains of the subscriptions",
                   0.0005, 0.5, "s"),
+        NodeParam("drain_after", "", "drain right after a message on this recorded topic "
+                  "(a loop's last message of its tick), at most every poll_period (2 x "
+                  "poll_period without one); empty: every poll_period"),
         NodeParam("diagnostics_period", 1.0, "time between /diagnostics messages",
                   0.05, 3600.0, "s"),
     )
@@ -107,6 +114,10 @@ class BagRecorder(ParamNode):
             raise ParameterError(f"exclude_regex: {p['exclude_regex']!r} is not a regular "
                                  f"expression ({exc})") from None
         self.requested = [self._resolve(t) for t in p["topics"]]
+        self.drain_after = self._resolve(p["drain_after"]) if p["drain_after"] else ""
+        if self.drain_after and self.requested and self.drain_after not in self.requested:
+            raise ParameterError(f"drain_after: {self.drain_after} is not among the recorded "
+                                 f"topics {self.requested}")
         output = p["output"] or datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
         custom = {}
         for item in p["custom_data"]:
@@ -123,6 +134,8 @@ class BagRecorder(ParamNode):
         self._heap: list[tuple[int, int, _Recorded, bytes, int]] = []
         self._tiebreak = itertools.count()
         self._group = DrainedGroup()
+        self.drains = 0             # drain() calls
+        self.drains_on_trigger = 0  # of them right after a drain_after message
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(p["discovery_period"], self.discover)
         self.create_timer(p["diagnostics_period"], self.publish_diagnostics)
@@ -185,19 +198,10 @@ class BagRecorder(ParamNode):
     def drain(self, *, final: bool = False) -> int:
         """Take every queued message; write those received before this drain began."""
         horizon = time.time_ns()
-        heap, tiebreak = self._heap, self._tiebreak
+        heap = self._heap
+        self.drains += 1
         for rec in self._recorded.values():
-            sub = rec.subscription
-            with sub.handle:
-                take = sub.handle.take_message
-                while True:
-                    taken = take(rec.msg_class, True)
-                    if taken is None:
-                        break
-                    data, info = taken
-                    received = info.get("received_timestamp") or time.time_ns()
-                    seq = info.get("publication_sequence_number") or 0
-                    heapq.heappush(heap, (received, next(tiebreak), rec, data, seq))
+            self._take(rec)
         written = 0
         writer = self.writer
         while heap and (final or heap[0][0] < horizon):
@@ -210,6 +214,21 @@ class BagRecorder(ParamNode):
             written += 1
         writer.maybe_flush()
         return written
+
+    def _take(self, rec: _Recorded) -> None:
+        """Queue every message `rec`'s subscription holds, by receive time."""
+        heap, tiebreak = self._heap, self._tiebreak
+        sub = rec.subscription
+        with sub.handle:
+            take = sub.handle.take_message
+            while True:
+                taken = take(rec.msg_class, True)
+                if taken is None:
+                    break
+                data, info = taken
+                received = info.get("received_timestamp") or time.time_ns()
+                seq = info.get("publication_sequence_number") or 0
+                heapq.heappush(heap, (received, next(tiebreak), rec, data, seq))
 
     @staticmethod
     def _track_sequence(rec: _Recorded, seq: int) -> None:
@@ -235,19 +254,58 @@ class BagRecorder(ParamNode):
             f"{len(meta.topics)} topics, {self.writer.bytes_written} bytes")
 
     def run(self) -> int:
-        """Drain every `poll_period` until a signal; the bag is finished however run() ends."""
+        """Drain every `poll_period` (or after `drain_after`'s messages) until a signal; the
+        bag is finished however run() ends."""
         executor = SingleThreadedExecutor(context=self.context)
         executor.add_node(self)
+        pacer = DrainPacer(self.poll_period)
+        trigger_wait = self._trigger_wait() if self.drain_after else None
         try:
             while not self.done and not STOP and rclpy.ok(context=self.context):
-                executor.spin_once(timeout_sec=self.poll_period)
+                trigger = self._recorded.get(self.drain_after) if trigger_wait else None
+                if trigger is None or trigger_wait is None:
+                    executor.spin_once(timeout_sec=self.poll_period)
+                    self.drain()
+                    continue
+                rest = pacer.rest()
+                if rest > 0:
+                    time.sleep(rest)
+                self._take(trigger)  # what it holds now came before: wait for the next one
+                if trigger_wait(trigger.subscription, pacer.period):
+                    self.drains_on_trigger += 1
                 self.drain()
+                pacer.drained()
+                if pacer.service_due():
+                    executor.spin_once(timeout_sec=0.0)
             if STOP.signal_name:
                 self.get_logger().info(f"{STOP.signal_name}: finishing the bag")
         finally:
             executor.remove_node(self)
             self.close_bag()
         return self.exit_code
+
+    def _trigger_wait(self) -> Callable[[Subscription, float], bool] | None:
+        """A wait for one subscription's next message (rclpy's own wait set, reused; True:
+        it came), or None where this rclpy has no such API (then drains are periodic)."""
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, self.context.handle)
+        except (ImportError, AttributeError, TypeError) as exc:
+            self.get_logger().info(f"drain_after {self.drain_after}: no private wait set "
+                                   f"({type(exc).__name__}: {exc}); draining every "
+                                   f"{self.poll_period:g} s")
+            return None
+
+        def wait(sub: Subscription, timeout: float) -> bool:
+            with self.context.handle, sub.handle:
+                ws.clear_entities()
+                ws.add_subscription(sub.handle)
+                ws.wait(int(timeout * 1e9))
+                return bool(ws.get_ready_entities("subscription"))
+
+        self.get_logger().info(f"draining right after each {self.drain_after} message, at "
+                               f"most every {self.poll_period:g} s")
+        return wait
 
     # -- diagnostics ---------------------------------------------------------------
     def status(self) -> DiagnosticStatus:
@@ -268,6 +326,8 @@ class BagRecorder(ParamNode):
             KeyValue(key="chunks_flushed", value=str(w.chunks_flushed)),
             KeyValue(key="queued", value=str(len(self._heap))),
             KeyValue(key="lost_estimate", value=str(lost)),
+            KeyValue(key="drains", value=str(self.drains)),
+            KeyValue(key="drains_on_trigger", value=str(self.drains_on_trigger)),
         ]
         for name, rec in sorted(self._recorded.items()):
             values.append(KeyValue(key=f"count {name}", value=str(rec.count)))

@@ -17,13 +17,14 @@ from rosgraph_msgs.msg import Clock
 
 from ..model.road import make_road
 from ..model.safety import SampleGate
+from ..wire import PointStampedEncoder
 from .diagnostics import OK, WARN, Diagnostics
 from .hot_loop import HotLoop
 from .params import NodeParam
 from .process import STOP, run_node
 from .qos import QOS_CLOCK, QOS_SAMPLES
 from .scheduling import sched_priority_param
-from .stamps import index_of, stamp_of
+from .stamps import index_of
 from .suspension_node import SuspensionNode
 
 
@@ -54,8 +55,9 @@ class RoadProfileNode(SuspensionNode):
         self.clock_k = -1          # the newest sim-time sample index seen on /clock
         self.late = 0
         self.pub = self.create_publisher(PointStamped, "road_height", QOS_SAMPLES)
-        self.msg = PointStamped()
-        self.msg.header.frame_id = self.param("frame_id")
+        # pre-serialized (wire.py): a message object serialized by rclpy cost ~20 us of the
+        # ~70 us of CPU a sample takes here in lockstep (docs/NODES.md, "Hot path")
+        self.encoder = PointStampedEncoder(self.param("frame_id"))
         self.lockstep = self.run_params.mode == "lockstep"
         self.ahead = int(round(self.param("lookahead") / self.run_params.dt))
         self.sub_clock = self.create_subscription(Clock, "/clock", self._on_clock, QOS_CLOCK)
@@ -78,11 +80,11 @@ class RoadProfileNode(SuspensionNode):
 
     def _publish_until(self, last: int) -> None:
         last = min(last, self.N)
-        dt_ns, m, pub, road = self.dt_ns, self.msg, self.pub, self.road
+        dt_ns, encode, publish, height_at = (self.dt_ns, self.encoder.encode, self.pub.publish,
+                                             self.road.height_at)
         for k in range(self.next_k, last + 1):
-            m.header.stamp = stamp_of(k * dt_ns)
-            m.point.z = road.height_at(k)
-            pub.publish(m)
+            sec, nanosec = divmod(k * dt_ns, 1_000_000_000)
+            publish(encode(sec, nanosec, height_at(k)))
         self.next_k = max(self.next_k, last + 1)
 
     def _wait_subscribers(self, hot: HotLoop) -> bool:
