@@ -121,12 +121,16 @@ def test_drain_after_a_topic_records_every_message_and_drains_on_it(spawn, insta
     out = spawn.output(rec)
     assert "draining right after each /suspension_state message, at most every 0.005 s" in out
     check_bag(bag, published)
+    reader = BagReader(bag)
     statuses = [TS.deserialize_cdr(m.data, m.msgtype).status[0]
-                for m in BagReader(bag).messages(topics=["/diagnostics"])]
+                for m in reader.messages(topics=["/diagnostics"])]
     values = {kv.key: kv.value for kv in statuses[-1].values}
-    # 2 s of a 1 kHz trigger, drains >= 5 ms apart: at most 400 of them came on it (a
-    # drain per message would be 2000); a wait that never saw the trigger would count none
-    assert 100 <= int(values["drains_on_trigger"]) <= 401, values
+    received = [m.log_time for m in reader.messages(topics=["/suspension_state"])]
+    flow_s = (received[-1] - received[0]) * 1e-9  # ~2 s; longer when the publisher lags
+    # drains end >= 5 ms apart: at most flow_s / 5 ms + 1 came on the trigger (a drain
+    # per message would be 2000); a wait that never saw the trigger would count none
+    on_trigger = int(values["drains_on_trigger"])
+    assert 100 <= on_trigger <= flow_s / 0.005 + 1, (values, flow_s)
 
 
 @pytest.mark.timeout(30)
