@@ -88,6 +88,8 @@ def play_at_rate_2_with_clock(spawn, install_exe, bag: Path, tmp_path: Path) -> 
                     "-p", "wait_for_subscribers:=1"], name="player")
     assert player.wait(timeout=40) == 0, spawn.output(player)
     assert f"played {N_ACCEL + N_ROAD} messages" in spawn.output(player)
+    # a sample lost to discovery is sent again within 50 ms, not Fast DDS's 3 s
+    assert "writers' heartbeat every 50 ms" in spawn.output(player)
     got = finish(spawn, sub, out)
     arrivals = [t for t, _ in got["topics"]["/sprung_accel"]]
     return got, arrivals[-1] - arrivals[0]

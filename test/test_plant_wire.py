@@ -213,9 +213,15 @@ def test_metrics_decode_refuses_bytes_that_are_not_a_joint_state() -> None:
     data = _joint_state(["a", "bb"], [1.0, 2.0], velocity=[])
     decoder = JointStatePositions()
     decoder.decode(data)  # learnt: the cut below must still be seen
-    end = data.rindex(struct.pack("<d", 2.0)) + 8  # velocity and effort are not read
+    # where the positions end (velocity and effort are not read), found by both values:
+    # rclpy's bytes end in 8 bytes of whatever its buffer held (0000000060000000,
+    # c67f000060000000 in two processes); a search for 2.0 alone can match there with the
+    # effort count's zeros (a 0x40 first byte), and then cuts holding every position
+    # were expected to fail (one fresh-clone CI run: DID NOT RAISE)
+    end = data.index(struct.pack("<2d", 1.0, 2.0)) + 16
     for cut in range(end):
         with pytest.raises(ValueError, match="sensor_msgs/JointState|too short"):
             decoder.decode(data[:cut])
+            print(f"cut {cut} of {len(data)}: {data.hex()}")
     with pytest.raises(ValueError, match="sensor_msgs/JointState: name"):
         JointStatePositions().decode(data.replace(b"bb\x00", b"bbb"))

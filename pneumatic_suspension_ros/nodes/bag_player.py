@@ -39,6 +39,7 @@ from ..bag.reader import BagReader
 from ..loop.commander import gid_hex, is_command_topic
 from ..model.params import ParameterError
 from .bag_ros import message_class, offer_qos
+from .dds_transport import use_heartbeat_profile
 from .params import NodeParam
 from .process import EXIT_ERROR, EXIT_OK, STOP, StopFlag, run_node
 from .publisher_gid import RMW_GID_STORAGE_SIZE, UNKNOWN_NODE
@@ -143,7 +144,9 @@ class BagPlayer(ParamNode):
         self.get_logger().info(
             f"playing {self.reader.path}: {len(self.publishers_by_topic)} topics, "
             f"rate {self.rate:g}" + (f", /clock at {p['clock_frequency']:g} Hz"
-                                    if self.clock_pub else ""))
+                                    if self.clock_pub else "")
+            + (f"; writers' heartbeat every 50 ms ({_HEARTBEAT_PROFILE})"
+               if _HEARTBEAT_PROFILE else ""))
 
     # -- command topics ------------------------------------------------------------
     def command_conflict(self, name_unknown: bool = True) -> str | None:
@@ -283,8 +286,17 @@ class BagPlayer(ParamNode):
             self._publish_clock(bag_now(time.monotonic()))
 
 
+#: the Fast DDS profile main() loaded (dds_transport.use_heartbeat_profile), logged
+_HEARTBEAT_PROFILE: str | None = None
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Entry point `bag_player [BAG] [--ros-args ...]`: 0 when the bag was played out."""
+    global _HEARTBEAT_PROFILE
+    # a sample a reader dropped while discovery matched it one way only is sent again at
+    # the writer's next heartbeat, and the final ack wait (2 s) needs one too: Fast DDS's
+    # default period, 3 s, left a replayed plant stalled at sample 261 once
+    _HEARTBEAT_PROFILE = use_heartbeat_profile()  # before rclpy.init
     raise SystemExit(run_node(BagPlayer, argv))
 
 

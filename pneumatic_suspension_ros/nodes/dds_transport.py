@@ -21,8 +21,9 @@ keep their shared memory among themselves and talk UDP to this one.
 Must run before rclpy.init (the participant is created there). A user's own
 Fast DDS profile file, or a non-Fast DDS middleware, is left as it is.
 
-The plant's writers' heartbeat profile (use_heartbeat_profile) is here too:
-the same kind of file, written and respected the same way.
+The writers' heartbeat profile of the plant, road_profile and bag_player
+(use_heartbeat_profile) is here too: the same kind of file, written and
+respected the same way.
 """
 
 from __future__ import annotations
@@ -142,7 +143,7 @@ def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
 #: the plant's writers' Fast DDS profile (loaded unless the user gave one)
 HEARTBEAT_PROFILE = """\
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- pneumatic_suspension_ros plant: writers send a heartbeat every 50 ms (nodes/plant.py) -->
+<!-- pneumatic_suspension_ros plant, road_profile, bag_player: writers send a heartbeat every 50 ms -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <data_writer profile_name="plant_writers" is_default_profile="true">
@@ -162,7 +163,11 @@ def use_heartbeat_profile(env: MutableMapping[str, str] | None = None) -> str | 
     Why: a reader acknowledges samples only on a heartbeat, and Fast DDS's
     default period is 3 s: after the last tick the plant's final flush
     waited 2.3-2.8 s for sprung_accel's acknowledgement in every lockstep
-    run (measured, docs/NODES.md); with 50 ms it waits 0-0.35 s. While the
+    run (measured, docs/NODES.md); with 50 ms it waits 0-0.35 s. And a
+    sample a reader dropped while discovery had matched it one way only is
+    sent again after the next heartbeat: a replayed plant's first answer came
+    2.85 s late and bag_player's 2 s wait for acknowledgements ended before
+    the repair did (the plant stalled at sample 261, loaded CI). While the
     samples flow the heartbeats cost 20 small messages a second per reader.
     """
     env = os.environ if env is None else env

@@ -18,6 +18,7 @@ from rosgraph_msgs.msg import Clock
 from ..model.road import make_road
 from ..model.safety import SampleGate
 from ..wire import PointStampedEncoder
+from .dds_transport import use_heartbeat_profile
 from .diagnostics import OK, WARN, Diagnostics
 from .hot_loop import HotLoop
 from .params import NodeParam
@@ -155,6 +156,7 @@ class RoadProfileNode(SuspensionNode):
 
 
 def main(argv: list[str] | None = None) -> None:
+    use_heartbeat_profile()  # as the plant's writers (dds_transport says why), before rclpy.init
     raise SystemExit(run_node(RoadProfileNode, argv))
 
 
