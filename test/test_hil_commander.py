@@ -47,17 +47,24 @@ def start_intruder(spawn, *args: str):
 
 def test_lockstep_plant_obeys_only_its_commander_node_and_equals_the_reference(
         spawn, install_exe, tmp_path) -> None:
-    intruder = start_intruder(spawn)  # started first: it would be heard first
+    # started first: it would be heard first. The plant waits for it on suspension_state,
+    # which it reads only once its sprung_accel reader matched the plant's writer and the
+    # plant's valve reader acknowledged a command of its writer: the graph listing a
+    # writer does not mean the plant's reader matched it, and a 0.3 s run (74-95 ms of
+    # wall) ended with none of the intruder's answers heard 3 times in ~40 (they were
+    # sent during the run; repaired only at its writer's 3 s heartbeat). 40 of 40 since.
+    intruder = start_intruder(spawn, "--ready-reader", "/suspension_state")
     cfg = paper_config("case3_step_integrated", duration=0.3, mode="lockstep")
     run = run_suite(spawn, install_exe, tmp_path, cfg, "commander", extra={
         # the intruder subscribes sprung_accel too: wait for the controller as well
-        "plant": ["-p", "commander_node:=pi_controller", "-p", "wait_accel_subscribers:=2"]})
+        "plant": ["-p", "commander_node:=pi_controller", "-p", "wait_accel_subscribers:=2",
+                  "-p", "wait_state_subscribers:=2"]})
     assert spawn.stop(intruder) == 0
     assert run.codes == {"plant": 0, "rms_metrics": 0, "pi_controller": 0,
                          "road_profile": 0}, describe(run)
     sent = json.loads(spawn.output(intruder).strip().splitlines()[-1])["sent"]
     st = run.stats
-    assert sent > 0 and st["intruder_voltages"] > 0, describe(run)
+    assert sent > 0 and st["intruder_voltages"] > 0, (describe(run), st)
     assert st["answers_missing"] == 0 and st["rejected_voltages"] == 0
     assert st["answers_duplicate"] == 0  # the intruder's answers never reached the store
     ref = run_closed_loop(cfg, record=False).metrics

@@ -19,10 +19,13 @@ import sys
 import time
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
+
+from pneumatic_suspension_ros.nodes.dds_transport import use_heartbeat_profile
 
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                  depth=1000, durability=DurabilityPolicy.VOLATILE)
@@ -35,10 +38,16 @@ def main() -> int:
     ap.add_argument("--period", type=float, default=0.0,
                     help="also publish every PERIOD s on its own (0: only answer samples)")
     ap.add_argument("--no-answers", action="store_true", help="do not answer sprung_accel")
+    ap.add_argument("--ready-reader", default="",
+                    help="subscribe to this JointState topic only once our sprung_accel "
+                         "reader and valve_voltage writer have both matched a peer: a plant "
+                         "waiting for readers there waits until we can hear and answer it")
     ap.add_argument("--from-sample", type=int, default=0,
                     help="answer only samples from this index on (1 kHz stamps): the "
                          "controller is heard first")
     args = ap.parse_args()
+    if args.ready_reader:  # acknowledgements within 50 ms, not Fast DDS's 3 s heartbeat
+        use_heartbeat_profile()
     rclpy.init()
     node = Node("valve_intruder", namespace=args.namespace)
     # absolute topics: the intruder talks to the suite's own topics, not its namespace's
@@ -76,7 +85,23 @@ def main() -> int:
                 wait_for_readers()
             send(msg.header.stamp)
 
-    node.create_subscription(Imu, "/sprung_accel", on_sample, QOS)
+    samples = node.create_subscription(Imu, "/sprung_accel", on_sample, QOS)
+    ready_reader = []
+    probed = []
+
+    def signal_ready() -> None:
+        # both sides of both matches: our reader knows the plant's writer, and the plant's
+        # reader knows our writer, which only an acknowledgement shows (matched one way
+        # only, the plant drops our answers until our next heartbeat: a 0.3 s lockstep
+        # run, 81-95 ms of wall, ended with none of them heard 3 times in ~40 runs)
+        if samples.get_publisher_count() < 1 or pub.get_subscription_count() < 1:
+            return
+        if not probed:  # one command before the run (the plant ignores it: not running)
+            pub.publish(out)
+            probed.append(True)
+        if pub.wait_for_all_acked(Duration(seconds=0)):
+            ready_reader.append(node.create_subscription(
+                JointState, args.ready_reader, lambda _msg: None, QOS))
     if args.period > 0:
         node.create_timer(args.period, lambda: send(out.header.stamp))
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -85,7 +110,10 @@ def main() -> int:
     executor.add_node(node)
     print(json.dumps({"ready": True}), flush=True)
     while not stopped:
-        executor.spin_once(timeout_sec=0.05)
+        executor.spin_once(timeout_sec=0.01 if args.ready_reader and not ready_reader
+                           else 0.05)
+        if args.ready_reader and not ready_reader:
+            signal_ready()
     print(json.dumps({"sent": sent}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()

@@ -140,7 +140,7 @@ def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
     return "transport: UDPv4 only, no shared memory"
 
 
-#: the plant's writers' Fast DDS profile (loaded unless the user gave one)
+#: the writers' Fast DDS profile of plant, road_profile and bag_player (unless the user gave one)
 HEARTBEAT_PROFILE = """\
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- pneumatic_suspension_ros plant, road_profile, bag_player: writers send a heartbeat every 50 ms -->

@@ -56,8 +56,8 @@ class RoadProfileNode(SuspensionNode):
         self.clock_k = -1          # the newest sim-time sample index seen on /clock
         self.late = 0
         self.pub = self.create_publisher(PointStamped, "road_height", QOS_SAMPLES)
-        # pre-serialized (wire.py): a message object serialized by rclpy cost ~20 us of the
-        # ~70 us of CPU a sample takes here in lockstep (docs/NODES.md, "Hot path")
+        # pre-serialized (wire.py): a message object serialized by rclpy cost ~15 us of the
+        # ~70 us of CPU a sample took here in lockstep (docs/NODES.md, "Hot path")
         self.encoder = PointStampedEncoder(self.param("frame_id"))
         self.lockstep = self.run_params.mode == "lockstep"
         self.ahead = int(round(self.param("lookahead") / self.run_params.dt))
