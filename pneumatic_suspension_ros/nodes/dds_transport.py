@@ -60,15 +60,16 @@ UDP_LOCALHOST_PROFILE_TEMPLATE = """\
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
-  </profiles>
+{writers}  </profiles>
 </dds>
 """
 
 
-def localhost_profile(static_peers: str = "") -> str:
+def localhost_profile(static_peers: str = "", writers: str = "") -> str:
     """The profile for LOCALHOST discovery; with ROS_STATIC_PEERS (`;`-separated) the
     peers are initial peers too and every interface may carry UDP, as rmw does
-    for that pair (a controller on another host of a HIL link)."""
+    for that pair (a controller on another host of a HIL link). `writers`: data
+    writer profiles for the same file (Fast DDS reads one), e.g. HEARTBEAT_WRITER."""
     peers = [p.strip() for p in static_peers.split(";") if p.strip()]
     for peer in peers:
         if not all(c.isalnum() or c in ".-:_" for c in peer):
@@ -79,7 +80,8 @@ def localhost_profile(static_peers: str = "") -> str:
         "        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>\n")
     what = (f"UDP, localhost and static peers {', '.join(peers)}" if peers
             else "UDP on 127.0.0.1 only")
-    return UDP_LOCALHOST_PROFILE_TEMPLATE.format(what=what, whitelist=whitelist, peers=locators)
+    return UDP_LOCALHOST_PROFILE_TEMPLATE.format(what=what, whitelist=whitelist, peers=locators,
+                                                 writers=writers)
 
 
 #: the profile without static peers
@@ -107,8 +109,9 @@ def _rmw(env: Mapping[str, str]) -> str:
     return env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") or "rmw_fastrtps_cpp"
 
 
-def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
-    """Configure `env` (os.environ) so this process's participant uses UDP only.
+def avoid_shared_memory(env: MutableMapping[str, str] | None = None, writers: str = "") -> str:
+    """Configure `env` (os.environ) so this process's participant uses UDP only;
+    `writers` (data writer profiles) go into the LOCALHOST profile file with it.
 
     Returns what was done, for the node's log.
     """
@@ -127,7 +130,8 @@ def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
         range_ = "LOCALHOST"
     if range_ == "LOCALHOST":
         peers = env.get("ROS_STATIC_PEERS", "")
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(_profile_path(localhost_profile(peers)))
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(
+            _profile_path(localhost_profile(peers, writers)))
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
         where = f"localhost and static peers {peers}" if peers.strip(" ;") else "127.0.0.1 only"
         return (f"transport: UDP on {where}, no shared memory (a publish to a dead "
@@ -140,18 +144,23 @@ def avoid_shared_memory(env: MutableMapping[str, str] | None = None) -> str:
     return "transport: UDPv4 only, no shared memory"
 
 
-#: the writers' Fast DDS profile of plant, road_profile and bag_player (unless the user gave one)
-HEARTBEAT_PROFILE = """\
-<?xml version="1.0" encoding="UTF-8"?>
-<!-- pneumatic_suspension_ros plant, road_profile, bag_player: writers send a heartbeat every 50 ms -->
-<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <profiles>
+#: every data writer of the process sends a heartbeat every 50 ms (use_heartbeat_profile: why)
+HEARTBEAT_WRITER = """\
     <data_writer profile_name="plant_writers" is_default_profile="true">
       <times>
         <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
       </times>
     </data_writer>
-  </profiles>
+"""
+
+#: the writers' Fast DDS profile of plant, road_profile and bag_player (unless the user gave
+#: one); pi_controller has HEARTBEAT_WRITER in its UDP profile (avoid_shared_memory)
+HEARTBEAT_PROFILE = f"""\
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- pneumatic_suspension_ros plant, road_profile, bag_player: writers send a heartbeat every 50 ms -->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+{HEARTBEAT_WRITER}  </profiles>
 </dds>
 """
 
@@ -178,5 +187,5 @@ def use_heartbeat_profile(env: MutableMapping[str, str] | None = None) -> str | 
     return path
 
 
-__all__ = ["HEARTBEAT_PROFILE", "UDP_LOCALHOST_PROFILE", "avoid_shared_memory",
+__all__ = ["HEARTBEAT_PROFILE", "HEARTBEAT_WRITER", "UDP_LOCALHOST_PROFILE", "avoid_shared_memory",
            "localhost_profile", "use_heartbeat_profile"]

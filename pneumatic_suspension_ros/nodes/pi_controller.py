@@ -59,7 +59,7 @@ from .scheduling import (
     sched_priority_param,
 )
 from .suspension_node import SuspensionNode
-from .dds_transport import avoid_shared_memory
+from .dds_transport import HEARTBEAT_WRITER, avoid_shared_memory, use_heartbeat_profile
 from .rig_end import end_params, make_run_end
 
 
@@ -461,7 +461,11 @@ class PiControllerNode(SuspensionNode):
 
 def main(argv: list[str] | None = None) -> None:
     global _TRANSPORT_NOTE
-    _TRANSPORT_NOTE = avoid_shared_memory()  # before rclpy.init creates the participant
+    # before rclpy.init creates the participant; the valve writer's heartbeat every 50 ms,
+    # as the plant's (dds_transport.use_heartbeat_profile says why), in the same file or
+    # (not LOCALHOST) its own
+    _TRANSPORT_NOTE = avoid_shared_memory(writers=HEARTBEAT_WRITER)
+    use_heartbeat_profile()
     raise SystemExit(run_node(PiControllerNode, argv))
 
 
