@@ -1,8 +1,9 @@
 """road_profile: the road height under the tyre (model.road), one sample per tick.
 
 Lockstep: follows /clock and keeps `lookahead` seconds of samples published
-ahead of sim time, so the plant never waits for the road. Realtime: publishes
-sample k at t0 + k*dt of the steady clock, catching up (never skipping an
+ahead of sim time, so the plant never waits for the road. Realtime: sample 0
+first, until its readers acknowledged it (both sides of discovery matched),
+then sample k at t0 + k*dt of the steady clock, catching up (never skipping an
 index) when late. A /clock more than `max_clock_jump` ahead of the last good
 one (a foreign clock on the domain) is refused and counted (model.safety).
 """
@@ -27,6 +28,10 @@ from .qos import QOS_CLOCK, QOS_SAMPLES
 from .scheduling import sched_priority_param
 from .stamps import index_of
 from .suspension_node import SuspensionNode
+
+
+#: realtime: how long sample 0 may wait for its acknowledgement before the clock starts
+FIRST_ACK_TIMEOUT_S = 5.0
 
 
 class RoadProfileNode(SuspensionNode):
@@ -122,9 +127,30 @@ class RoadProfileNode(SuspensionNode):
             if self.clock_k >= 0:
                 self._publish_until(self.clock_k + self.ahead)
 
+    def _first_sample_heard(self, hot: HotLoop) -> None:
+        """Realtime: sample 0 out and acknowledged before the clock starts.
+
+        Why: a subscription count says our writer matched a reader, not that the
+        reader matched our writer; what it receives meanwhile it drops, and the
+        repair comes from our history, which holds the newest 1000 samples: a
+        rig plant whose side of discovery took ~1 s under load got samples
+        1..1000 of a 1 s road and gave up waiting for sample 0 (fresh-clone CI).
+        An acknowledgement needs both sides.
+        """
+        self._publish_until(0)
+        deadline = time.monotonic() + FIRST_ACK_TIMEOUT_S
+        while not STOP and not self.pub.wait_for_all_acked(Duration(seconds=0.02)):
+            if time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f"road_height sample 0 not acknowledged within {FIRST_ACK_TIMEOUT_S:g} s: "
+                    "starting anyway")
+                return
+            hot.spin(0.0)
+
     def _run_realtime(self, hot: HotLoop) -> None:
+        self._first_sample_heard(hot)
         dt_ns = self.dt_ns
-        t0 = time.monotonic_ns()
+        t0 = time.monotonic_ns()  # sample k at t0 + k*dt (0 is out)
         while not STOP and self.next_k <= self.N:
             due = (time.monotonic_ns() - t0) // dt_ns  # every index up to now, none skipped
             if due > self.next_k:
