@@ -45,7 +45,7 @@ from ..bag.pacing import DrainPacer
 from ..bag.writer import BagWriter
 from ..model.params import ParameterError
 from .bag_ros import adapted_qos, message_class, qos_from_rclpy
-from .hot_loop import DrainedGroup
+from .hot_loop import DrainedGroup, private_wait_set
 from .params import NodeParam
 from .process import STOP, run_node
 from .suspension_node import ParamNode
@@ -262,8 +262,8 @@ class BagRecorder(ParamNode):
         trigger_wait = self._trigger_wait() if self.drain_after else None
         try:
             while not self.done and not STOP and rclpy.ok(context=self.context):
-                trigger = self._recorded.get(self.drain_after) if trigger_wait else None
-                if trigger is None or trigger_wait is None:
+                if trigger_wait is None or (
+                        trigger := self._recorded.get(self.drain_after)) is None:
                     executor.spin_once(timeout_sec=self.poll_period)
                     self.drain()
                     continue
@@ -288,8 +288,7 @@ class BagRecorder(ParamNode):
         """A wait for one subscription's next message (rclpy's own wait set, reused; True:
         it came), or None where this rclpy has no such API (then drains are periodic)."""
         try:
-            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-            ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, self.context.handle)
+            ws = private_wait_set(self.context, 1)
         except (ImportError, AttributeError, TypeError) as exc:
             self.get_logger().info(f"drain_after {self.drain_after}: no private wait set "
                                    f"({type(exc).__name__}: {exc}); draining every "

@@ -34,6 +34,16 @@ class DrainedGroup(CallbackGroup):
 _HOT_GROUP = DrainedGroup()
 
 
+def private_wait_set(context: Any, subscriptions: int) -> Any:
+    """rclpy's own rcl wait set for `subscriptions` subscriptions, reused across waits.
+
+    Not public rclpy API: ImportError, AttributeError or TypeError where another
+    rclpy lacks it (callers then fall back to the executor).
+    """
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    return _rclpy.WaitSet(subscriptions, 0, 0, 0, 0, 0, context.handle)
+
+
 class HotLoop:
     """Wait on a node's 1 kHz subscriptions with one reusable rcl wait set.
 
@@ -98,11 +108,10 @@ class HotLoop:
         self.gc_collections = 0  # young collections run by service()
         if private:
             try:
-                from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
                 for sub in self.subs:
                     self._stack.enter_context(sub.handle)
                 self._stack.enter_context(node.context.handle)
-                self._ws = _rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, node.context.handle)
+                self._ws = private_wait_set(node.context, len(self.subs))
                 self._takes = [(sub.handle.pointer, sub.handle, sub.msg_type,
                                 bool(getattr(sub, "raw", False)), sub.callback,
                                 self._gid_taker(sub))
@@ -234,4 +243,4 @@ class GcQuiet:
                 gc.enable()
 
 
-__all__ = ["DrainedGroup", "GcQuiet", "HotLoop"]
+__all__ = ["DrainedGroup", "GcQuiet", "HotLoop", "private_wait_set"]
