@@ -207,13 +207,22 @@ def run_echo(variant: str, message: str, prefix: str, lifetime_s: float) -> int:
     print("ready", flush=True)
     raw = serialize_message(pong) if variant in RAW_VARIANTS else None
     publish = pub.publish
+    answers, cpu_first, cpu_last = 0, 0.0, 0.0
     while not stop and time.monotonic() < end:
-        for msg in waiter.wait(0.1):
+        got = waiter.wait(0.1)
+        if got and not answers:
+            cpu_first = time.process_time()  # the process's CPU, every thread (Fast DDS's too)
+        for msg in got:
             if raw is not None:
                 publish(raw)
             else:
                 _set_seq(pong, _get_seq(msg))
                 publish(pong)
+            answers += 1
+        if got:
+            cpu_last = time.process_time()
+    # the CPU of answering (first to last answer), for the bench's CPU per round trip
+    print(json.dumps({"answers": answers, "cpu_s": cpu_last - cpu_first}), flush=True)
     node.destroy_node()
     context.try_shutdown()
     return 0
@@ -242,7 +251,7 @@ def run_ping(variant: str, message: str, prefix: str, seconds: float, warmup_s: 
             raise SystemExit("bench_floor: no answer from the echo process")
     while wait(0.2):  # late answers to resent pings must not count as round trips
         pass
-    t_start = clock()
+    t_start, cpu_start = clock(), time.process_time()
     t_end = t_start + int(seconds * 1e9)
     timeout_ns = int(ANSWER_TIMEOUT_S * 1e9)
     while True:
@@ -264,7 +273,7 @@ def run_ping(variant: str, message: str, prefix: str, seconds: float, warmup_s: 
             mismatched += 1
             continue
         rtts.append(t1 - t0)
-    elapsed = (clock() - t_start) * 1e-9
+    elapsed, cpu_s = (clock() - t_start) * 1e-9, time.process_time() - cpu_start
     node.destroy_node()
     context.try_shutdown()
     p50, p99, p999 = percentiles(rtts, (50, 99, 99.9))
@@ -274,6 +283,7 @@ def run_ping(variant: str, message: str, prefix: str, seconds: float, warmup_s: 
         "rtt_p50_ms": p50 * 1e-6, "rtt_p99_ms": p99 * 1e-6, "rtt_p999_ms": p999 * 1e-6,
         "rtt_max_ms": max(rtts) * 1e-6 if rtts else math.nan,
         "timeouts": timeouts, "mismatched": mismatched, "loop": waiter.kind,
+        "ping_cpu_s": cpu_s,
     }), flush=True)
     return 0
 
@@ -323,8 +333,8 @@ def measure_variant(variant: str, seconds: float, env: dict[str, str], work: Pat
     # both in their own sessions, stopped SIGINT -> TERM -> KILL (launch.procs)
     with ProcessGroup(work, env, StopDeadlines(interrupt=5.0, terminate=2.0,
                                                kill=5.0)) as group:
-        group.start([*base, "--role", "echo", "--lifetime", str(lifetime)],
-                    name=f"{variant}_echo")
+        echo = group.start([*base, "--role", "echo", "--lifetime", str(lifetime)],
+                           name=f"{variant}_echo")
         ping = group.start([*base, "--role", "ping", "--seconds", str(seconds),
                             "--warmup", str(warmup_s)], name=f"{variant}_ping")
         try:
@@ -334,10 +344,27 @@ def measure_variant(variant: str, seconds: float, env: dict[str, str], work: Pat
         out = ping.output()
         lines = [ln for ln in out.splitlines() if ln.startswith("{")]
         if ping.returncode != 0 or not lines:
-            echo = group.get(f"{variant}_echo").output()
             raise RuntimeError(f"bench_floor: {variant} ping failed (exit {ping.returncode}):\n"
-                               f"{out[-2000:]}\n-- echo:\n{echo[-2000:]}")
-        return json.loads(lines[-1])
+                               f"{out[-2000:]}\n-- echo:\n{echo.output()[-2000:]}")
+        figures = json.loads(lines[-1])
+        group.stop(echo)  # SIGINT: it prints its answers and their CPU
+        figures.update(cpu_per_round_trip(figures, echo.output()))
+        return figures
+
+
+def cpu_per_round_trip(ping: dict[str, Any], echo_output: str) -> dict[str, float]:
+    """CPU µs a round trip: the ping's over its round trips, the echo's over its answers.
+
+    Both are process CPU (every thread: rclpy's and Fast DDS's), so the sum is
+    what one round trip costs the machine, set beside the suite's CPU a tick.
+    NaN where the echo said nothing (killed) or answered nothing.
+    """
+    lines = [ln for ln in echo_output.splitlines() if ln.startswith('{"answers"')]
+    echo = json.loads(lines[-1]) if lines else {"answers": 0, "cpu_s": math.nan}
+    n = ping["round_trips"]
+    ping_us = ping["ping_cpu_s"] / n * 1e6 if n else math.nan
+    echo_us = echo["cpu_s"] / echo["answers"] * 1e6 if echo["answers"] else math.nan
+    return {"ping_cpu_us": ping_us, "echo_cpu_us": echo_us, "cpu_us": ping_us + echo_us}
 
 
 class _Refusals:
@@ -414,6 +441,9 @@ def summary_lines(floor: dict[str, Any]) -> list[str]:
             f"{f['rtt_p50_ms']:.3f}/{f['rtt_p99_ms']:.3f}/{f['rtt_p999_ms']:.3f} ms "
             f"(max {f['rtt_max_ms']:.3f}; {f['round_trips']} round trips, {f['timeouts']} "
             f"timeouts, {f['loop']})")
+        if math.isfinite(f.get("cpu_us", math.nan)):
+            lines.append(f"          CPU {f['cpu_us']:.1f} us a round trip (ping "
+                         f"{f['ping_cpu_us']:.1f} + echo {f['echo_cpu_us']:.1f})")
     return lines
 
 

@@ -28,6 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -116,27 +117,39 @@ def exe_cmd(name: str, module: str) -> list[str]:
 
 
 class CpuMonitor:
-    """(wall time, cpu seconds) samples of one process, to integrate over any window."""
+    """(clock, cpu seconds) samples of one process, to integrate over any window.
 
-    def __init__(self, pid: int) -> None:
+    `clock`: time.time by default; time.monotonic to line up with a node's
+    steady-clock figures (plant_stats.json's loop_start/end_monotonic_s).
+    """
+
+    def __init__(self, pid: int, clock: Callable[[], float] = time.time) -> None:
         self.pid = pid
+        self.clock = clock
         self.samples: list[tuple[float, float]] = []
 
     def sample(self) -> None:
         try:
-            self.samples.append((time.time(), cpu_seconds(self.pid)))
+            self.samples.append((self.clock(), cpu_seconds(self.pid)))
         except (FileNotFoundError, ProcessLookupError):
             pass
 
-    def share(self, t0: float, t1: float) -> float:
-        """CPU seconds per wall second between t0 and t1 (linear between samples)."""
+    def cpu(self, t0: float, t1: float) -> float:
+        """CPU seconds between t0 and t1 (linear between samples); NaN without samples."""
+        pts = self.samples
+        if not pts:
+            return float("nan")
+
         def at(t: float) -> float:
-            pts = self.samples
             for (ta, ca), (tb, cb) in zip(pts, pts[1:]):
                 if ta <= t <= tb:
                     return ca + (cb - ca) * (t - ta) / (tb - ta) if tb > ta else ca
             return pts[0][1] if t < pts[0][0] else pts[-1][1]
-        return (at(t1) - at(t0)) / (t1 - t0) if t1 > t0 else float("nan")
+        return at(t1) - at(t0)
+
+    def share(self, t0: float, t1: float) -> float:
+        """CPU seconds per wall second between t0 and t1."""
+        return self.cpu(t0, t1) / (t1 - t0) if t1 > t0 else float("nan")
 
 
 def _env(domain: int) -> dict[str, str]:

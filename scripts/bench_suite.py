@@ -64,7 +64,17 @@ from pneumatic_suspension_ros.nodes.scheduling import (  # noqa: E402
     wake_latency_wanted,
 )
 
+from bench_recorder import CpuMonitor  # noqa: E402
+
+from pneumatic_suspension_ros.launch.graph import subscriber_counts  # noqa: E402
 from pneumatic_suspension_ros.launch.procs import LoggedProcess  # noqa: E402
+from pneumatic_suspension_ros.model.config_io import load_suite_config  # noqa: E402
+from pneumatic_suspension_ros.model.laws import LAWS  # noqa: E402
+
+#: the suite's node executables, whose CPU over the loop is measured
+NODES = ("plant", "pi_controller", "road_profile", "rms_metrics", "bag_recorder")
+#: how often each node's /proc/<pid>/stat is read during a run
+CPU_SAMPLE_S = 0.05
 
 TARGETS = {"lockstep_rtf": 1.0, "realtime_tick_rate": 999.0, "realtime_drift_ms": 5.0}
 #: issue 10 item 3: (text, the load it is stated for, met(lockstep, realtime, ratios)); a
@@ -101,17 +111,91 @@ def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
     if args.params:
         cmd += ["--params", str(args.params)]
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    (out / mode).mkdir(parents=True, exist_ok=True)
+    log = out / f"{mode}_run_suite.log"
+    with log.open("w") as sink:
+        proc = subprocess.Popen(cmd, stdout=sink, stderr=subprocess.STDOUT, text=True)
+        monitors = watch_cpu(proc)
     total = time.monotonic() - t0
     if proc.returncode != 0:
-        sys.stderr.write(proc.stdout)
+        sys.stderr.write(log.read_text())
         raise SystemExit(f"bench_suite: {mode} run failed (exit {proc.returncode})")
-    run_dir = sorted((out / mode).iterdir())[-1]
+    run_dir = sorted(d for d in (out / mode).iterdir() if d.is_dir())[-1]
     stats = json.loads((run_dir / "plant_stats.json").read_text())
     metrics = json.loads((run_dir / "metrics.json").read_text())
     stats.update(script_wall_s=total, run_dir=str(run_dir), missing=metrics["missing"],
                  complete=metrics["complete"], recorded=(run_dir / "bag").is_dir())
+    stats.update(cpu_figures(monitors, stats, run_dir))
     return stats
+
+
+def _node_of(pid: int) -> str | None:
+    """Which suite node a process is (its executable's name), or None."""
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[:2]
+    except OSError:
+        return None
+    names = {Path(a.decode(errors="replace")).name for a in argv}
+    return next((n for n in NODES if n in names), None)
+
+
+def node_processes(root: int) -> dict[str, int]:
+    """The suite's node processes below `root` (run_suite.sh), by node name."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            ppid = int(stat[stat.rindex(")") + 2:].split()[1])
+            children.setdefault(ppid, []).append(int(entry))
+    found: dict[str, int] = {}
+    todo = [root]
+    while todo:
+        for pid in children.get(todo.pop(), []):
+            todo.append(pid)
+            name = _node_of(pid)
+            if name is not None:
+                found.setdefault(name, pid)
+    return found
+
+
+def watch_cpu(proc: subprocess.Popen) -> dict[str, CpuMonitor]:
+    """Sample each node's CPU (steady clock, as the plant's loop span) until `proc` ends."""
+    monitors: dict[str, CpuMonitor] = {}
+    scan_until = time.monotonic() + 120.0  # nodes appear during start-up only
+    while proc.poll() is None:
+        if len(monitors) < len(NODES) and time.monotonic() < scan_until:
+            for name, pid in node_processes(proc.pid).items():
+                if name not in monitors:
+                    monitors[name] = CpuMonitor(pid, time.monotonic)
+        for monitor in monitors.values():
+            monitor.sample()
+        time.sleep(CPU_SAMPLE_S)
+    return monitors
+
+
+def deliveries_per_tick(run_dir: Path, record: bool) -> int:
+    """Messages delivered a tick: readers summed over the per-tick topics (not /clock)."""
+    cfg = load_suite_config(run_dir / "params.yaml")
+    configuration = str(cfg.run.configuration)
+    needs = configuration == "integrated" and LAWS[cfg.controller.law].needs_actuator_state
+    counts = subscriber_counts(configuration, record, needs)
+    return sum(n for node in counts.values() for n in node.values())
+
+
+def cpu_figures(monitors: dict[str, CpuMonitor], stats: dict, run_dir: Path) -> dict:
+    """Each node's process CPU over the plant's loop, in µs a tick, and its total."""
+    t0, t1 = stats.get("loop_start_monotonic_s", math.nan), stats.get("loop_end_monotonic_s",
+                                                                        math.nan)
+    ticks = max(stats["samples"] - 1, 0)
+    if not (math.isfinite(t0) and math.isfinite(t1) and ticks):
+        return {}
+    per_node = {name: monitors[name].cpu(t0, t1) / ticks * 1e6 for name in NODES
+                if name in monitors}
+    return {"cpu_us_per_tick": per_node, "cpu_us_per_tick_total": sum(per_node.values()),
+            "deliveries_per_tick": deliveries_per_tick(run_dir, "bag_recorder" in monitors)}
 
 
 def _ratio(a: float, b: float) -> float:
@@ -131,6 +215,35 @@ def floor_ratios(ls: dict, rt: dict, floor: dict) -> dict[str, float]:
                 out[f"{mode}_{q}_{variant}"] = _ratio(stats[f"latency_{q}_ms"],
                                                       f[f"rtt_{q}_ms"])
     return out
+
+
+def cpu_rows(ls: dict, floor: dict) -> list[tuple[str, str]]:
+    """The lockstep run's CPU a tick beside the floor's a message, and the rate it bounds.
+
+    Why: a tick's CPU over the machine's CPUs is a rate the loop cannot pass
+    however its processes are scheduled, so it says how far the tick rate /
+    floor ratio can go before any latency is counted.
+    """
+    total = ls.get("cpu_us_per_tick_total", math.nan)
+    if not math.isfinite(total) or total <= 0:
+        return [("lockstep CPU a tick", "not measured (no loop span or no node seen)")]
+    cpus = os.cpu_count() or 1
+    raw = floor["raw"]
+    deliveries = ls["deliveries_per_tick"]
+    per_message = f", the floor's raw {raw['cpu_us'] / 2:.1f} (2 a round trip)" \
+        if math.isfinite(raw.get("cpu_us", math.nan)) else ""
+    parts = " + ".join(f"{name} {us:.0f}" for name, us in ls["cpu_us_per_tick"].items())
+    ceiling = cpus / (total * 1e-6)
+    needed = cpus / (0.5 * raw["round_trips_per_s"]) * 1e6
+    return [
+        ("lockstep CPU a tick (processes, over the loop)",
+         f"{total:.0f} us = {parts}; {deliveries} messages delivered a tick: "
+         f"{total / deliveries:.1f} us a message{per_message}"),
+        ("lockstep rate that CPU allows",
+         f"{cpus} CPUs / {total:.0f} us = {ceiling:.0f} ticks/s (every CPU on the suite): "
+         f"{_ratio(ceiling, raw['round_trips_per_s']):.3f} of raw; 0.5 of raw needs <= "
+         f"{needed:.0f} us a tick"),
+    ]
 
 
 def wake_held(setting: str) -> bool:
@@ -219,6 +332,7 @@ def main(argv: list[str] | None = None) -> int:
          f"({floor['udp']['round_trips_per_s']:.1f}/s)"
          + (f"; {_ratio(ls['tick_rate_hz'], bare):.3f} of raw with idle CPUs sleeping "
             f"({bare:.1f}/s)" if held else "")),
+        *cpu_rows(ls, floor),
         ("lockstep latency p50/p99 / floor RTT p50/p99",
          f"{ratios['lockstep_p50_raw']:.2f}/{ratios['lockstep_p99_raw']:.2f} x raw, "
          f"{ratios['lockstep_p50_object']:.2f}/{ratios['lockstep_p99_object']:.2f} x object"),

@@ -469,6 +469,9 @@ def test_stats_file_holds_the_summary_and_a_bad_path_is_logged(tmp_path: Path) -
     assert stats["samples"] == stats["samples_expected"] == cfg.n_steps + 1
     assert stats["mode"] == "lockstep" and stats["configuration"] == "passive"
     assert math.isfinite(stats["wall_time_s"]) and stats["wall_time_s"] > 0
+    # the loop's span on the io's steady clock, the wall time its length
+    start, end = stats["loop_start_monotonic_s"], stats["loop_end_monotonic_s"]
+    assert 0 <= start < end and end - start == pytest.approx(stats["wall_time_s"])
     assert log.of("info")[-1].startswith(f"summary: {cfg.n_steps + 1}/{cfg.n_steps + 1} samples")
     bad, _, blog = make(cfg, stats_path=str(tmp_path / "missing" / "x.json"))
     bad.write_stats()

@@ -63,3 +63,13 @@ def test_summary_line_names_the_counters() -> None:
     line = summary(PlantStats(overruns=3, answers_missing=2)).summary_line()
     assert line.startswith("summary: 1001/1001 samples")
     assert "delay d=1" in line and "overruns 3" in line and "(missing 2)" in line
+
+
+def test_the_loop_span_is_on_the_steady_clock_and_nan_when_the_loop_never_ran() -> None:
+    ran = RunSummary("integrated", "lockstep", 0, 1001, 1001, 0.001, 2.0, PlantStats(), 1000,
+                     0.004, 0.0004, 0.002, 0.003, 0, 0,
+                     (1_500_000_000, 3_500_000_000)).as_dict()
+    assert (ran["loop_start_monotonic_s"], ran["loop_end_monotonic_s"]) == (1.5, 3.5)
+    never = summary(PlantStats()).as_dict()
+    assert math.isnan(never["loop_start_monotonic_s"])
+    assert math.isnan(never["loop_end_monotonic_s"])

@@ -141,10 +141,12 @@ class PlantInputs:
         return out
 
     def summary(self, configuration: str, mode: str, samples: int, dt: float,
-                wall_time_s: float) -> RunSummary:
+                wall_time_s: float,
+                loop_span_ns: tuple[int, int] | None = None) -> RunSummary:
         p50, p99, p999 = self.latency.percentiles((50, 99, 99.9))
         n = len(self.latency)
         return RunSummary(configuration, mode, self.handshake.delay, samples,
                           self.handshake.n_steps + 1, dt, wall_time_s, self.stats, n,
                           self.latency.max if n else math.nan, p50, p99, p999,
-                          self.valve_gate.rejected, self.road_gate.rejected)
+                          self.valve_gate.rejected, self.road_gate.rejected,
+                          loop_span_ns)

@@ -224,6 +224,7 @@ class PlantRun:
                                   name_of)
         self.loop: LockstepLoop | RealtimeLoop | None = None
         self.wall = math.nan
+        self.loop_span_ns: tuple[int, int] | None = None  # the loop's start, end (steady clock)
         self.state_text = "waiting for peers"
         self.level = OK
         self.road_undecodable = 0  # road_height messages that were not a PointStamped
@@ -361,7 +362,8 @@ class PlantRun:
         self.state_text = "running"
         t0 = io.now_ns()
         end = self.loop.run()
-        self.wall = (io.now_ns() - t0) * 1e-9
+        t1 = io.now_ns()
+        self.wall, self.loop_span_ns = (t1 - t0) * 1e-9, (t0, t1)
         if end is LoopEnd.STALLED:
             self._fail(self.loop.stall_message)
             return Outcome.FAILED
@@ -467,7 +469,8 @@ class PlantRun:
         """plant_stats.json's content (logs the summary line)."""
         run = self.cfg.run
         summary = self.inputs.summary(self.cfg.configuration.value, run.mode,
-                                      min(self.k, self.N + 1), run.dt, self.wall)
+                                      min(self.k, self.N + 1), run.dt, self.wall,
+                                      self.loop_span_ns)
         self.log.info(summary.summary_line())
         return summary.as_dict()
 

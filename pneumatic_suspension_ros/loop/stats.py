@@ -86,6 +86,10 @@ class RunSummary:
     latency_p999_s: float
     valve_refused: int
     road_refused: int
+    #: the loop's first and last reading of the node's steady clock (CLOCK_MONOTONIC,
+    #: shared by every process of the host), so a benchmark can line other
+    #: processes' figures (CPU time) up with the loop; None: the loop never ran
+    loop_span_ns: tuple[int, int] | None = None
 
     def as_dict(self) -> dict[str, float | int | str]:
         sim = max(self.samples - 1, 0) * self.dt
@@ -114,6 +118,9 @@ class RunSummary:
             "latency_p99_ms": self.latency_p99_s * 1e3,
             "latency_p999_ms": self.latency_p999_s * 1e3,
         })
+        start, end = self.loop_span_ns if self.loop_span_ns else (math.nan, math.nan)
+        out["loop_start_monotonic_s"] = start * 1e-9
+        out["loop_end_monotonic_s"] = end * 1e-9
         return out
 
     def summary_line(self) -> str:
