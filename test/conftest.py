@@ -194,6 +194,8 @@ class ProcessGroups(ProcessGroup):
     def __init__(self, log_dir: Path, default_env: dict[str, str]):
         super().__init__(log_dir, default_env, StopDeadlines(interrupt=10.0, terminate=5.0,
                                                              kill=5.0))
+        #: processes a test stopped itself: their logs are shown with a failure too
+        self.stopped: list[LoggedProcess] = []
 
     @staticmethod
     def output(proc: LoggedProcess) -> str:
@@ -217,6 +219,7 @@ class ProcessGroups(ProcessGroup):
 
     def stop(self, proc: LoggedProcess, timeout: float = 10.0) -> int:  # type: ignore[override]
         """Stop the process and its group; the leader's exit code (SIGINT gets ``timeout`` s)."""
+        self.stopped.append(proc)
         return super().stop(proc, interrupt=timeout)
 
     def stop_all(self, interrupt: float | None = 5.0) -> dict[str, int]:
@@ -224,6 +227,10 @@ class ProcessGroups(ProcessGroup):
         return super().stop_all(interrupt=interrupt)
 
     def dump_logs(self) -> None:
+        for proc in self.stopped:
+            print(f'----- {proc.name} (pid {proc.pid}, stopped by the test: exit '
+                  f'{proc.returncode}) -----')
+            print(_tail(proc.output()))
         for proc in self.procs:
             print(f'----- {proc.name} (pid {proc.pid}, {" ".join(proc.args)}) -----')
             print(_tail(proc.output()))

@@ -126,6 +126,9 @@ def test_rig_adapter_relays_only_its_commander_to_the_rig(spawn, install_exe, pr
           name="rig_adapter")
     probe.wait_for_subscribers(ctrl)
     probe.wait_for_matched_publishers("rig/valve_cmd")
+    # the relay's writer matched our reader too (a command relayed before is lost: VOLATILE)
+    probe.wait_status("rig_adapter",
+                      lambda s: float(s.values.get("readers_valve_cmd", "0")) >= 1, 20.0)
     msg = JointState(name=["valve"])
 
     def send(k: int) -> None:

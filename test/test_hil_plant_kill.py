@@ -77,6 +77,13 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
                    "-p", "wait_accel_subscribers:=3"], name="plant", env=env)
     probe.spin_until(lambda: len(accel) >= 2000 and len(volts) >= 1000, 40.0,
                      "2 s of the running loop")
+    # ... in the bag too before the kill: a sample on its way to a lagging reader when its
+    # writer dies is never repaired (seen under load: the probe had sprung_accel 0..1999,
+    # the recorder 0..1998, sample 1999 sent < 1 ms before the SIGKILL)
+    probe.wait_status("bag_recorder", lambda s: (
+        float(s.values.get("count /sprung_accel", "0")) >= 2000
+        and float(s.values.get("count /valve_voltage", "0")) >= 1000), 10.0,
+        what="the recorder's 2 s of the running loop")
     os.killpg(plant.pid, signal.SIGKILL)
     t_kill = time.monotonic()
     print(f"killed at wall {time.time():.6f}")

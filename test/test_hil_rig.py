@@ -79,6 +79,10 @@ def test_rig_adapter_converts_units_axes_and_rebases_stamps(spawn, install_exe,
         probe.wait_for_subscribers(pub)
     for topic in ("sprung_accel", "air_spring_pressure", "sprung_displacement"):
         probe.wait_for_matched_publishers(topic)  # our readers matched the adapter's writers
+    # ... and its writers our readers (a sample sent before is lost: VOLATILE)
+    probe.wait_status("rig_adapter", lambda s: all(
+        float(s.values.get(f"readers_{t}", "0")) >= 1
+        for t in ("sprung_accel", "air_spring_pressure", "sprung_displacement")), 20.0)
     wall0 = 1_765_000_000 * 1_000_000_000  # a rig stamping with its wall clock
     p = FluidPressure()
     set_stamp(p, wall0 - MS)

@@ -8,6 +8,7 @@ with the core's message and exits the same way (0 done or on SIGINT/SIGTERM,
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import signal
 import sys
 from collections.abc import Sequence
@@ -118,6 +119,9 @@ def run_node(node_cls: type[ParamNode], argv: Sequence[str] | None = None) -> in
     Returns the exit code: 0 done or signalled, 1 bad parameter/file or one
     of the node's START_ERRORS, 2 CLI misuse (unknown argument).
     """
+    # a crash in the middleware (SIGSEGV, SIGABRT) leaves every thread's Python stack in
+    # the node's log, saying where it died, not only an exit code
+    faulthandler.enable()
     argv = list(sys.argv if argv is None else argv)
     prog = node_cls.NAME
     plain, ros = split_ros_args(argv)

@@ -395,6 +395,11 @@ class RigAdapterNode(SuspensionNode):
         # readers matched by the per-tick outputs: a sample sent before its reader matched
         # never reaches it (VOLATILE), so a test or an operator can wait for these
         values["readers_sprung_accel"] = self.pub_accel.get_subscription_count()
+        values["readers_air_spring_pressure"] = self.pub_pressure.get_subscription_count()
+        if hasattr(self, "pub_disp"):
+            values["readers_sprung_displacement"] = self.pub_disp.get_subscription_count()
+        if self.commander is not None:  # the relay's writer to the rig
+            values["readers_valve_cmd"] = self.pub_valve.get_subscription_count()
         if ch is not None:
             values["readers_actuator_state"] = self.pub_actuator.get_subscription_count()
             values.update({f"undecodable_{c}": n for c, n in self.undecodable.items()})
