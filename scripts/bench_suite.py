@@ -217,6 +217,14 @@ def floor_ratios(ls: dict, rt: dict, floor: dict) -> dict[str, float]:
     return out
 
 
+def cpu_bound_ratio(ls: dict, floor: dict) -> float:
+    """The tick rate the lockstep CPU a tick allows on every CPU, over the raw floor."""
+    total = ls.get("cpu_us_per_tick_total", math.nan)
+    if not math.isfinite(total) or total <= 0:
+        return math.nan
+    return _ratio((os.cpu_count() or 1) / (total * 1e-6), floor["raw"]["round_trips_per_s"])
+
+
 def cpu_rows(ls: dict, floor: dict) -> list[tuple[str, str]]:
     """The lockstep run's CPU a tick beside the floor's a message, and the rate it bounds.
 
@@ -233,7 +241,7 @@ def cpu_rows(ls: dict, floor: dict) -> list[tuple[str, str]]:
     per_message = f", the floor's raw {raw['cpu_us'] / 2:.1f} (2 a round trip)" \
         if math.isfinite(raw.get("cpu_us", math.nan)) else ""
     parts = " + ".join(f"{name} {us:.0f}" for name, us in ls["cpu_us_per_tick"].items())
-    ceiling = cpus / (total * 1e-6)
+    ceiling = cpus / (total * 1e-6)  # cpu_bound_ratio's numerator
     needed = cpus / (0.5 * raw["round_trips_per_s"]) * 1e6
     return [
         ("lockstep CPU a tick (processes, over the loop)",
@@ -303,6 +311,7 @@ def main(argv: list[str] | None = None) -> int:
             busy.kill()
             busy.wait()
     ratios = floor_ratios(ls, rt, floor)
+    ratios["lockstep_cpu_bound_raw"] = cpu_bound_ratio(ls, floor)
     bare = floors[False]["raw"]["round_trips_per_s"]
     rows = [
         ("lockstep loop wall time", f"{ls['wall_time_s']:.2f} s for {ls['sim_time_s']:.1f} s "
@@ -366,6 +375,10 @@ def main(argv: list[str] | None = None) -> int:
             text += " (run with --busy)" if load_kind == "busy" else " (not judged: --busy)"
         else:
             verdict = "met    " if met(ls, rt, ratios) else "NOT met"
+            bound = ratios["lockstep_cpu_bound_raw"]
+            if "of the raw ping-pong rate" in text and math.isfinite(bound):
+                text += f" (reached {ratios['lockstep_rate_raw']:.2f}; the CPU a tick " \
+                    f"allows {bound:.2f} with every CPU busy)"
         print(f"    {verdict}  {text}")
     if args.json:
         args.json.write_text(json.dumps({"lockstep": ls, "realtime": rt, "load": load,

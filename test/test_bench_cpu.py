@@ -72,8 +72,10 @@ def test_the_cpu_rows_say_the_rate_the_cpu_allows(bench, monkeypatch) -> None:
     assert "62.5 us a message, the floor's raw 60.0" in text
     # 2 CPUs / 500 us = 4000 ticks/s = 0.4 of 10 000; 0.5 of it needs 2 / 5000 s = 400 us
     assert "= 4000 ticks/s" in bound and "0.400 of raw" in bound and "<= 400 us" in bound
+    assert bench.cpu_bound_ratio(ls, floor) == pytest.approx(0.4)
     [(_, missing)] = bench.cpu_rows({}, floor)
     assert missing.startswith("not measured")
+    assert math.isnan(bench.cpu_bound_ratio({}, floor))
 
 
 def test_node_processes_are_found_below_the_runner_by_executable_name(bench,
