@@ -83,13 +83,17 @@ def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_n
     # (From sample 50 it once answered none: it had 50 samples to take through
     # spin_once and its writer's match to wait for before its first answer, and the
     # 500-tick run took 0.19 s of wall at 2 630 ticks/s with idle CPUs polling.)
+    # The plant starts only once its valve reader matched the intruder's writer too
+    # (wait_valve_publishers 2): matched one way only, all 500 answers were dropped in 1
+    # of 8 runs beside a busy process (the run was over before the writer's heartbeat).
     intruder = start_intruder(spawn, "--from-sample", "1")
     # the plant waits for the probe too (suspension_state: metrics + probe), so the probe's
     # /diagnostics reader, discovered with it, hears the plant's last word
     probe.subscribe(JointState, "suspension_state")
     cfg = paper_config("case3_step_integrated", duration=0.5, mode="lockstep")
     run = run_suite(spawn, install_exe, tmp_path, cfg, "first_heard", extra={
-        "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=2"]})
+        "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=2",
+                  "-p", "wait_valve_publishers:=2"]})
     assert spawn.stop(intruder) == 0
     assert run.codes["plant"] == 0 and run.codes["rms_metrics"] == 0, describe(run)
     st = run.stats

@@ -289,6 +289,22 @@ def test_waits_for_every_peer_then_starts_and_names_what_is_missing() -> None:
     assert len(io.sent[ACCEL]) == cfg.n_steps + 1 and not log.of("error")
 
 
+def test_waits_for_every_valve_publisher_its_reader_must_match() -> None:
+    cfg = short("step", "integrated", 0.02)
+    run, io, log = make(cfg, wait_valve_publishers=2)
+    feed_road(run, io, cfg)
+    io.counts.update({ACCEL: 1, STATE: 1})
+    io.valve_pubs = 1  # the controller's writer only: the second one is not matched yet
+    seen: list[str] = []
+    io.at(100 * MS, lambda: seen.append(run.state_text))
+    io.at(200 * MS, lambda: setattr(io, "valve_pubs", 2))
+    with_controller(run, io, cfg)
+    assert run.run() is Outcome.FINISHED
+    assert seen == ["waiting for 2 valve_voltage publishers matched by our reader "
+                    "(pi_controller, +1; wait_valve_publishers)"]
+    assert io.t_ns >= 200 * MS and len(io.sent[ACCEL]) == cfg.n_steps + 1
+
+
 def test_gives_up_after_wait_timeout_with_an_error_naming_the_missing() -> None:
     cfg = short("step", "integrated", 0.02)
     run, io, log = make(cfg, wait_timeout=0.3)
@@ -507,6 +523,9 @@ def test_the_settings_defaults_are_the_nodes_and_carry_their_ranges() -> None:
     assert specs["clock_every"][0] == 10 and specs["clock_every"][1].range_text() == (
         "[1, 1000] ticks")
     assert specs["wait_accel_subscribers"][0] == -1  # 1 if integrated, else 0
+    # at least the controller's writer: 0 would start a loop nobody can answer
+    assert specs["wait_valve_publishers"][0] == 1
+    assert specs["wait_valve_publishers"][1].range_text().startswith("[1, 100]")
     assert specs["answer_window"][0] == 0.0008 and specs["answer_window"][1].unit == "s"
     assert specs["frame_id"][0] == "sprung_mass" and specs["commander_node"][0] == ""
     assert all(spec.doc for _, spec in specs.values())

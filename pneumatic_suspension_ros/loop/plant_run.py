@@ -125,6 +125,11 @@ class PlantSettings:
     wait_actuator_subscribers: int = spec(
         0, 0, 100, doc="start only when actuator_state has this many subscribers (1 when "
         "the controller's law needs it, + 1 with a recorder)")
+    wait_valve_publishers: int = spec(
+        1, 1, 100, doc="integrated: start only when the valve_voltage reader has matched "
+        "this many publishers, on its own side of the match (a command from a writer it "
+        "has not matched yet is dropped until that writer's next heartbeat); 2 where a "
+        "second publisher must be heard from the first sample, e.g. a test's intruder")
     wait_timeout: float = spec(30.0, 0.0, 3600.0, "s",
                                "give up when the loop's peers do not appear")
     stall_timeout: float = spec(10.0, 0.0, 3600.0, "s",
@@ -404,8 +409,11 @@ class PlantRun:
         if not self.inputs.road.has(0):
             missing.append("road_height sample 0 (road_profile)")
         commander = self.settings.commander_node  # in the graph before the first command
-        if self.active and io.valve_publishers() < 1:
-            missing.append("a valve_voltage publisher (pi_controller)")
+        valves = self.settings.wait_valve_publishers
+        if self.active and io.valve_publishers() < valves:
+            missing.append("a valve_voltage publisher (pi_controller)" if valves == 1 else
+                           f"{valves} valve_voltage publishers matched by our reader "
+                           f"(pi_controller, +{valves - 1}; wait_valve_publishers)")
         elif self.active and commander and not any(
                 name_matches(n, commander) for n in io.valve_names().values()):
             missing.append(f"valve_voltage publisher node {commander} (commander_node)")

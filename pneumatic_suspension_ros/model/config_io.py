@@ -58,7 +58,7 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     "plant": {"commander_node",  # loop/commander.py
               "clock_every", "wait_state_subscribers", "wait_accel_subscribers",
               "wait_displacement_subscribers", "wait_pressure_subscribers",
-              "wait_actuator_subscribers",
+              "wait_actuator_subscribers", "wait_valve_publishers",
               "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
               "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height",
               "cpu_affinity", "cpu_wake_latency"},
