@@ -14,7 +14,11 @@ stamped k arrives; see plant_stats.json in each run folder), and each figure
 as a ratio to the floor: the lockstep tick rate over the bare round trip rate
 (one tick is one round trip plant -> controller -> plant), the latency
 percentiles over the bare RTT percentiles. The ratios hold across machines;
-the absolute figures do not.
+the absolute figures do not. It also prints the CPU: the floor's process CPU
+a round trip (ping + echo), each node's CPU a tick over the lockstep loop
+(/proc, over plant_stats' loop_start/end_monotonic_s), the messages
+delivered a tick, and the tick rate that CPU allows with every CPU busy,
+which bounds the tick rate / floor ratio before any latency counts.
 
 Each suite figure is set against the floor in the same state of the CPUs'
 idle: plant and pi_controller hold a 0 us PM QoS request while they run
@@ -52,6 +56,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,7 +120,8 @@ def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
     log = out / f"{mode}_run_suite.log"
     with log.open("w") as sink:
         proc = subprocess.Popen(cmd, stdout=sink, stderr=subprocess.STDOUT, text=True)
-        monitors = watch_cpu(proc)
+        monitors = watch_cpu(proc, [n for n in NODES
+                                    if not (args.no_record and n == "bag_recorder")])
     total = time.monotonic() - t0
     if proc.returncode != 0:
         sys.stderr.write(log.read_text())
@@ -161,12 +167,16 @@ def node_processes(root: int) -> dict[str, int]:
     return found
 
 
-def watch_cpu(proc: subprocess.Popen) -> dict[str, CpuMonitor]:
-    """Sample each node's CPU (steady clock, as the plant's loop span) until `proc` ends."""
+def watch_cpu(proc: subprocess.Popen, nodes: Sequence[str]) -> dict[str, CpuMonitor]:
+    """Sample each node's CPU (steady clock, as the plant's loop span) until `proc` ends.
+
+    The process tree is scanned only until every one of `nodes` was seen (a scan
+    reads every /proc/<pid>/stat: not to be repeated beside the running loop).
+    """
     monitors: dict[str, CpuMonitor] = {}
     scan_until = time.monotonic() + 120.0  # nodes appear during start-up only
     while proc.poll() is None:
-        if len(monitors) < len(NODES) and time.monotonic() < scan_until:
+        if len(monitors) < len(nodes) and time.monotonic() < scan_until:
             for name, pid in node_processes(proc.pid).items():
                 if name not in monitors:
                     monitors[name] = CpuMonitor(pid, time.monotonic)
@@ -237,19 +247,19 @@ def cpu_rows(ls: dict, floor: dict) -> list[tuple[str, str]]:
         return [("lockstep CPU a tick", "not measured (no loop span or no node seen)")]
     cpus = os.cpu_count() or 1
     raw = floor["raw"]
+    bound = cpu_bound_ratio(ls, floor)
     deliveries = ls["deliveries_per_tick"]
     per_message = f", the floor's raw {raw['cpu_us'] / 2:.1f} (2 a round trip)" \
         if math.isfinite(raw.get("cpu_us", math.nan)) else ""
     parts = " + ".join(f"{name} {us:.0f}" for name, us in ls["cpu_us_per_tick"].items())
-    ceiling = cpus / (total * 1e-6)  # cpu_bound_ratio's numerator
     needed = cpus / (0.5 * raw["round_trips_per_s"]) * 1e6
     return [
         ("lockstep CPU a tick (processes, over the loop)",
          f"{total:.0f} us = {parts}; {deliveries} messages delivered a tick: "
          f"{total / deliveries:.1f} us a message{per_message}"),
         ("lockstep rate that CPU allows",
-         f"{cpus} CPUs / {total:.0f} us = {ceiling:.0f} ticks/s (every CPU on the suite): "
-         f"{_ratio(ceiling, raw['round_trips_per_s']):.3f} of raw; 0.5 of raw needs <= "
+         f"{cpus} CPUs / {total:.0f} us = {cpus / (total * 1e-6):.0f} ticks/s (every CPU "
+         f"on the suite): {bound:.3f} of raw; 0.5 of raw needs <= "
          f"{needed:.0f} us a tick"),
     ]
 
