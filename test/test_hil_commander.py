@@ -64,7 +64,8 @@ def test_lockstep_plant_obeys_only_its_commander_node_and_equals_the_reference(
                          "road_profile": 0}, describe(run)
     sent = json.loads(spawn.output(intruder).strip().splitlines()[-1])["sent"]
     st = run.stats
-    assert sent > 0 and st["intruder_voltages"] > 0, (describe(run), st)
+    # more than the one pre-run probe command (--ready-reader): answers during the run
+    assert sent > 0 and st["intruder_voltages"] > 1, (describe(run), st)
     assert st["answers_missing"] == 0 and st["rejected_voltages"] == 0
     assert st["answers_duplicate"] == 0  # the intruder's answers never reached the store
     ref = run_closed_loop(cfg, record=False).metrics

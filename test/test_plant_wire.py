@@ -9,6 +9,7 @@ code the plant ran before the change.
 from __future__ import annotations
 
 import math
+import re
 import struct
 from array import array
 
@@ -220,8 +221,11 @@ def test_metrics_decode_refuses_bytes_that_are_not_a_joint_state() -> None:
     # were expected to fail (one fresh-clone CI run: DID NOT RAISE)
     end = data.index(struct.pack("<2d", 1.0, 2.0)) + 16
     for cut in range(end):
-        with pytest.raises(ValueError, match="sensor_msgs/JointState|too short"):
+        try:
             decoder.decode(data[:cut])
-            print(f"cut {cut} of {len(data)}: {data.hex()}")
+        except ValueError as exc:
+            assert re.search("sensor_msgs/JointState|too short", str(exc)), (cut, exc)
+        else:  # the bytes say where the search for the positions' end went wrong
+            pytest.fail(f"cut {cut} of {len(data)} decoded: {data.hex()}")
     with pytest.raises(ValueError, match="sensor_msgs/JointState: name"):
         JointStatePositions().decode(data.replace(b"bb\x00", b"bbb"))

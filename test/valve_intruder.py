@@ -96,7 +96,10 @@ def main() -> int:
         # run, 81-95 ms of wall, ended with none of them heard 3 times in ~40 runs)
         if samples.get_publisher_count() < 1 or pub.get_subscription_count() < 1:
             return
-        if not probed:  # one command before the run (the plant ignores it: not running)
+        # one command before the run: a plant with commander_node set refuses it (counted
+        # as ours, once); with the first-heard rule it would make us the commander, so
+        # that rule's tests do without --ready-reader (the plant's wait_valve_publishers)
+        if not probed:
             pub.publish(out)
             probed.append(True)
         if pub.wait_for_all_acked(Duration(seconds=0)):

@@ -146,7 +146,7 @@ def avoid_shared_memory(env: MutableMapping[str, str] | None = None, writers: st
 
 #: every data writer of the process sends a heartbeat every 50 ms (use_heartbeat_profile: why)
 HEARTBEAT_WRITER = """\
-    <data_writer profile_name="plant_writers" is_default_profile="true">
+    <data_writer profile_name="heartbeat_writers" is_default_profile="true">
       <times>
         <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
       </times>

@@ -396,7 +396,7 @@ class RigAdapterNode(SuspensionNode):
         # never reaches it (VOLATILE), so a test or an operator can wait for these
         values["readers_sprung_accel"] = self.pub_accel.get_subscription_count()
         values["readers_air_spring_pressure"] = self.pub_pressure.get_subscription_count()
-        if hasattr(self, "pub_disp"):
+        if "displacement" in self.forwarded:  # the channel is on (displacement_enabled)
             values["readers_sprung_displacement"] = self.pub_disp.get_subscription_count()
         if self.commander is not None:  # the relay's writer to the rig
             values["readers_valve_cmd"] = self.pub_valve.get_subscription_count()
