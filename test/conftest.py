@@ -87,6 +87,19 @@ def require_install() -> None:
     pytest.skip(reason)
 
 
+def import_rclpy() -> Any:
+    """rclpy, or a skip when it does not import (a failure under CI, like the install):
+    a broken wheel would otherwise turn every ROS test into a green skip."""
+    try:
+        import rclpy
+    except ImportError as exc:
+        if os.environ.get('CI'):
+            pytest.fail(f'CI must run the ROS tests, but rclpy does not import: {exc}',
+                        pytrace=False)
+        pytest.skip(f'rclpy does not import: {exc}', allow_module_level=True)
+    return rclpy
+
+
 @functools.lru_cache(maxsize=1)
 def _session_environ() -> tuple[tuple[str, str], ...]:
     """os.environ at the first call after ``. scripts/env.sh``: once per session (bash is slow)."""

@@ -25,7 +25,7 @@ from nodes_support import describe, paper_config, run_suite
 from pneumatic_suspension_ros.bag import BagReader, BagWriter
 from pneumatic_suspension_ros.model.simulate import run_closed_loop
 
-from sensor_msgs.msg import JointState  # noqa: E402  (after hil_support's importorskip)
+from sensor_msgs.msg import JointState  # noqa: E402  (after hil_support's import_rclpy)
 
 
 pytestmark = pytest.mark.timeout(120)

@@ -19,7 +19,7 @@ from hil_support import ERROR, MS, OK, WARN, prime_answers, set_stamp, stamp_ns
 from hil_support import probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.model import ControllerParams, PIDController
 
-from sensor_msgs.msg import Imu, JointState  # noqa: E402  (after hil_support's importorskip)
+from sensor_msgs.msg import Imu, JointState  # noqa: E402  (after hil_support's import_rclpy)
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -15,7 +15,9 @@ from typing import Any
 
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+from conftest import import_rclpy  # noqa: E402
+
+rclpy = import_rclpy()
 
 from rclpy.signals import SignalHandlerOptions  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402

@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from conftest import import_rclpy
 from hil_support import probe_fixture  # noqa: F401
 from nodes_support import NODES, paper_config, write_params
 
@@ -253,7 +254,7 @@ def test_recorder_takes_its_section_of_a_suite_file(spawn, install_exe, tmp_path
 
 def test_bag_parameters_are_described_with_their_ranges(tmp_path):
     """In process: the descriptors `ros2 param describe` shows come from the schema."""
-    rclpy = pytest.importorskip("rclpy")
+    rclpy = import_rclpy()
     from rcl_interfaces.msg import ParameterType
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions

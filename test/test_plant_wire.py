@@ -15,7 +15,9 @@ from array import array
 
 import pytest
 
-pytest.importorskip("rclpy")
+from conftest import import_rclpy  # noqa: E402
+
+import_rclpy()
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import PointStamped  # noqa: E402

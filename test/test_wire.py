@@ -19,7 +19,9 @@ from pathlib import Path
 
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+from conftest import import_rclpy  # noqa: E402
+
+rclpy = import_rclpy()
 
 from geometry_msgs.msg import PointStamped  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
