@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import math
+import sys
 from pathlib import Path
 
 import pytest
@@ -21,6 +22,7 @@ from pneumatic_suspension_ros.model.safety import (
 )
 
 MS = 1_000_000  # ns
+PACKAGE_DIR = Path(__file__).resolve().parent.parent / "pneumatic_suspension_ros"
 
 
 def test_first_sample_resumes_then_accepts() -> None:
@@ -180,19 +182,27 @@ def test_gate_refuses_bad_configuration() -> None:
 
 
 def test_guarded_pi_equals_the_pi_fed_only_good_samples() -> None:
-    """What the controller node does: bad samples never reach the integrator."""
+    """What the controller node does: bad samples never reach the integrator, the last
+    answer is held instead."""
     params = ControllerParams(kp=0.8, Ti=0.15, u_min=-10.0, u_max=10.0)
-    guarded, reference = PIDController(params), PIDController(params)
+    guarded = PIDController(params)
     gate = SampleGate(GateLimits.symmetric(500.0), stale_after_ns=5 * MS)
     stream = [0.5, 1.0, math.nan, 2.0, math.inf, 1e9, -3.0, -math.inf, 0.25]
-    held = 0.0
+    good = [0.5, 1.0, 2.0, -3.0, 0.25]  # known here, not taken from the gate's verdicts
+    reference = PIDController(params)
+    answers = iter([reference.update(a) for a in good])
+    expected, held = [], 0.0
+    for a in stream:
+        if a in good:
+            held = next(answers)
+        expected.append(held)
+    outputs, held = [], 0.0
     for k, a in enumerate(stream):
-        v = gate.offer(a, k * MS, at_ns=k * MS)
-        if v.accepted:
+        if gate.offer(a, k * MS, at_ns=k * MS).accepted:
             held = guarded.update(a)
-            assert held == reference.update(a)
-        assert math.isfinite(held)
-    assert guarded.integral == reference.integral
+        outputs.append(held)
+    assert outputs == expected
+    assert guarded.integral == reference.integral != 0.0
     assert gate.rejected == 4
 
 
@@ -297,17 +307,52 @@ def test_mapping_from_flat_parameters() -> None:
         RigMapping.from_flat({"voltage_scale": 2.0})
 
 
-def test_safety_and_rig_stay_ros_free() -> None:
-    root = Path(__file__).resolve().parent.parent / "pneumatic_suspension_ros" / "model"
-    for name in ("safety.py", "rig.py", "health.py"):
-        tree = ast.parse((root / name).read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Import):
-                mods = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                mods = [node.module or ""]
-            else:
+def _imports(path: Path) -> tuple[set[str], set[Path]]:
+    """A module's absolute imports (top names) and the package files it imports."""
+    package = PACKAGE_DIR.parent
+    tops, files = set(), set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            names = [node.module or ""]
+        elif isinstance(node, ast.ImportFrom):  # relative: resolve against the package
+            base = path.parent
+            for _ in range(node.level - 1):
+                base = base.parent
+            parts = node.module.split(".") if node.module else []
+            names = [".".join(base.joinpath(*parts).relative_to(package).parts)]
+        else:
+            continue
+        for name in names:
+            if name.split(".")[0] != PACKAGE_DIR.name:
+                tops.add(name.split(".")[0])
                 continue
-            for mod in mods:
-                assert mod.split(".")[0] in {"__future__", "math", "dataclasses", "enum",
-                                             "collections", "typing", "array"}, (name, mod)
+            target = package.joinpath(*name.split("."))
+            for prefix in [target.parents[i] for i in range(len(name.split(".")) - 1)]:
+                files.add(prefix / "__init__.py")  # importing a.b.c runs a and a.b
+            files.add(target / "__init__.py" if target.is_dir() else target.with_suffix(".py"))
+    return tops, files
+
+
+def test_safety_and_rig_stay_ros_free() -> None:
+    """The three modules import only the standard library, and what they import of the
+    package (relative imports, the packages' __init__ files) imports no ROS either."""
+    model = PACKAGE_DIR / "model"
+    stdlib = {"__future__", "math", "dataclasses", "enum", "collections", "typing", "array"}
+    todo = [model / name for name in ("safety.py", "rig.py", "health.py")]
+    for path in todo:
+        tops, _ = _imports(path)
+        assert tops <= stdlib, (path.name, sorted(tops - stdlib))
+    seen: set[Path] = set()
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        tops, files = _imports(path)
+        assert path.parent in (model, PACKAGE_DIR), f"{path} is outside model/"
+        assert tops <= set(sys.stdlib_module_names) | {"numpy", "scipy", "yaml"}, (
+            path.name, sorted(tops - set(sys.stdlib_module_names)))
+        todo += sorted(files - seen)
+    assert model / "params.py" in seen  # rig.py's relative import was followed
