@@ -7,10 +7,24 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 
 import pytest
+
+CAP_SYS_NICE = 23
+
+
+def fifo_permission(priority: int) -> str:
+    """What lets this process take SCHED_FIFO at `priority`, for a skip's message."""
+    status = dict(line.split(":\t", 1) for line in open("/proc/self/status").read().splitlines()
+                  if ":\t" in line)
+    cap = int(status.get("CapEff", "0"), 16) >> CAP_SYS_NICE & 1
+    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return (f"CAP_SYS_NICE {'held' if cap else 'not held'}, RLIMIT_RTPRIO {soft} "
+            f"({'>=' if soft >= priority else '<'} {priority})")
+
 
 CHILD = r"""
 import ctypes, json, os, threading, time
@@ -32,12 +46,23 @@ class Log:
     def info(self, text): print(text, flush=True)
     def warning(self, text): print(text, flush=True)
 
+def probe():  # what the kernel allows, asked without the function under test
+    global refused
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
+    except OSError as exc:
+        refused = str(exc)
+
+refused = None
+prober = threading.Thread(target=probe)
+prober.start()
+prober.join()
 ok = set_realtime_priority(5, Log())
 policies = {}
 for tid in os.listdir("/proc/self/task"):
     name = open(f"/proc/self/task/{tid}/comm").read().strip()
     policies[name] = os.sched_getscheduler(int(tid))
-print(json.dumps({"ok": ok, "policies": policies}))
+print(json.dumps({"ok": ok, "refused": refused, "policies": policies}))
 """
 
 
@@ -46,8 +71,11 @@ def test_fifo_for_tick_and_receive_threads_never_for_the_async_writer():
                          timeout=60, env=dict(os.environ))
     assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout.strip().splitlines()[-1])
-    if not doc["ok"]:
-        pytest.skip("SCHED_FIFO refused here (needs root or CAP_SYS_NICE): " + out.stdout)
+    if doc["refused"] is not None:  # not permitted here: nothing to test
+        assert not doc["ok"], "set_realtime_priority said yes where the kernel refuses"
+        pytest.skip(f"SCHED_FIFO not permitted here ({doc['refused']}; "
+                    f"{fifo_permission(5)}): {out.stdout}")
+    assert doc["ok"], f"permitted here ({fifo_permission(5)}), but refused: {out.stdout}"
     policies = doc["policies"]
     assert policies["dds.asyn.0.0"] == os.SCHED_OTHER, policies
     assert policies["dds.udp.7412"] == os.SCHED_FIFO, policies
