@@ -119,13 +119,14 @@ def test_delay_applies_the_answer_to_sample_k_minus_d() -> None:
     assert runs[1]["sprung_accel"][600] != runs[0]["sprung_accel"][600]
 
 
-def test_applied_voltage_is_the_delayed_answer_exactly() -> None:
-    """Replay the answers a d = 2 run's law gave and check the plant held them 2 ticks late."""
+@pytest.mark.parametrize("d", [0, 1, 2, 3])
+def test_applied_voltage_is_the_delayed_answer_exactly(d: int) -> None:
+    """Replay the answers a d-tick run's law gave and check the plant held them d ticks late."""
     from pneumatic_suspension_ros.model.simulate import build_plant, sensor_reading
     from pneumatic_suspension_ros.model.road import make_road
 
     base = paper_suite_config("random", "integrated")
-    cfg = base.replace(run=base.run.replace(actuation_delay_ticks=2, duration=0.3))
+    cfg = base.replace(run=base.run.replace(actuation_delay_ticks=d, duration=0.3))
     series = run_closed_loop(cfg).series
     plant, law = build_plant(cfg), make_law(cfg.controller, cfg.run.dt)
     road = make_road(cfg.road, cfg.run.dt, cfg.run.duration)
@@ -136,11 +137,12 @@ def test_applied_voltage_is_the_delayed_answer_exactly() -> None:
         answers.append(law.update(sensor_reading(s)))
         assert s.sprung_accel == series["sprung_accel"][k]
         if k < cfg.n_steps:
-            plant.step(answers[k - 2] if k >= 2 else 0.0, h)
+            plant.step(answers[k - d] if k >= d else 0.0, h)
     # a sample reports the voltage held over the tick before it: u_{k-1-d}
     held = series["valve_voltage"]
-    assert list(held[1:3]) == [0.0, 0.0]
-    assert list(held[3:]) == answers[:cfg.n_steps - 2]
+    assert list(held[1:d + 1]) == [0.0] * d
+    assert list(held[d + 1:]) == answers[:cfg.n_steps - d]
+    assert any(answers[:cfg.n_steps - d])  # the law answered something to shift
 
 
 def test_skyhook_reads_the_bias_at_rest_and_keeps_it_over_a_reset() -> None:
@@ -155,10 +157,34 @@ def test_skyhook_reads_the_bias_at_rest_and_keeps_it_over_a_reset() -> None:
 
 
 def test_accel_bias_reaches_the_law_only() -> None:
+    """The law reads the biased acceleration; the plant steps on the answers to it and the
+    metrics keep the true acceleration (a miscalibrated sensor, not a different car)."""
+    from pneumatic_suspension_ros.model.metrics import RunningMetrics
+    from pneumatic_suspension_ros.model.road import make_road
+    from pneumatic_suspension_ros.model.simulate import build_plant, sensor_reading
+
+    bias = 0.2
     cfg = paper_suite_config("step", "integrated")
+    assert cfg.run.delay_ticks == 0
     clean = run_closed_loop(cfg, record=False).metrics
-    biased = run_closed_loop(cfg, record=False, accel_bias=0.2).metrics
-    assert clean != biased
+    biased = run_closed_loop(cfg, accel_bias=bias)
+    assert biased.metrics != clean  # the law saw it
+    plant, law = build_plant(cfg), make_law(cfg.controller, cfg.run.dt)
+    road, metrics = make_road(cfg.road, cfg.run.dt, cfg.run.duration), RunningMetrics(cfg.run.dt)
+    for k in range(cfg.n_steps + 1):
+        h = road.height_at(k)
+        s = plant.sample(h)
+        assert s.sprung_accel == biased.series["sprung_accel"][k], k  # the true value
+        metrics.update(s)
+        reading = sensor_reading(s)
+        u = law.update(SensorReading(reading.sprung_accel + bias, *reading.vector()[1:]))
+        if k < cfg.n_steps:
+            plant.step(u, h)
+    assert metrics.summary() == biased.metrics
+    # without a law in the loop the bias changes nothing at all
+    passive = paper_suite_config("step", "pneumatic")
+    assert (run_closed_loop(passive, record=False, accel_bias=bias).metrics
+            == run_closed_loop(passive, record=False).metrics)
 
 
 def test_rig_law_holds_ride_height_with_a_biased_accelerometer() -> None:
