@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+import tempfile
+from pathlib import Path
+
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
@@ -13,6 +17,7 @@ T = TS.types
 POINT = "geometry_msgs/msg/PointStamped"
 T0 = 1_760_000_000_000_000_000
 N = 3000
+MCAP_MAGIC, CHUNK_OPCODE = b"\x89MCAP0\r\n", 0x06
 
 
 def point(k: int) -> bytes:
@@ -22,24 +27,39 @@ def point(k: int) -> bytes:
     return bytes(TS.serialize_cdr(m, POINT))
 
 
-def crashed_bag(path, cut_from_end: int | None = None):
-    """Write N messages on two topics in 16 KiB chunks and 'die' without closing."""
-    w = BagWriter(path, chunk_size=16 * 1024, custom_data={"case": "random"}).open()
-    w.add_topic("/a", POINT)
-    w.add_topic("/b", POINT)
-    flushed_counts = []
-    for k in range(N):
-        w.write("/a", point(k), T0 + 2 * k)
-        w.write("/b", point(k), T0 + 2 * k + 1)
-        if w._pending_bytes == 0:  # a chunk just reached the file
-            flushed_counts.append(2 * (k + 1))
-    w._stream.flush()
-    w._stream.close()  # what SIGKILL leaves: flushed chunks, no summary, no metadata.yaml
+@functools.lru_cache(maxsize=1)
+def _crashed_files() -> tuple[dict[str, bytes], tuple[int, ...]]:
+    """Write N messages on two topics in 16 KiB chunks and 'die' without closing: the files
+    left (named for a bag "crash") and the message counts at each chunk's flush."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "crash"
+        w = BagWriter(path, chunk_size=16 * 1024, custom_data={"case": "random"}).open()
+        w.add_topic("/a", POINT)
+        w.add_topic("/b", POINT)
+        flushed_counts = []
+        for k in range(N):
+            w.write("/a", point(k), T0 + 2 * k)
+            w.write("/b", point(k), T0 + 2 * k + 1)
+            if w._pending_bytes == 0:  # a chunk just reached the file
+                flushed_counts.append(2 * (k + 1))
+        w._stream.flush()
+        w._stream.close()  # what SIGKILL leaves: flushed chunks, no summary, no metadata.yaml
+        return ({p.name: p.read_bytes() for p in path.iterdir()}, tuple(flushed_counts))
+
+
+def crashed_bag(path: Path, cut_from_end: int | None = None) -> tuple[Path, list[int]]:
+    """A crashed bag "crash" at `path` (written once per session), its tail cut."""
+    assert path.name == "crash"
+    files, flushed_counts = _crashed_files()
+    path.mkdir()
+    for name, data in files.items():
+        (path / name).write_bytes(data)
     mcap = path / f"{path.name}_0.mcap"
+    assert set(files) == {mcap.name}
     if cut_from_end:
         with mcap.open("r+b") as f:
             f.truncate(mcap.stat().st_size - cut_from_end)
-    return mcap, flushed_counts
+    return mcap, list(flushed_counts)
 
 
 def values(bag, topic):
@@ -48,10 +68,41 @@ def values(bag, topic):
             for m in reader.messages(topics=[topic])]
 
 
-@pytest.mark.parametrize("cut", [0, 1, 17, 5000, 16 * 1024 + 100])
+def chunk_ends(data: bytes) -> list[int]:
+    """Where each Chunk record ends in an MCAP file (its framing: magic, then opcode u8,
+    length u64 and content per record), read without the library under test."""
+    pos, ends = len(MCAP_MAGIC), []
+    assert data[:pos] == MCAP_MAGIC
+    while pos + 9 <= len(data):
+        opcode, length = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+        pos += 9 + length
+        if opcode == CHUNK_OPCODE and pos <= len(data):
+            ends.append(pos)
+    return ends
+
+
+def complete_chunks_messages(data: bytes, size: int, flushed: list[int]) -> int:
+    """The messages of the chunks wholly inside the first `size` bytes."""
+    ends = chunk_ends(data)
+    assert len(ends) == len(flushed) >= 3
+    inside = [count for end, count in zip(ends, flushed) if end <= size]
+    return inside[-1] if inside else 0
+
+
+#: cuts into the file's tail; "end-N" cuts to N bytes after / before the end of the chunk
+#: before the last (0: it ends exactly there)
+CUTS = [0, 1, 17, 5000, 16 * 1024 + 100, "end+0", "end-1", "end+1"]
+
+
+@pytest.mark.parametrize("cut", CUTS)
 def test_recovered_messages_are_a_prefix(tmp_path, cut):
     bag = tmp_path / "crash"
-    mcap, flushed = crashed_bag(bag, cut)
+    mcap, flushed = crashed_bag(bag)
+    whole = mcap.read_bytes()
+    if isinstance(cut, str):  # relative to the end of the chunk before the last
+        cut = len(whole) - (chunk_ends(whole)[-2] + int(cut[3:]))
+    with mcap.open("r+b") as f:
+        f.truncate(len(whole) - cut)
     size_before = mcap.stat().st_size
     original_bytes = mcap.read_bytes()
     with pytest.raises(BagFormatError, match="bag-recover"):
@@ -67,10 +118,8 @@ def test_recovered_messages_are_a_prefix(tmp_path, cut):
     assert a == [float(k) for k in range(len(a))]
     assert b == [float(k) for k in range(len(b))]
     total = len(a) + len(b)
-    # exactly what the complete chunks held: the last chunk on disk when not cut,
-    # and at most one chunk fewer when the cut went into the last chunk
-    assert total in flushed
-    assert total >= flushed[-1] - (flushed[-1] - flushed[-2] if cut else 0)
+    # exactly what the complete chunks held, as the file's own framing says
+    assert total == complete_chunks_messages(whole, size_before, flushed), (cut, total, flushed)
     meta = BagReader(bag).metadata
     assert meta.message_count == total
     assert meta.topic_message_counts == {"/a": len(a), "/b": len(b)}
