@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
+from conftest import import_rclpy
 from pneumatic_suspension_ros.bag import BagReader, BagWriter, QosProfile
 
 HERE = Path(__file__).resolve().parent
@@ -117,7 +119,70 @@ def test_plays_recorded_payloads_in_order_with_rate_and_clock(spawn, install_exe
 def test_rate_2_plays_one_second_in_about_half_a_second(spawn, install_exe, bag, tmp_path):
     _, span = play_at_rate_2_with_clock(spawn, install_exe, bag, tmp_path)
     print(f"1 s of log time at rate 2 arrived over {span:.3f} s")
-    assert 0.3 < span < 1.2, span
+    assert 0.4 < span < 0.9, span  # rate ignored: 1.0 s or more
+
+
+class FakeTime:
+    """The player's clock, advanced only by its waits: a schedule without machine speed."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def spin_once(self, timeout_sec: float) -> None:
+        assert 0.0 <= timeout_sec <= 0.05, timeout_sec
+        self.now += timeout_sec
+
+
+class Sent:
+    """A publisher that notes when (on the fake clock) it was handed what."""
+
+    def __init__(self, fake: FakeTime, log: list) -> None:
+        self.fake, self.log = fake, log
+
+    def publish(self, msg) -> None:
+        self.log.append((self.fake.now, msg))
+
+
+@pytest.mark.parametrize("rate", [1.0, 2.0, 0.5])
+def test_playback_schedule_is_log_time_over_rate(bag, rate):
+    """In process on a fake clock: message k leaves at start + (t_k - t_0) / rate, exactly,
+    and /clock carries the bag time of the moment it is sent, every 1 / clock_frequency."""
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+
+    from pneumatic_suspension_ros.domain_ids import reserve_domain_id
+    from pneumatic_suspension_ros.nodes.bag_player import BagPlayer
+
+    rclpy = import_rclpy()
+    domain, fd = reserve_domain_id()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = BagPlayer(str(bag), context=context, parameter_overrides=[
+            Parameter("rate", value=rate), Parameter("clock", value=True),
+            Parameter("clock_frequency", value=50.0)])
+        fake, sent, clocks = FakeTime(), [], []
+        node.clock = lambda: fake.now
+        node.publishers_by_topic = {t: Sent(fake, sent) for t in node.publishers_by_topic}
+        node.clock_pub = Sent(fake, clocks)
+        node._play_once(fake, stop=False)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        context.try_shutdown()
+        os.close(fd)
+    recorded = list(BagReader(bag).messages())
+    assert [data for _, data in sent] == [m.data for m in recorded]
+    start = 100.0
+    for (t, _), m in zip(sent, recorded):
+        assert t == pytest.approx(start + (m.log_time - T0) * 1e-9 / rate, abs=1e-9), m.log_time
+    bag_ns = [c.clock.sec * 1_000_000_000 + c.clock.nanosec for _, c in clocks]
+    for (t, _), ns in zip(clocks, bag_ns):
+        assert ns == pytest.approx(T0 + (t - start) * rate * 1e9, abs=1e3)
+    gaps = [b[0] - a[0] for a, b in zip(clocks, clocks[1:-1])]  # the last: after the bag
+    assert gaps and all(g == pytest.approx(0.02, abs=1e-9) for g in gaps), gaps
+    assert bag_ns[-1] >= recorded[-1].log_time - 1000  # float seconds: within 1 us
 
 
 @pytest.mark.timeout(60)

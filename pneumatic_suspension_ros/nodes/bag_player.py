@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from rclpy.duration import Duration
@@ -141,6 +141,8 @@ class BagPlayer(ParamNode):
                 Clock, "/clock", QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self.played = 0
         self.refused: str | None = None
+        #: the pacing's clock (s), injected by tests
+        self.clock: Callable[[], float] = time.monotonic
         self.get_logger().info(
             f"playing {self.reader.path}: {len(self.publishers_by_topic)} topics, "
             f"rate {self.rate:g}" + (f", /clock at {p['clock_frequency']:g} Hz"
@@ -250,7 +252,7 @@ class BagPlayer(ParamNode):
     def _play_once(self, executor: SingleThreadedExecutor, stop: StopFlag) -> None:
         scale = 1.0 / self.rate
         bag_start = self.start_ns
-        wall_start = time.monotonic()
+        wall_start = self.clock()
         next_clock = wall_start
         pubs = self.publishers_by_topic
         check_commands = bool(self.command_topics) and not self.allow_commands
@@ -265,7 +267,7 @@ class BagPlayer(ParamNode):
         for msg in self.reader.messages(topics=list(pubs), start_ns=bag_start):
             due = wall_start + (msg.log_time - bag_start) * 1e-9 * scale
             while True:
-                now = time.monotonic()
+                now = self.clock()
                 if self.clock_pub is not None and now >= next_clock:
                     self._publish_clock(bag_now(now))
                     next_clock = max(next_clock + self.clock_period, now)
@@ -283,7 +285,7 @@ class BagPlayer(ParamNode):
             pubs[msg.topic].publish(msg.data)
             self.played += 1
         if self.clock_pub is not None:
-            self._publish_clock(bag_now(time.monotonic()))
+            self._publish_clock(bag_now(self.clock()))
 
 
 #: the Fast DDS profile main() loaded (dds_transport.use_heartbeat_profile), logged
