@@ -7,11 +7,13 @@ The default test checks behaviour only: every node exits 0,
 the plant ticks every sample, the metrics node accounts for what it got (each
 sample it counted was one the plant sent, in order, gaps counted as missing,
 complete only with the final one), the controller's voltages reach the plant
-(integrated) and none is applied without a valve (pneumatic). Whether a
-normal-priority metrics node received every sample, and how well the loop
-kept time (drift, the share of answers in time, closeness to the offline
-core), depend on this machine's load: that is the `realtime` test (`make
-test-realtime`, on a quiet machine).
+(integrated) and none is applied without a valve (pneumatic), every tick that
+needed an answer applied it or held and counted that, and the metrics equal
+the offline core when nothing was held, else are within the catch-up's
+targets. Whether a normal-priority metrics node received every sample, and
+how well the loop kept time (drift, the share of answers in time, closeness
+to the offline core), depend on this machine's load: that is the `realtime`
+test (`make test-realtime`, on a quiet machine).
 
 The offline counterpart of a realtime run is the core at the same actuation
 delay d = 1 (RunParams.delay_ticks: a realtime answer acts from the next
@@ -100,16 +102,36 @@ def test_realtime_loop_closes(spawn, install_exe, tmp_path):
     # no valve in the pneumatic configuration: nothing applied, nothing refused as bad
     assert pneumatic.metrics["metrics"]["valve_voltage_rms"] == 0.0
     assert pneumatic.stats["rejected_voltages"] == 0, pneumatic.stats
-    # a run that held nothing (every answer and road sample in time; how often that
-    # happens is the machine's speed) is the offline core at d = 1, to rounding
     for configuration, run in runs.items():
-        st, doc = run.stats, run.metrics
-        if st["late_answers"] == 0 and st["road_held"] == 0 and doc["samples"] == doc[
-                "samples_expected"]:
-            offline = run_closed_loop(sine_config(configuration, BEHAVIOUR_DURATION),
-                                      record=False).metrics
-            assert run.metrics["metrics"]["sprung_accel_rms"] == pytest.approx(
-                offline["sprung_accel_rms"], rel=1e-9), (configuration, st)
+        assert_answered_or_held(run.stats, sine_config(configuration, BEHAVIOUR_DURATION))
+        assert_tracks_the_offline_core(run, sine_config(configuration, BEHAVIOUR_DURATION))
+
+
+def assert_answered_or_held(st: dict, cfg: SuiteConfig) -> None:
+    """Every tick that needed an answer applied it or held the last one and counted that
+    (loop.answers): what a realtime run delivers on any machine, however loaded."""
+    needed = cfg.n_steps - cfg.run.delay_ticks if cfg.configuration.value == "integrated" else 0
+    assert st["answers_on_time"] + st["late_answers"] == needed, st
+    # a held tick's answer came late, never, or was overtaken by a newer one
+    assert st["answers_late"] + st["answers_missing"] <= st["late_answers"], st
+    assert st["latency_samples"] >= st["answers_on_time"], st  # each one on time was timed
+
+
+def assert_tracks_the_offline_core(run: SuiteRun, cfg: SuiteConfig) -> None:
+    """The metrics against the core at d = 1 (a realtime answer acts from the next tick):
+    equal to rounding when nothing was held, else within the targets the catch-up is
+    measured against (scripts/bench_realtime_model.py TARGETS: RMS 10 %, max 25 %)."""
+    st, doc = run.stats, run.metrics
+    offline = run_closed_loop(cfg, record=False).metrics
+    got = doc["metrics"]
+    held = st["late_answers"] + st["road_held"] + doc["samples_expected"] - doc["samples"]
+    print(f"realtime {cfg.configuration.value}: {held} held or missed; realtime / offline "
+          + ", ".join(f"{k} {doc['metrics'][k] / offline[k]:.5f}" for k in
+                      ("sprung_accel_rms", "sprung_displacement_rms", "sprung_displacement_max")))
+    for key, rel in (("sprung_accel_rms", 0.10), ("sprung_displacement_rms", 0.10),
+                     ("sprung_displacement_max", 0.25)):
+        assert got[key] == pytest.approx(offline[key], rel=1e-9 if not held else rel), (
+            cfg.configuration.value, key, held, st)
 
 
 @pytest.mark.realtime
