@@ -53,7 +53,7 @@ def test_lockstep_suite_equals_offline_reference(spawn, install_exe, tmp_path, n
     for key in ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms",
                 "sprung_displacement_max", "suspension_travel_max", "dynamic_tyre_load_rms",
                 "actuator_force_rms", "valve_voltage_rms", "sprung_accel_wk_rms"):
-        assert got[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-300), key
+        assert got[key] == ref[key], (key, got[key], ref[key])  # bit for bit
     if cfg.configuration.value == "integrated":
         assert got["valve_voltage_rms"] > 0.0
     else:
@@ -100,7 +100,7 @@ def test_lockstep_metrics_from_sprung_topics_only(spawn, install_exe, tmp_path):
     assert "suspension_travel_max" not in got  # not measured by such a rig
     for key in ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms",
                 "sprung_displacement_max", "sprung_accel_wk_rms"):
-        assert got[key] == pytest.approx(ref[key], rel=1e-9), key
+        assert got[key] == ref[key], (key, got[key], ref[key])  # bit for bit
 
 
 def test_plant_divergence_is_an_error_with_exit_1(spawn, install_exe, tmp_path):
