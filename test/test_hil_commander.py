@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -153,8 +154,17 @@ def test_rig_adapter_relays_only_its_commander_to_the_rig(spawn, install_exe, pr
         send(k)
         probe.spin(0.002)
     probe.spin_until(lambda: len(relayed) >= 20, 20, "20 relayed commands")
-    probe.spin(0.3)  # nothing else may follow
-    assert [r.msg.effort[0] for r in relayed] == [1.5 + k for k in range(20)]
+    # quiet proven, not slept on: the adapter refused more of the intruder's commands
+    # after ours, then relayed our marker (its writer keeps order) and nothing between
+    since = time.monotonic()
+    refused = max(int(s.values.get("commander_refused", "0")) for s in probe.statuses(
+        "rig_adapter"))
+    probe.wait_status("rig_adapter", lambda s: int(s.values.get("commander_refused", "0"))
+                      > refused, timeout=20, since=since,
+                      what="the intruder refused again after our commands")
+    send(20)
+    probe.spin_until(lambda: len(relayed) >= 21, 20, "the marker relayed")
+    assert [r.msg.effort[0] for r in relayed] == [1.5 + k for k in range(21)]
 
 
 def _valve_bag(path: Path, n: int = 20) -> Path:
