@@ -94,6 +94,19 @@ def run_suite(spawn, install_exe, tmp_path: Path, cfg: SuiteConfig, label: str,
     return run
 
 
+def assert_answered_or_held(st: dict) -> None:
+    """A finished realtime plant's stats: every tick that needed an answer applied it or
+    held the last one and counted that (loop.answers), what a run delivers on any machine,
+    however loaded; how many in time is the machine's speed."""
+    assert st["samples"] == st["samples_expected"], st
+    ticks = st["samples"] - 1  # the final sample is not stepped
+    needed = ticks - st["delay_ticks"] if st["configuration"] == "integrated" else 0
+    assert st["answers_on_time"] + st["late_answers"] == needed, st
+    # a held tick's answer came late, never, or was overtaken by a newer one
+    assert st["answers_late"] + st["answers_missing"] <= st["late_answers"], st
+    assert st["latency_samples"] >= st["answers_on_time"], st  # each one on time was timed
+
+
 def describe(run: SuiteRun) -> str:
     """The logs' tails, for an assertion message."""
     return "\n".join(f"--- {n} (exit {run.codes.get(n)})\n{log[-1500:]}"

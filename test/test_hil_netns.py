@@ -19,6 +19,7 @@ import subprocess
 import pytest
 
 from conftest import REPO_ROOT, wait_until
+from nodes_support import assert_answered_or_held
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -138,9 +139,12 @@ def run_across_the_link(netns: str, discovery: str, spawn, install_exe, ros_env,
           f"{st['overruns']}, {crossed / 1e6:.2f} MB into the controller's namespace, "
           f"controller answered {answered}")
     assert st["samples"] == n
-    # the loop closed across the link: answers came back and were timed against samples
-    # (what share came in time is this machine's speed: test_realtime_loop_answers_...)
-    assert st["latency_samples"] > 0 and answered > 0, "the loop did not close across the link"
+    # the loop closed across the link: every tick applied its answer or held and counted
+    # that, and answers came back (what share in time is this machine's speed:
+    # test_realtime_loop_answers_...)
+    assert_answered_or_held(st)
+    assert st["answers_on_time"] + st["answers_late"] >= 1 and answered > 0, \
+        "the loop did not close across the link"
     assert st["rejected_voltages"] == 0
     assert crossed > 250 * n, "the samples did not cross the veth link"
     return st, answered, n

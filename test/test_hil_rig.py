@@ -31,6 +31,7 @@ import pytest
 from conftest import REPO_ROOT, VENV_BIN
 from hil_support import MS, set_stamp, stamp_ns
 from hil_support import probe_fixture  # noqa: F401
+from nodes_support import assert_answered_or_held
 from pneumatic_suspension_ros.model import run_closed_loop
 from pneumatic_suspension_ros.model.config_io import load_suite_config
 from pneumatic_suspension_ros.model.rig import STANDARD_GRAVITY as G
@@ -225,9 +226,10 @@ def test_realtime_loop_closes_through_the_rig_path(spawn, install_exe, probe,
     st, got = _realtime_rig_run(spawn, install_exe, probe, tmp_path, duration)
     n = round(duration / 1e-3) + 1
     assert st["samples"] == n
-    assert st["latency_samples"] >= 1  # the loop closed (how often in time: below)
+    assert_answered_or_held(st)  # every tick answered or held (how often in time: below)
+    assert st["answers_on_time"] + st["answers_late"] >= 1  # answers reached the plant
     assert st["rejected_voltages"] == 0
-    assert 1 <= got["samples"] <= n
+    assert 1 <= got["samples"] <= n and got["samples"] + got["missing"] <= n, got
 
 
 @pytest.mark.realtime
@@ -297,7 +299,8 @@ def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
     Behaviour: the run completed, recorded, and the controller's commands reached the
     rig's valve input; how many in time is the machine's (the realtime test below)."""
     st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, config, BEHAVIOUR_S["run_suite"])
-    assert st["latency_samples"] >= 1
+    assert_answered_or_held(st)
+    assert st["answers_on_time"] + st["answers_late"] >= 1  # commands reached the rig
     assert st["rejected_voltages"] == 0
 
 
@@ -324,8 +327,20 @@ def _rig_suite(spawn, tmp_path, start_timeout: float = 60.0):
                  name="run_suite")
 
 
+#: how late after its limit a node's end check may notice it (its timer, on a loaded host)
+END_SLACK = 1.0
+_LINE = re.compile(r"^\[\w+\] \[(\d+\.\d+)\] \[\w+\]: (.*)$", re.M)
+
+
+def _stamped(log: str) -> list[tuple[float, str]]:
+    """A node's log lines with their ROS time stamps (s)."""
+    return [(float(t), text) for t, text in _LINE.findall(log)]
+
+
 def _ended(spawn, suite, tmp_path, t0: float, limit: float, why: str) -> str:
-    """run_suite ended by itself within `limit` s, as incomplete (exit 1), for `why`."""
+    """run_suite ended by itself within `limit` s (a hang guard: the nodes' start-up on a
+    loaded machine), as incomplete (exit 1), each node by its own timeout for `why`, timed
+    on its own clock (its log's stamps), or stopped by run_suite before that was due."""
     try:
         rc = suite.wait(limit)
     except subprocess.TimeoutExpired:
@@ -335,18 +350,42 @@ def _ended(spawn, suite, tmp_path, t0: float, limit: float, why: str) -> str:
     out = spawn.output(suite)
     print(f"run_suite --rig ended after {took:.1f} s (exit {rc})")
     assert rc == 1, out[-3000:]
-    assert "complete False" in out or "no metrics JSON" in out, out[-3000:]
+    assert "complete False" in out, out[-3000:]
     run = next((tmp_path / "runs").iterdir())
     logs = {name: (run / f"{name}.log").read_text()
             for name in ("rms_metrics", "pi_controller", "rig_adapter")}
     assert f"ending before the final sample: {why}" in logs["rms_metrics"], logs["rms_metrics"]
-    # Controller and adapter end on their own clocks too, unless run_suite stopped them
-    # first: it stops the rest as soon as one node exits, and the nodes start seconds
-    # apart on a loaded machine (seen: the controller 2 s into its 4 s start timeout
-    # when the metrics node, started earlier, ended). Either way the valve is left at 0 V.
-    stopped = "run_suite: rms_metrics exited" in out
-    for name in ("pi_controller", "rig_adapter"):
-        assert f"ending: {why}" in logs[name] or stopped, logs[name][-2000:]
+    ends = {}
+    for name, log in logs.items():
+        lines = _stamped(log)
+        assert lines, log
+        end = next(((t, text) for t, text in lines if re.match(
+            r"ending(?: before the final sample)?: ", text)), None)
+        if end is None:
+            continue
+        took_own = end[0] - lines[0][0]  # from its first line: its start was before
+        if why == "no sample arrived":
+            assert f"{why} within {START_TIMEOUT:g} s" in end[1], (name, end)
+            assert took_own <= START_TIMEOUT + END_SLACK, (name, took_own, log[-2000:])
+        else:
+            idle = re.search(rf"{why}: none for ([\d.]+) s \(limit ([\d.]+) s\)", end[1])
+            assert idle, (name, end)
+            assert float(idle.group(2)) == IDLE_TIMEOUT, (name, end)
+            assert IDLE_TIMEOUT <= float(idle.group(1)) <= IDLE_TIMEOUT + END_SLACK, (name, end)
+        ends[name] = end[0]
+    # run_suite stops the rest as soon as one node exits, and the nodes start seconds apart
+    # on a loaded machine (seen: the controller 2 s into its 4 s start timeout when the
+    # metrics node, started earlier, ended): a node it stopped must have been stopped
+    # before its own end was overdue, else it did not honour its timeout
+    assert "rms_metrics" in ends, logs["rms_metrics"][-2000:]
+    for name in set(logs) - set(ends):
+        assert re.search(r"run_suite: \w+ exited", out), (name, out[-2000:])
+        lines = _stamped(logs[name])
+        last = lines[-1][0]
+        if why == "no sample arrived":
+            assert last - lines[0][0] < START_TIMEOUT + END_SLACK, (name, logs[name][-2000:])
+        else:  # the same last sample: its idle deadline is the first ender's, give or take
+            assert last - min(ends.values()) < END_SLACK, (name, logs[name][-2000:])
     assert "final command 0 V sent" in logs["pi_controller"], logs["pi_controller"][-2000:]
     return out
 

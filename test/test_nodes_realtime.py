@@ -28,7 +28,7 @@ import re
 
 import pytest
 
-from nodes_support import SuiteRun, describe, paper_config, run_suite
+from nodes_support import SuiteRun, assert_answered_or_held, describe, paper_config, run_suite
 from pneumatic_suspension_ros.model.params import SuiteConfig
 from pneumatic_suspension_ros.model.simulate import run_closed_loop
 
@@ -103,18 +103,8 @@ def test_realtime_loop_closes(spawn, install_exe, tmp_path):
     assert pneumatic.metrics["metrics"]["valve_voltage_rms"] == 0.0
     assert pneumatic.stats["rejected_voltages"] == 0, pneumatic.stats
     for configuration, run in runs.items():
-        assert_answered_or_held(run.stats, sine_config(configuration, BEHAVIOUR_DURATION))
+        assert_answered_or_held(run.stats)
         assert_tracks_the_offline_core(run, sine_config(configuration, BEHAVIOUR_DURATION))
-
-
-def assert_answered_or_held(st: dict, cfg: SuiteConfig) -> None:
-    """Every tick that needed an answer applied it or held the last one and counted that
-    (loop.answers): what a realtime run delivers on any machine, however loaded."""
-    needed = cfg.n_steps - cfg.run.delay_ticks if cfg.configuration.value == "integrated" else 0
-    assert st["answers_on_time"] + st["late_answers"] == needed, st
-    # a held tick's answer came late, never, or was overtaken by a newer one
-    assert st["answers_late"] + st["answers_missing"] <= st["late_answers"], st
-    assert st["latency_samples"] >= st["answers_on_time"], st  # each one on time was timed
 
 
 def assert_tracks_the_offline_core(run: SuiteRun, cfg: SuiteConfig) -> None:
