@@ -7,7 +7,7 @@
   of the run behind and still leaves a readable bag and the partial metrics;
 - every run folder keeps the effective params.yaml the nodes ran with:
   `pneumatic-suspension simulate --params <run>/params.yaml` reproduces a
-  lockstep run's metrics to 1e-9 (the same run as the first test: one run,
+  lockstep run's metrics bit for bit (the same run as the first test: one run,
   two tests);
 - a 30 s realtime random run with the defaults (the d = 1 rig law) stays
   bounded (slow: over 40 s of wall time).
@@ -44,17 +44,28 @@ REPEATING_TOPICS = ("/sprung_displacement", "/air_spring_pressure", "/actuator_s
 
 
 def domain_processes(env: dict[str, str]) -> list[str]:
-    """Processes (other than this one) on the test's ROS domain: the script's nodes."""
+    """Processes (other than this one) on the test's ROS domain: the script's nodes.
+
+    One whose environment cannot be read counts when it runs this repository's code:
+    an unreadable node is never "no node left behind"."""
     tag = f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}".encode()
     found = []
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit() or int(proc.name) == os.getpid():
             continue
         try:
-            if tag in (proc / "environ").read_bytes().split(b"\0"):
-                found.append((proc / "cmdline").read_bytes().replace(b"\0", b" ").decode())
-        except OSError:  # gone meanwhile, or not ours to read
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(
+                errors="replace")
+            try:
+                environ = (proc / "environ").read_bytes()
+            except PermissionError:
+                if str(REPO_ROOT) in cmdline:
+                    found.append(f"{cmdline} (pid {proc.name}: environment unreadable)")
+                continue
+        except (FileNotFoundError, ProcessLookupError):  # gone meanwhile
             continue
+        if tag in environ.split(b"\0"):
+            found.append(cmdline)
     return found
 
 
@@ -90,7 +101,7 @@ def test_lockstep_run_records_and_matches_the_reference(lockstep_run):
                                        mode="lockstep"), record=False).metrics
     for key in ("sprung_accel_rms", "sprung_accel_max", "sprung_displacement_rms",
                 "sprung_displacement_max", "valve_voltage_rms", "actuator_force_rms"):
-        assert doc["metrics"][key] == pytest.approx(ref[key], rel=1e-9), key
+        assert doc["metrics"][key] == ref[key], (key, doc["metrics"][key], ref[key])
     reader = BagReader(run / "bag")
     want = [k * 1_000_000 for k in range(1001)]
     for topic in SAMPLE_TOPICS:  # every sample, in order, once (+ the final 0 V command)
@@ -157,7 +168,7 @@ def test_the_run_folder_params_file_is_the_runs_offline_prediction(lockstep_run,
                      str(offline)]) == 0
     ref = json.loads((offline / "integrated_step_metrics.json").read_text())
     for key in METRIC_KEYS:
-        assert doc["metrics"][key] == pytest.approx(ref[key], rel=1e-9), key
+        assert doc["metrics"][key] == ref[key], (key, doc["metrics"][key], ref[key])
 
 
 @pytest.mark.timeout(300)
