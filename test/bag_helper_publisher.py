@@ -60,13 +60,21 @@ def main() -> int:
             print("no subscriber", file=sys.stderr)
             return 3
         time.sleep(0.02)
-    time.sleep(0.2)  # let the match settle on both ends
     period = 1.0 / args.rate
     period_ns = round(period * 1e9)
     n = round(args.duration * args.rate)
     msgs = [cls() for _, cls in pubs]
     start = time.monotonic()
     for k in range(n):
+        if k == 1:
+            # sample 0 acknowledged by every reader: the match settled on both ends (a
+            # sample sent before their side matched waits for the reliability repair)
+            for pub, _ in pubs:
+                if not pub.wait_for_all_acked(rclpy.duration.Duration(
+                        seconds=args.wait_timeout)):
+                    print(f"{pub.topic_name}: sample 0 never acknowledged", file=sys.stderr)
+                    return 3
+            start = time.monotonic() - period
         due = start + k * period
         delay = due - time.monotonic()
         if delay > 0:

@@ -13,6 +13,7 @@ import argparse
 import time
 
 import rclpy
+from rclpy.duration import Duration
 from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import FluidPressure, Imu
@@ -35,11 +36,17 @@ def main() -> None:
     executor.add_node(node)
     while any(p.get_subscription_count() < 1 for p in pubs):
         executor.spin_once(timeout_sec=0.02)
-    time.sleep(0.5)  # the readers' side of the matching
     imu, pressure, disp = Imu(), FluidPressure(), PointStamped()
     pressure.fluid_pressure = 3e5
     t0 = time.monotonic_ns()
     for k in range(args.samples):
+        if k == 1:
+            # sample 0 acknowledged by every reader: their side of the matching is done too
+            # (a sample sent before it waits for the reliability repair, ~150 ms)
+            for pub in pubs:
+                if not pub.wait_for_all_acked(Duration(seconds=30.0)):
+                    raise SystemExit(f"rig: sample 0 on {pub.topic_name} never acknowledged")
+            t0 = time.monotonic_ns() - DT_NS
         for msg in (imu, pressure, disp):
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * DT_NS, 1_000_000_000)
         imu.linear_acceleration.z = 0.1

@@ -18,6 +18,7 @@ from pneumatic_suspension_ros.model import ControllerParams, PIDController
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
 pytestmark = pytest.mark.timeout(60)
@@ -198,7 +199,8 @@ def test_realtime_answers_on_sprung_accel_with_the_newest_actuator_state(spawn, 
 
     def reading(k: int, values: tuple[float, float, float]) -> None:
         actuator.publish(act.encode(0, k * MS, values))
-        probe.spin(0.3)  # delivered before the next sprung_accel (another topic, no order)
+        # in the controller's reader before the next sprung_accel (another topic, no order)
+        assert actuator.wait_for_all_acked(Duration(seconds=10.0)), f"reading {k} not acked"
 
     sample(1, 0.5, None)                    # no actuator_state yet: held (0 V), not waited for
     reading(2, (0.01, 0.1, 5.0))
