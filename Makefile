@@ -22,7 +22,7 @@ help:
 	@echo 'make test-realtime  setup, then the tests marked realtime (timing of this machine: run it quiet)'
 	@echo 'make test-slow  setup, then the tests marked slow (the full-length Radau runs, minutes)'
 	@echo 'make lint       ruff check only'
-	@echo 'make bench      setup, then every scripts/bench_*.py (soak: SOAK_MINUTES=10 for the full 10 min)'
+	@echo 'make bench      setup, then every benchmark: python -m benchmarks (soak: SOAK_MINUTES=10 for the full 10 min)'
 	@echo 'make clean      remove build/ install/ log/ and caches (keeps .venv)'
 	@echo 'make distclean  clean, and remove .venv too'
 
@@ -56,11 +56,10 @@ lint:
 	@if [ ! -x .venv/bin/ruff ]; then bash scripts/setup_env.sh; fi
 	.venv/bin/ruff check .
 
+# One benchmark: make bench BENCH=suite (names: python -m benchmarks --help)
+BENCH ?=
 bench: setup
-	@$(ENV); shopt -s nullglob; benches=(scripts/bench_*.py); \
-	if [ $${#benches[@]} -eq 0 ]; then echo 'make bench: no scripts/bench_*.py'; exit 0; fi; \
-	for b in "$${benches[@]}"; do echo "== $$b"; \
-	  if [ "$$b" = scripts/bench_soak.py ]; then python "$$b" --minutes $${SOAK_MINUTES:-1}; else python "$$b"; fi; done
+	$(ENV) && python -m benchmarks --soak-minutes $${SOAK_MINUTES:-1} $(BENCH)
 
 clean:
 	rm -rf build install log .pytest_cache .ruff_cache .setup_env.lock

@@ -43,7 +43,7 @@ def _config_files():
 setup(
     name=PACKAGE_NAME,
     version=_manifest_version(),
-    packages=find_packages(exclude=['test', 'test.*']),
+    packages=find_packages(exclude=['test', 'test.*', 'benchmarks', 'benchmarks.*']),
     data_files=[
         ('share/ament_index/resource_index/packages',
             ['resource/' + PACKAGE_NAME]),

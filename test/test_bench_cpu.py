@@ -1,4 +1,4 @@
-"""scripts/bench_suite.py's CPU accounting: the figures the lockstep / floor ratio is bounded by.
+"""benchmarks.suite's CPU accounting: the figures the lockstep / floor ratio is bounded by.
 
 The benchmark prints each node's CPU a tick over the plant's loop and the
 floor's CPU a round trip; these tests pin the arithmetic and the process
@@ -7,7 +7,6 @@ discovery it rests on, without running the suite.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -24,13 +23,10 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def bench():
-    """scripts/bench_suite.py as a module (it puts scripts/ on sys.path for its siblings)."""
-    path = REPO_ROOT / "scripts" / "bench_suite.py"
-    spec = importlib.util.spec_from_file_location("bench_suite", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    """The suite benchmark's module (what its CPU rows and process discovery use)."""
+    from benchmarks import suite
+
+    return suite
 
 
 def test_cpu_between_two_instants_is_linear_between_samples(bench) -> None:
@@ -45,7 +41,7 @@ def test_cpu_between_two_instants_is_linear_between_samples(bench) -> None:
 def test_the_floor_cpu_is_the_ping_and_the_echo_per_round_trip(bench) -> None:
     ping = {"round_trips": 1000, "ping_cpu_s": 0.05}
     echo_said = "ready\n" + json.dumps({"answers": 1100, "cpu_s": 0.066}) + "\n"
-    floor = sys.modules["bench_floor"]  # imported by bench_suite
+    from benchmarks import floor
     cpu = floor.cpu_per_round_trip(ping, echo_said)
     assert cpu["ping_cpu_us"] == pytest.approx(50.0)
     assert cpu["echo_cpu_us"] == pytest.approx(60.0)

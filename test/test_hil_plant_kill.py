@@ -12,17 +12,15 @@ FASTDDS_BUILTIN_TRANSPORTS=UDPv4 and uses shared memory anyway); `shm` leaves
 the others on rmw's shared memory. The controller keeps itself off shared
 memory in both: a publish towards a SIGKILLed reader blocked in the port
 health check (healthy_check_timeout_ms, 1 s) and the 0 V left ~1 s late.
-The trials test kills a plant stand-in ten times (scripts/bench_failsafe.py,
+The trials test kills a plant stand-in ten times (benchmarks/failsafe.py,
 which runs a hundred per transport).
 """
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import re
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -187,13 +185,10 @@ def test_plant_sigkill_then_recorder_sigkill_bag_recovers(spawn, install_exe, pr
 
 
 def _bench():
-    """scripts/bench_failsafe.py as a module (its trials, not its command line)."""
-    path = REPO_ROOT / "scripts" / "bench_failsafe.py"
-    spec = importlib.util.spec_from_file_location("bench_failsafe", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    """The fail-safe benchmark's module (its trials, not its command line)."""
+    from benchmarks import failsafe
+
+    return failsafe
 
 
 @pytest.mark.timeout(120)

@@ -9,7 +9,7 @@ import pytest
 
 from pneumatic_suspension_ros.loop.stats import PlantStats, RunSummary
 
-#: the keys consumers read (run_suite.sh, bench_*.py, node tests) before the record
+#: the keys consumers read (run_suite.sh, benchmarks/, node tests) before the record
 JSON_KEYS = {
     "configuration", "mode", "samples", "samples_expected", "sim_time_s", "wall_time_s",
     "real_time_factor", "tick_rate_hz", "overruns", "late_ticks", "max_lag_ms",

@@ -1,9 +1,8 @@
-#!/usr/bin/env python3
 """Soak benchmark (not in CI): the realtime suite for minutes; memory, overruns, drops.
 
-    python scripts/bench_soak.py                 # 10 minutes, the target run
-    python scripts/bench_soak.py --minutes 1     # a short look
-    python scripts/bench_soak.py --minutes 10 --bag --json soak.json
+    python -m benchmarks.soak                 # 10 minutes, the target run
+    python -m benchmarks.soak --minutes 1     # a short look
+    python -m benchmarks.soak --minutes 10 --bag --json soak.json
 
 Runs road_profile, plant, pi_controller and rms_metrics (and bag_recorder with
 --bag) from the colcon install in realtime mode with config/rig_accel_only.yaml,
@@ -42,41 +41,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
-from pneumatic_suspension_ros.launch.graph import subscriber_counts  # noqa: E402
-from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
+from benchmarks.common import (
+    LIB,
+    ROOT,
+    install_environ,
+    param_args,
+    parser,
+    positive,
+    topic_list,
+    write_json,
+)
+from benchmarks.procfs import rss_kib
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id
+from pneumatic_suspension_ros.launch.graph import subscriber_counts
+from pneumatic_suspension_ros.launch.procs import (
     LoggedProcess,
     StopDeadlines,
     ros_environ,
-    sourced_environ,
     stop_processes,
 )
 
-PACKAGE = "pneumatic_suspension_ros"
-LIB = ROOT / "install" / PACKAGE / "lib" / PACKAGE
 CONFIG = ROOT / "config" / "rig_accel_only.yaml"
 BAG_TOPICS = ["sprung_accel", "valve_voltage", "road_height", "suspension_state",
               "/diagnostics"]
-
-
-# -- environment ----------------------------------------------------------------
-def install_environ() -> dict[str, str]:
-    """os.environ after `. scripts/env.sh` (what the tests use)."""
-    if not (LIB / "plant").exists():
-        sys.exit(f"bench_soak: {LIB / 'plant'} missing: run `make setup` first")
-    return sourced_environ(ROOT)
-
-
-def rss_kib(pid: int) -> int | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    except (FileNotFoundError, ProcessLookupError, PermissionError):
-        return None
-    return None
 
 
 # -- the nodes ---------------------------------------------------------------------
@@ -181,7 +168,7 @@ def slope_mb_per_min(points: list[tuple[float, int]]) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    env = install_environ()
+    env = install_environ("bench_soak", needs="plant")
     try:
         domain_id, lock_fd = reserve_domain_id()
     except RuntimeError as exc:
@@ -204,17 +191,15 @@ def run(args: argparse.Namespace) -> int:
         wait_state = subscriber_counts("integrated", args.bag, False)["plant"][
             "wait_state_subscribers"]
         nodes["pi_controller"] = start("pi_controller", common, env, work)
-        nodes["rms_metrics"] = start("rms_metrics", common + [
-            "-p", f"summary_path:={work / 'metrics.json'}"], env, work)
+        nodes["rms_metrics"] = start("rms_metrics", common + param_args(
+            {"summary_path": work / "metrics.json"}), env, work)
         if args.bag:
-            topics = "[" + ",".join(f"'{t}'" for t in BAG_TOPICS) + "]"
-            nodes["bag_recorder"] = start("bag_recorder", [
-                "--ros-args", "-p", f"output:={work / 'bag'}", "-p", f"topics:={topics}"],
-                env, work)
+            nodes["bag_recorder"] = start("bag_recorder", ["--ros-args", *param_args(
+                {"output": work / "bag", "topics": topic_list(BAG_TOPICS)})], env, work)
         nodes["road_profile"] = start("road_profile", common, env, work)
-        nodes["plant"] = start("plant", common + [
-            "-p", f"stats_path:={work / 'plant_stats.json'}",
-            "-p", f"wait_state_subscribers:={wait_state}"], env, work)
+        nodes["plant"] = start("plant", common + param_args(
+            {"stats_path": work / "plant_stats.json", "wait_state_subscribers": wait_state}),
+            env, work)
         plant = nodes["plant"]
         t0 = time.monotonic()
         warmup = min(args.warmup, duration * 0.2)
@@ -315,35 +300,31 @@ def report(args: argparse.Namespace, work: Path, nodes: dict[str, NodeProc],
         and samples == n_expected
     print(f"verdict: {'PASS' if ok else 'FAIL'} (RSS growth <= {args.max_growth_mb:g} MB "
           f"per node, zero drops, every sample run)")
-    if args.json:
-        doc = {"minutes": args.minutes, "plant": stats, "metrics_missing": drops.get(
-            "metrics missing"), "drops": drops, "controller_answered": answered,
-            "controller_stale_events": stale_events,
-            "rss_kib": {n: p.rss for n, p in nodes.items()}, "pass": ok}
-        Path(args.json).write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    write_json(args.json, {
+        "minutes": args.minutes, "plant": stats, "metrics_missing": drops.get("metrics missing"),
+        "drops": drops, "controller_answered": answered, "controller_stale_events": stale_events,
+        "rss_kib": {n: p.rss for n, p in nodes.items()}, "pass": ok})
     return 0 if ok else 1
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="\n".join(__doc__.splitlines()[2:6]))
-    parser.add_argument("--minutes", type=float, default=10.0, help="run length (default 10)")
-    parser.add_argument("--bag", action="store_true", help="also run bag_recorder")
-    parser.add_argument("--warmup", type=float, default=10.0,
-                        help="sim seconds before the start RSS is taken (default 10, at "
-                             "most 20%% of the run)")
-    parser.add_argument("--sample-every", type=float, default=10.0,
-                        help="seconds between RSS samples (default 10)")
-    parser.add_argument("--report-every", type=float, default=60.0,
-                        help="seconds between progress lines (default 60)")
-    parser.add_argument("--max-growth-mb", type=float, default=5.0,
-                        help="RSS growth allowed per node (default 5)")
-    parser.add_argument("--work", help="directory for logs and outputs (default: a new tmp dir)")
-    parser.add_argument("--json", help="also write the figures as JSON here")
-    args = parser.parse_args(argv)
-    if not args.minutes > 0:
-        parser.error("--minutes must be positive")
+    p = parser(__doc__)
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = "\n".join((__doc__ or "").splitlines()[2:6])
+    p.add_argument("--minutes", type=positive(), default=10.0, help="run length (default 10)")
+    p.add_argument("--bag", action="store_true", help="also run bag_recorder")
+    p.add_argument("--warmup", type=float, default=10.0,
+                   help="sim seconds before the start RSS is taken (default 10, at "
+                        "most 20%% of the run)")
+    p.add_argument("--sample-every", type=float, default=10.0,
+                   help="seconds between RSS samples (default 10)")
+    p.add_argument("--report-every", type=float, default=60.0,
+                   help="seconds between progress lines (default 60)")
+    p.add_argument("--max-growth-mb", type=float, default=5.0,
+                   help="RSS growth allowed per node (default 5)")
+    p.add_argument("--work", help="directory for logs and outputs (default: a new tmp dir)")
+    p.add_argument("--json", help="also write the figures as JSON here")
+    args = p.parse_args(argv)
     return run(args)
 
 

@@ -1,7 +1,6 @@
-#!/usr/bin/env python3
 """Benchmark the node suite: lockstep real-time factor and realtime timing (case 2).
 
-First measures the machine's floor (scripts/bench_floor.py: two bare rclpy
+First measures the machine's floor (benchmarks.floor: two bare rclpy
 processes ping-ponging the loop's messages, raw and as objects on shared
 memory, and raw with the echo on the controller's UDP-only transport, which
 is the loop's own; same QoS and discovery), then runs scripts/run_suite.sh twice on the random road (integrated): lockstep
@@ -24,19 +23,19 @@ Each suite figure is set against the floor in the same state of the CPUs'
 idle: plant and pi_controller hold a 0 us PM QoS request while they run
 (cpu_wake_latency auto, where /dev/cpu_dma_latency is writable: idle CPUs
 poll, so a message wakes its reader at once; nodes/scheduling.py), so the
-floor is measured with it too (bench_floor --cpu-wake-latency on), and
+floor is measured with it too (floor --cpu-wake-latency on), and
 without it for reference (the machine as it idles by itself; the figures of
 earlier stops). --cpu-wake-latency on|off is run_suite.sh's option.
 
-    python scripts/bench_suite.py [--duration 20] [--no-record] [--sched-priority N]
-                                  [--floor-seconds 5] [--out DIR] [--json FILE]
-                                  [--params FILE] [--fastdds-profile FILE] [--busy]
-                                  [--cpu-wake-latency auto|on|off]
+    python -m benchmarks.suite [--duration 20] [--no-record] [--sched-priority N]
+                               [--floor-seconds 5] [--out DIR] [--json FILE]
+                               [--params FILE] [--fastdds-profile FILE] [--busy]
+                               [--cpu-wake-latency auto|on|off]
 
 --busy runs the suite (not the floor) with one other busy process on the
 machine (`python -c 'while 1: pass'`, started and killed here): the load
-issue 10's "one busy process" target is stated for. Without it the target
-lines judge whatever load the run had (printed beside them).
+the "one busy process" target is stated for. Without it the target lines
+judge whatever load the run had (printed beside them).
 
 --params FILE runs the suite with that params file (e.g. a copy of
 config/case2_random_integrated.yaml with plant: cpu_affinity: "off", to
@@ -49,42 +48,43 @@ controller's transports to that file).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
-from bench_floor import measure_floor, summary_lines  # noqa: E402
-
-from pneumatic_suspension_ros.nodes.scheduling import (  # noqa: E402
+from benchmarks.common import (
+    aligned,
+    busy_process,
+    parser,
+    positive,
+    run_figures,
+    run_suite_cmd,
+    write_json,
+)
+from benchmarks.floor import measure_floor, summary_lines
+from benchmarks.procfs import NODES, CpuMonitor, node_processes, watch_cpu
+from pneumatic_suspension_ros.launch.graph import subscriber_counts
+from pneumatic_suspension_ros.model.config_io import load_suite_config
+from pneumatic_suspension_ros.model.laws import LAWS
+from pneumatic_suspension_ros.nodes.scheduling import (
     CPU_DMA_LATENCY,
     SETTINGS,
     wake_latency_wanted,
 )
 
-from bench_recorder import CpuMonitor  # noqa: E402
+#: re-exported: what the CPU accounting reads (tests use them from here)
+__all__ = ["CpuMonitor", "node_processes"]
 
-from pneumatic_suspension_ros.launch.graph import subscriber_counts  # noqa: E402
-from pneumatic_suspension_ros.launch.procs import LoggedProcess  # noqa: E402
-from pneumatic_suspension_ros.model.config_io import load_suite_config  # noqa: E402
-from pneumatic_suspension_ros.model.laws import LAWS  # noqa: E402
-
-#: the suite's node executables, whose CPU over the loop is measured
-NODES = ("plant", "pi_controller", "road_profile", "rms_metrics", "bag_recorder")
 #: how often each node's /proc/<pid>/stat is read during a run
 CPU_SAMPLE_S = 0.05
-
 TARGETS = {"lockstep_rtf": 1.0, "realtime_tick_rate": 999.0, "realtime_drift_ms": 5.0}
-#: issue 10 item 3: (text, the load it is stated for, met(lockstep, realtime, ratios)); a
+#: the loop's targets: (text, the load it is stated for, met(lockstep, realtime, ratios)); a
 #: quiet-machine one can only be judged when the load average printed with it is low
-ISSUE10_TARGETS = (
+LOOP_TARGETS = (
     ("lockstep >= 2x real time (stretch 3x)", "quiet",
      lambda ls, rt, r: ls["real_time_factor"] >= 2.0),
     ("lockstep >= 0.5 of the raw ping-pong rate", "quiet",
@@ -105,85 +105,32 @@ def inside_window(rt: dict) -> float:
 
 
 def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
-    cmd = [str(ROOT / "scripts" / "run_suite.sh"), "--case", "2", "--config", "integrated",
-           "--mode", mode, "--duration", str(args.duration), "--out", str(out / mode)]
-    if args.no_record:
-        cmd.append("--no-record")
     # always said: run_suite's realtime default is SCHED_FIFO 20 where allowed, and
-    # issue 10's targets are for normal priority (0)
-    cmd += ["--sched-priority", str(args.sched_priority),
-            "--cpu-wake-latency", args.cpu_wake_latency]
+    # the loop's targets are for normal priority (0)
+    extra = ["--sched-priority", str(args.sched_priority),
+             "--cpu-wake-latency", args.cpu_wake_latency]
     if args.params:
-        cmd += ["--params", str(args.params)]
+        extra += ["--params", str(args.params)]
+    cmd = run_suite_cmd("2", mode, args.duration, out / mode, record=not args.no_record,
+                        extra=extra)
     t0 = time.monotonic()
     (out / mode).mkdir(parents=True, exist_ok=True)
     log = out / f"{mode}_run_suite.log"
     with log.open("w") as sink:
         proc = subprocess.Popen(cmd, stdout=sink, stderr=subprocess.STDOUT, text=True)
         monitors = watch_cpu(proc, [n for n in NODES
-                                    if not (args.no_record and n == "bag_recorder")])
+                                    if not (args.no_record and n == "bag_recorder")],
+                             CPU_SAMPLE_S)
     total = time.monotonic() - t0
     if proc.returncode != 0:
         sys.stderr.write(log.read_text())
         raise SystemExit(f"bench_suite: {mode} run failed (exit {proc.returncode})")
     run_dir = sorted(d for d in (out / mode).iterdir() if d.is_dir())[-1]
-    stats = json.loads((run_dir / "plant_stats.json").read_text())
-    metrics = json.loads((run_dir / "metrics.json").read_text())
+    stats, metrics = run_figures(run_dir)
     stats.update(script_wall_s=total, run_dir=str(run_dir), missing=metrics["missing"],
                  complete=metrics["complete"], recorded=(run_dir / "bag").is_dir())
     stats.update(cpu_figures(monitors, stats, run_dir))
     return stats
-
-
-def _node_of(pid: int) -> str | None:
-    """Which suite node a process is (its executable's name), or None."""
-    try:
-        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[:2]
-    except OSError:
-        return None
-    names = {Path(a.decode(errors="replace")).name for a in argv}
-    return next((n for n in NODES if n in names), None)
-
-
-def node_processes(root: int) -> dict[str, int]:
-    """The suite's node processes below `root` (run_suite.sh), by node name."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            ppid = int(stat[stat.rindex(")") + 2:].split()[1])
-            children.setdefault(ppid, []).append(int(entry))
-    found: dict[str, int] = {}
-    todo = [root]
-    while todo:
-        for pid in children.get(todo.pop(), []):
-            todo.append(pid)
-            name = _node_of(pid)
-            if name is not None:
-                found.setdefault(name, pid)
-    return found
-
-
-def watch_cpu(proc: subprocess.Popen, nodes: Sequence[str]) -> dict[str, CpuMonitor]:
-    """Sample each node's CPU (steady clock, as the plant's loop span) until `proc` ends.
-
-    The process tree is scanned only until every one of `nodes` was seen (a scan
-    reads every /proc/<pid>/stat: not to be repeated beside the running loop).
-    """
-    monitors: dict[str, CpuMonitor] = {}
-    scan_until = time.monotonic() + 120.0  # nodes appear during start-up only
-    while proc.poll() is None:
-        if len(monitors) < len(nodes) and time.monotonic() < scan_until:
-            for name, pid in node_processes(proc.pid).items():
-                if name not in monitors:
-                    monitors[name] = CpuMonitor(pid, time.monotonic)
-        for monitor in monitors.values():
-            monitor.sample()
-        time.sleep(CPU_SAMPLE_S)
-    return monitors
 
 
 def deliveries_per_tick(run_dir: Path, record: bool) -> int:
@@ -270,12 +217,12 @@ def wake_held(setting: str) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--duration", type=float, default=20.0, help="simulated seconds (20)")
+    p = parser(__doc__)
+    p.add_argument("--duration", type=positive(), default=20.0, help="simulated seconds (20)")
     p.add_argument("--no-record", action="store_true", help="without bag_recorder")
     p.add_argument("--sched-priority", type=int, default=0,
                    help="SCHED_FIFO priority of plant/controller/road (0: normal)")
-    p.add_argument("--floor-seconds", type=float, default=5.0,
+    p.add_argument("--floor-seconds", type=positive(), default=5.0,
                    help="seconds of each bare ping-pong variant (5)")
     p.add_argument("--out", type=Path, default=None, help="run folders (default: a temp dir)")
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
@@ -294,8 +241,6 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"{opt} {str(path)!r}: no such file")
     if args.fastdds_profile is not None:
         os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(args.fastdds_profile.resolve())
-    if not (args.floor_seconds > 0 and math.isfinite(args.floor_seconds)):
-        p.error(f"--floor-seconds {args.floor_seconds!r}: need a positive number")
     out = args.out or Path(tempfile.mkdtemp(prefix="bench_suite_"))
     out.mkdir(parents=True, exist_ok=True)
     held = wake_held(args.cpu_wake_latency)
@@ -307,19 +252,12 @@ def main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:
         raise SystemExit(str(exc)) from exc
     floor = floors[held]  # the suite's own state
-    busy = None
-    if args.busy:  # a LoggedProcess dies with this bench, however it ends
-        busy = LoggedProcess([sys.executable, "-c", "while 1: pass"], name="busy",
-                             log_path=out / "busy.log")
-        time.sleep(1.0)  # on the CPU before the suite starts
-    try:
+    with busy_process(out, wanted=args.busy):
+        if args.busy:
+            time.sleep(1.0)  # on the CPU before the suite starts
         load = os.getloadavg()[0]
         ls = run("lockstep", args, out)
         rt = run("realtime", args, out)
-    finally:
-        if busy is not None:
-            busy.kill()
-            busy.wait()
     ratios = floor_ratios(ls, rt, floor)
     ratios["lockstep_cpu_bound_raw"] = cpu_bound_ratio(ls, floor)
     bare = floors[False]["raw"]["round_trips_per_s"]
@@ -364,22 +302,20 @@ def main(argv: list[str] | None = None) -> int:
         ("load average at start", f"{load:.2f} on {os.cpu_count()} CPUs (floor: "
          f"{floor['load']:.2f})"),
     ]
-    width = max(len(name) for name, _ in rows)
     print(f"bench_suite: case 2 random, integrated, {args.duration:g} s, "
           f"{'no recorder' if args.no_record else '+ bag_recorder'}, "
           f"sched_priority {args.sched_priority}, cpu_wake_latency {args.cpu_wake_latency}"
           + (f", params {args.params}" if args.params else "")
           + (", one busy process" if args.busy else "")
           + (f", Fast DDS profile {args.fastdds_profile}" if args.fastdds_profile else ""))
-    for name, value in rows:
-        print(f"  {name:<{width}}  {value}")
+    print("\n".join(aligned(rows)))
     ok = (ls["real_time_factor"] >= TARGETS["lockstep_rtf"]
           and rt["tick_rate_hz"] >= TARGETS["realtime_tick_rate"]
           and abs(rt["drift_ms"]) < TARGETS["realtime_drift_ms"])
     print(f"  targets {'met' if ok else 'NOT met'}; run folders in {out}")
-    print(f"  issue 10 targets (load average {load:.2f} on {os.cpu_count()} CPUs"
+    print(f"  loop targets (load average {load:.2f} on {os.cpu_count()} CPUs"
           + (", one busy process started here" if args.busy else "") + "):")
-    for text, load_kind, met in ISSUE10_TARGETS:
+    for text, load_kind, met in LOOP_TARGETS:
         if (load_kind == "busy") != args.busy:  # stated for the other load
             verdict = "n/a    "
             text += " (run with --busy)" if load_kind == "busy" else " (not judged: --busy)"
@@ -390,12 +326,9 @@ def main(argv: list[str] | None = None) -> int:
                 text += f" (reached {ratios['lockstep_rate_raw']:.2f}; the CPU a tick " \
                     f"allows {bound:.2f} with every CPU busy)"
         print(f"    {verdict}  {text}")
-    if args.json:
-        args.json.write_text(json.dumps({"lockstep": ls, "realtime": rt, "load": load,
-                                         "floor": floor,
-                                         "floors": {"off": floors[False],
-                                                    "on": floors.get(True)},
-                                         "held": held, "ratios": ratios}, indent=2))
+    write_json(args.json, {"lockstep": ls, "realtime": rt, "load": load, "floor": floor,
+                           "floors": {"off": floors[False], "on": floors.get(True)},
+                           "held": held, "ratios": ratios})
     return 0
 
 

@@ -1,7 +1,6 @@
-#!/usr/bin/env python3
 """Benchmark bag_recorder: CPU share and dropped messages at the suite's data rate.
 
-A synthetic publisher (this script re-run with --publish) sends the suite's
+A synthetic publisher (this module re-run with --publish) sends the suite's
 five 1 kHz topics (road_height, sprung_accel, sprung_displacement,
 air_spring_pressure, suspension_state with every PlantSample field) for
 --duration seconds; bag_recorder records them. The suite runs record the real
@@ -10,8 +9,8 @@ in lockstep (as fast as the loop goes) and in realtime mode (1 kHz wall clock). 
 recorder process from /proc/<pid>/stat, sampled every 0.1 s and taken over
 the span of the bag's messages; dropped = published - recorded per topic.
 
-    python scripts/bench_recorder.py [--duration 20] [--runs synthetic,lockstep,realtime]
-                                     [--rate 1000] [--params FILE] [--keep DIR] [--json]
+    python -m benchmarks.recorder [--duration 20] [--runs synthetic,lockstep,realtime]
+                                  [--rate 1000] [--params FILE] [--keep DIR] [--json [FILE]]
 
 Run after `make setup` (uses the installed bag_recorder when present, else
 `python -m pneumatic_suspension_ros.nodes.bag_recorder` from the source tree).
@@ -28,18 +27,26 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-from pneumatic_suspension_ros.bag import BagReader  # noqa: E402
-from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
-from pneumatic_suspension_ros.launch.graph import recorded_topics, subscriber_counts  # noqa: E402
-from pneumatic_suspension_ros.launch.procs import LoggedProcess, ProcessGroup  # noqa: E402
-from pneumatic_suspension_ros.model.config_io import load_suite_config  # noqa: E402
+from benchmarks.common import (
+    ROOT,
+    add_json_option,
+    node_cmd,
+    param_args,
+    parser,
+    positive,
+    start_helper,
+    topic_list,
+    write_json,
+)
+from benchmarks.procfs import CpuMonitor
+from pneumatic_suspension_ros.bag import BagReader
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id
+from pneumatic_suspension_ros.launch.graph import recorded_topics, subscriber_counts
+from pneumatic_suspension_ros.launch.procs import LoggedProcess, ProcessGroup
+from pneumatic_suspension_ros.model.config_io import load_suite_config
 
-INSTALLED = ROOT / "install" / "pneumatic_suspension_ros" / "lib" / "pneumatic_suspension_ros"
 TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
           "suspension_state")
 STATE_NAMES = ("sprung_displacement", "sprung_velocity", "sprung_accel",
@@ -98,60 +105,6 @@ def publish(duration: float, rate: float, ready_file: str, done_file: str) -> in
     return 0
 
 
-def cpu_seconds(pid: int) -> float:
-    """utime + stime of a process (/proc/<pid>/stat fields 14 and 15)."""
-    stat = Path(f"/proc/{pid}/stat").read_text()
-    fields = stat[stat.rindex(")") + 2:].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def recorder_cmd() -> list[str]:
-    return exe_cmd("bag_recorder", "pneumatic_suspension_ros.nodes.bag_recorder")
-
-
-def exe_cmd(name: str, module: str) -> list[str]:
-    exe = INSTALLED / name
-    if exe.is_file():
-        return [str(exe)]
-    return [sys.executable, "-m", module]
-
-
-class CpuMonitor:
-    """(clock, cpu seconds) samples of one process, to integrate over any window.
-
-    `clock`: time.time by default; time.monotonic to line up with a node's
-    steady-clock figures (plant_stats.json's loop_start/end_monotonic_s).
-    """
-
-    def __init__(self, pid: int, clock: Callable[[], float] = time.time) -> None:
-        self.pid = pid
-        self.clock = clock
-        self.samples: list[tuple[float, float]] = []
-
-    def sample(self) -> None:
-        try:
-            self.samples.append((self.clock(), cpu_seconds(self.pid)))
-        except (FileNotFoundError, ProcessLookupError):
-            pass
-
-    def cpu(self, t0: float, t1: float) -> float:
-        """CPU seconds between t0 and t1 (linear between samples); NaN without samples."""
-        pts = self.samples
-        if not pts:
-            return float("nan")
-
-        def at(t: float) -> float:
-            for (ta, ca), (tb, cb) in zip(pts, pts[1:]):
-                if ta <= t <= tb:
-                    return ca + (cb - ca) * (t - ta) / (tb - ta) if tb > ta else ca
-            return pts[0][1] if t < pts[0][0] else pts[-1][1]
-        return at(t1) - at(t0)
-
-    def share(self, t0: float, t1: float) -> float:
-        """CPU seconds per wall second between t0 and t1."""
-        return self.cpu(t0, t1) / (t1 - t0) if t1 > t0 else float("nan")
-
-
 def _env(domain: int) -> dict[str, str]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
@@ -195,12 +148,11 @@ def bench(duration: float, rate: float, keep: Path | None) -> dict:
     ready, done = work / "ready", work / "done"
     group = ProcessGroup(work, env)  # own sessions; stopped SIGINT -> TERM -> KILL
     try:
-        rec = group.start([*recorder_cmd(), "--ros-args", "-p", f"output:={bag}",
-                           "-p", "topics:=[" + ", ".join(f"'{t}'" for t in TOPICS) + "]"],
-                          name="recorder")
-        pub = group.start([sys.executable, __file__, "--publish", "--duration", str(duration),
-                           "--rate", str(rate), "--ready", str(ready), "--done", str(done)],
-                          name="publisher")
+        rec = group.start([*node_cmd("bag_recorder"), "--ros-args", *param_args(
+            {"output": bag, "topics": topic_list(TOPICS)})], name="recorder")
+        pub = start_helper(group, "recorder", ["--publish", "--duration", duration, "--rate",
+                                               rate, "--ready", ready, "--done", done],
+                           name="publisher")
         monitor, pub_monitor = CpuMonitor(rec.pid), CpuMonitor(pub.pid)
         deadline = time.monotonic() + 60
         while not done.exists():
@@ -243,25 +195,21 @@ def bench_suite(duration: float, keep: Path | None, params: Path, mode: str) -> 
                                                                      "/diagnostics")]
     counts = subscriber_counts(configuration, True, False)
 
-    def waits(node: str) -> list[str]:
-        return [w for k, v in counts.get(node, {}).items() for w in ("-p", f"{k}:={v}")]
-
     group = ProcessGroup(work, env)  # own sessions; stopped SIGINT -> TERM -> KILL
     procs: dict[str, LoggedProcess] = {}
     try:
         procs["recorder"] = group.start(
-            [*recorder_cmd(), "--ros-args", "-p", f"output:={bag}",
-             "-p", "topics:=[" + ", ".join(f"'{t}'" for t in topics) + "]"], name="recorder")
+            [*node_cmd("bag_recorder"), "--ros-args",
+             *param_args({"output": bag, "topics": topic_list(topics)})], name="recorder")
         monitor = CpuMonitor(procs["recorder"].pid)
         for name in ("pi_controller", "rms_metrics", "road_profile"):
-            procs[name] = group.start(
-                [*exe_cmd(name, f"pneumatic_suspension_ros.nodes.{name}"), "--ros-args",
-                 *common, *waits(name)], name=name)
+            procs[name] = group.start([*node_cmd(name), "--ros-args", *common,
+                                       *param_args(counts.get(name, {}))], name=name)
         for topic in ("road_height", "valve_voltage"):
             _wait_log(work / "recorder.log", f"subscribed to /{topic}", procs["recorder"], 60)
         procs["plant"] = group.start(
-            [*exe_cmd("plant", "pneumatic_suspension_ros.nodes.plant"), "--ros-args", *common,
-             *waits("plant"), "-p", f"stats_path:={work / 'plant_stats.json'}"], name="plant")
+            [*node_cmd("plant"), "--ros-args", *common, *param_args(
+                {**counts.get("plant", {}), "stats_path": work / "plant_stats.json"})], name="plant")
         deadline = time.monotonic() + duration + 90
         while procs["plant"].poll() is None:
             if time.monotonic() > deadline:
@@ -313,22 +261,23 @@ def report(what: str, r: dict) -> None:
           f"({r['bag_mb_per_s']:.2f} MB/s), recorder exit {r['recorder_exit_code']}")
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=20.0)
+def main(argv: list[str] | None = None) -> int:
+    ap = parser(__doc__)
+    ap.add_argument("--duration", type=positive(), default=20.0)
     ap.add_argument("--runs", default=",".join(RUNS),
                     help="comma-separated, of " + ", ".join(RUNS) + " (default: all)")
-    ap.add_argument("--rate", type=float, default=1000.0, help="synthetic: messages/s per topic")
+    ap.add_argument("--rate", type=positive(), default=1000.0,
+                    help="synthetic: messages/s per topic")
     ap.add_argument("--keep", type=Path, default=None,
                     help="keep the bag at this path (one run only)")
-    ap.add_argument("--json", action="store_true", help="print the results as JSON")
+    add_json_option(ap, "the results")
     ap.add_argument("--params", type=Path,
                     default=ROOT / "config" / "case1_sine_integrated.yaml",
                     help="lockstep/realtime: the run's params file")
     ap.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--ready", help=argparse.SUPPRESS)
     ap.add_argument("--done", help=argparse.SUPPRESS)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.publish:
         return publish(args.duration, args.rate, args.ready, args.done)
     runs = [r.strip() for r in args.runs.split(",") if r.strip()]
@@ -344,11 +293,10 @@ def main() -> int:
             results[run] = bench(args.duration, args.rate, args.keep)
         else:
             results[run] = bench_suite(args.duration, args.keep, args.params, run)
-        if not args.json:
+        if args.json != "-":
             report("synthetic publisher" if run == "synthetic" else f"real suite ({run})",
                    results[run])
-    if args.json:
-        print(json.dumps(results, indent=2))
+    write_json(args.json, results)
     ok = all(r["recorder_exit_code"] == 0 and not sum(r["dropped"].values())
              for r in results.values())
     return 0 if ok else 1

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """The machine's floor: two bare rclpy processes ping-ponging one message as fast as they can.
 
 Why: the suite's 1 kHz loop is one round trip per tick (plant -> sprung_accel ->
@@ -26,9 +25,9 @@ process waits on one reusable rcl wait set, as the suite's HotLoop does
 (falling back to SingleThreadedExecutor.spin_once where that private API is
 missing; the result says which).
 
-    python scripts/bench_floor.py [--seconds 5] [--variant raw|object|both]
-                                  [--message loop|float64] [--json [FILE]]
-                                  [--cpu-wake-latency on|off]
+    python -m benchmarks.floor [--seconds 5] [--variant raw|object|both]
+                               [--message loop|float64] [--json [FILE]]
+                               [--cpu-wake-latency on|off]
 
 --cpu-wake-latency on holds the 0 us PM QoS request on /dev/cpu_dma_latency
 while measuring (nodes/scheduling.hold_cpu_wake_latency, what plant and
@@ -38,7 +37,7 @@ idles by itself. Refused (not root) is an error naming the file.
 
 Printed: round trips/s and RTT p50/p99/p99.9 per variant; --json writes the
 same dict (to FILE, or to stdout alone without FILE). As a module:
-measure_floor(seconds) -> that dict (bench_suite.py calls it first).
+measure_floor(seconds) -> that dict (benchmarks.suite calls it first).
 """
 
 from __future__ import annotations
@@ -48,24 +47,30 @@ import json
 import math
 import os
 import shutil
-import signal
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
-from pneumatic_suspension_ros.nodes.scheduling import hold_cpu_wake_latency  # noqa: E402
-from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
-    ProcessGroup,
-    StopDeadlines,
-    sourced_environ,
+from benchmarks.common import (
+    PAIR_DEADLINES,
+    add_json_option,
+    install_environ,
+    last_json_line,
+    load_text,
+    pair_topics,
+    parser,
+    percentiles,
+    ping_pong,
+    positive,
+    stop_requests,
+    wait_matched,
+    write_json,
 )
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id
+from pneumatic_suspension_ros.launch.procs import ProcessGroup
+from pneumatic_suspension_ros.nodes.scheduling import hold_cpu_wake_latency
 
 VARIANTS = ("raw", "object", "udp")
 #: the variants that publish pre-serialized bytes and take raw
@@ -82,7 +87,7 @@ ANSWER_TIMEOUT_S = 1.0
 START_TIMEOUT_S = 60.0
 
 
-# -- the two processes (run as `bench_floor.py --role ping|echo ...`) -----------
+# -- the two processes (run as `python -m benchmarks.floor --role ping|echo ...`) --
 def _msg_class(name: str) -> type:
     import importlib
     pkg, _, cls = name.split("/")
@@ -164,9 +169,7 @@ def _open(role: str, variant: str, message: str, prefix: str) -> tuple[Any, ...]
 
     ping_t, pong_t = (_msg_class(n) for n in MESSAGES[message])
     out_t, in_t = (ping_t, pong_t) if role == "ping" else (pong_t, ping_t)
-    out_topic, in_topic = f"{prefix}_ping", f"{prefix}_pong"
-    if role == "echo":
-        out_topic, in_topic = in_topic, out_topic
+    out_topic, in_topic = pair_topics(role, prefix)
     if variant == "udp" and role == "echo":  # the controller's participant (before init)
         from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
         avoid_shared_memory()
@@ -186,24 +189,14 @@ def _open(role: str, variant: str, message: str, prefix: str) -> tuple[Any, ...]
     return context, node, pub, sub, waiter, _example(out_t)
 
 
-def _matched(pub: Any, sub: Any, deadline: float) -> None:
-    """Both directions matched (sleeping: a message taken now would be lost)."""
-    while pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1:
-        if time.monotonic() > deadline:
-            raise SystemExit("bench_floor: the other process was not discovered in time")
-        time.sleep(0.01)
-
-
 def run_echo(variant: str, message: str, prefix: str, lifetime_s: float) -> int:
     """Answer every ping until SIGINT/SIGTERM or lifetime_s (never outlive the bench)."""
     from rclpy.serialization import serialize_message
 
-    stop: list[int] = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    stop = stop_requests()
     context, node, pub, sub, waiter, pong = _open("echo", variant, message, prefix)
     end = time.monotonic() + lifetime_s
-    _matched(pub, sub, end)
+    wait_matched(pub, sub, end, "bench_floor")
     print("ready", flush=True)
     raw = serialize_message(pong) if variant in RAW_VARIANTS else None
     publish = pub.publish
@@ -233,7 +226,7 @@ def run_ping(variant: str, message: str, prefix: str, seconds: float, warmup_s: 
     from rclpy.serialization import serialize_message
 
     context, node, pub, sub, waiter, ping = _open("ping", variant, message, prefix)
-    _matched(pub, sub, time.monotonic() + START_TIMEOUT_S)
+    wait_matched(pub, sub, time.monotonic() + START_TIMEOUT_S, "bench_floor")
     raw = serialize_message(ping) if variant in RAW_VARIANTS else None
     publish, wait, clock = pub.publish, waiter.wait, time.monotonic_ns
     rtts: list[int] = []
@@ -288,20 +281,7 @@ def run_ping(variant: str, message: str, prefix: str, seconds: float, warmup_s: 
     return 0
 
 
-def percentiles(values: list[int], qs: tuple[float, ...]) -> list[float]:
-    """Nearest-rank percentiles (the rank LatencyHistogram uses); NaN when empty."""
-    if not values:
-        return [math.nan] * len(qs)
-    s = sorted(values)
-    return [float(s[min(len(s), max(1, math.ceil(q / 100.0 * len(s)))) - 1]) for q in qs]
-
-
 # -- the bench (parent) -------------------------------------------------------------
-def ros_environ() -> dict[str, str]:
-    """os.environ after `. scripts/env.sh` (the environment run_suite.sh gives the nodes)."""
-    return sourced_environ(ROOT)
-
-
 def transport_text(env: dict[str, str]) -> str:
     """What Fast DDS will use, from the variables that change it."""
     text = env.get("FASTDDS_BUILTIN_TRANSPORTS") or "DEFAULT (SHM + UDPv4)"
@@ -310,11 +290,6 @@ def transport_text(env: dict[str, str]) -> str:
     profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE") or env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
     return f"{env.get('RMW_IMPLEMENTATION', 'rmw default')}, FASTDDS_BUILTIN_TRANSPORTS=" \
         f"{text}" + (f", profile {profile}" if profile else "")
-
-
-def _python(env: dict[str, str]) -> str:
-    venv = ROOT / ".venv" / "bin" / "python"
-    return str(venv) if venv.exists() else sys.executable
 
 
 def measure_variant(variant: str, seconds: float, env: dict[str, str], work: Path,
@@ -327,29 +302,15 @@ def measure_variant(variant: str, seconds: float, env: dict[str, str], work: Pat
     if not (seconds > 0 and math.isfinite(seconds)):
         raise ValueError(f"seconds {seconds!r}: need a positive number")
     prefix = f"floor_{variant}_{os.getpid()}"
-    base = [_python(env), str(Path(__file__).resolve()), "--variant", variant,
-            "--message", message, "--prefix", prefix]
+    args = ["--variant", variant, "--message", message, "--prefix", prefix]
     lifetime = seconds + warmup_s + 2 * START_TIMEOUT_S
     # both in their own sessions, stopped SIGINT -> TERM -> KILL (launch.procs)
-    with ProcessGroup(work, env, StopDeadlines(interrupt=5.0, terminate=2.0,
-                                               kill=5.0)) as group:
-        echo = group.start([*base, "--role", "echo", "--lifetime", str(lifetime)],
-                           name=f"{variant}_echo")
-        ping = group.start([*base, "--role", "ping", "--seconds", str(seconds),
-                            "--warmup", str(warmup_s)], name=f"{variant}_ping")
-        try:
-            ping.wait(lifetime)
-        except subprocess.TimeoutExpired:
-            pass
-        out = ping.output()
-        lines = [ln for ln in out.splitlines() if ln.startswith("{")]
-        if ping.returncode != 0 or not lines:
-            raise RuntimeError(f"bench_floor: {variant} ping failed (exit {ping.returncode}):\n"
-                               f"{out[-2000:]}\n-- echo:\n{echo.output()[-2000:]}")
-        figures = json.loads(lines[-1])
-        group.stop(echo)  # SIGINT: it prints its answers and their CPU
-        figures.update(cpu_per_round_trip(figures, echo.output()))
-        return figures
+    with ProcessGroup(work, env, PAIR_DEADLINES) as group:
+        figures, echo_said = ping_pong(
+            group, "floor", args, variant, ["--lifetime", lifetime],
+            ["--seconds", seconds, "--warmup", warmup_s], lifetime)
+    figures.update(cpu_per_round_trip(figures, echo_said))
+    return figures
 
 
 def cpu_per_round_trip(ping: dict[str, Any], echo_output: str) -> dict[str, float]:
@@ -359,8 +320,7 @@ def cpu_per_round_trip(ping: dict[str, Any], echo_output: str) -> dict[str, floa
     what one round trip costs the machine, set beside the suite's CPU a tick.
     NaN where the echo said nothing (killed) or answered nothing.
     """
-    lines = [ln for ln in echo_output.splitlines() if ln.startswith('{"answers"')]
-    echo = json.loads(lines[-1]) if lines else {"answers": 0, "cpu_s": math.nan}
+    echo = last_json_line(echo_output, '{"answers"') or {"answers": 0, "cpu_s": math.nan}
     n = ping["round_trips"]
     ping_us = ping["ping_cpu_s"] / n * 1e6 if n else math.nan
     echo_us = echo["cpu_s"] / echo["answers"] * 1e6 if echo["answers"] else math.nan
@@ -403,7 +363,7 @@ def measure_floor(seconds: float = 5.0, variants: tuple[str, ...] = VARIANTS,
 
 def _measure_floor(seconds: float, variants: tuple[str, ...], message: str,
                    env: dict[str, str] | None) -> dict[str, Any]:
-    env = dict(ros_environ() if env is None else env)
+    env = dict(install_environ("bench_floor") if env is None else env)
     domain_id, lock_fd = reserve_domain_id()
     work = Path(tempfile.mkdtemp(prefix="bench_floor_"))
     # discovery on this host, as run_suite.sh gives the nodes (rmw then sets up shared
@@ -430,8 +390,8 @@ def summary_lines(floor: dict[str, Any]) -> list[str]:
     idle = ("0 us PM QoS request held: idle CPUs poll"
             if floor.get("cpu_wake_latency") == "on" else "idle CPUs as the machine has them")
     lines = [f"bench_floor: 2 bare rclpy processes, {floor['message']}, {floor['seconds']:g} s "
-             f"per variant, QOS_SAMPLES, {floor['transport']}, {idle}, load "
-             f"{floor['load']:.2f} on {floor['cpus']} CPUs"]
+             f"per variant, QOS_SAMPLES, {floor['transport']}, {idle}, "
+             f"{load_text(floor['load'])}"]
     for variant in VARIANTS:
         f = floor.get(variant)
         if f is None:
@@ -448,13 +408,13 @@ def summary_lines(floor: dict[str, Any]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seconds", type=float, default=5.0, help="measured seconds per variant (5)")
+    p = parser(__doc__)
+    p.add_argument("--seconds", type=positive(), default=5.0,
+                   help="measured seconds per variant (5)")
     p.add_argument("--variant", choices=(*VARIANTS, "both"), default="both")
     p.add_argument("--message", choices=tuple(MESSAGES), default="loop",
                    help="loop: Imu -> JointState (the suite's pair); float64: Float64 both ways")
-    p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
-                   help="write the figures as JSON to FILE (stdout without FILE)")
+    add_json_option(p)
     p.add_argument("--cpu-wake-latency", choices=("on", "off"), default="off",
                    help="hold the 0 us PM QoS request while measuring (off)")
     # the two processes' own arguments (the bench starts them)
@@ -467,8 +427,6 @@ def main(argv: list[str] | None = None) -> int:
         return run_echo(args.variant, args.message, args.prefix, args.lifetime)
     if args.role == "ping":
         return run_ping(args.variant, args.message, args.prefix, args.seconds, args.warmup)
-    if not (args.seconds > 0 and math.isfinite(args.seconds)):
-        p.error(f"--seconds {args.seconds!r}: need a positive number")
     variants = VARIANTS if args.variant == "both" else (args.variant,)
     try:
         floor = measure_floor(args.seconds, variants, args.message,
@@ -476,12 +434,9 @@ def main(argv: list[str] | None = None) -> int:
     except RuntimeError as exc:
         print(exc, file=sys.stderr)
         return 1
-    if args.json == "-":
-        print(json.dumps(floor, indent=2))
+    if write_json(args.json, floor):
         return 0
     print("\n".join(summary_lines(floor)))
-    if args.json:
-        Path(args.json).write_text(json.dumps(floor, indent=2))
     return 0
 
 

@@ -1,10 +1,9 @@
-#!/usr/bin/env python3
 """The plant's per-tick valve_voltage input: GID take + deserialize against GID take raw + wire.
 
 Why: every tick the plant takes one valve command with its publisher's GID
-(nodes/publisher_gid.py GidTaker, for the one-commander rule). Before issue
-10 item 2 the bytes were deserialized by rclpy into a JointState and the
-stamp and effort[0] read from it; now the subscription is raw and
+(nodes/publisher_gid.py GidTaker, for the one-commander rule). rclpy could
+deserialize the bytes into a JointState to read the stamp and effort[0]
+from it; the plant's subscription is raw instead, and
 wire.decode_joint_state reads just those. This times exactly that part, per
 message, both ways alternating in one process (the machine's load drifts):
 a publisher sends the controller's pre-serialized commands, two subscriptions
@@ -12,26 +11,20 @@ of the same topic (one raw) hold them, and each is drained message by
 message, the garbage collector off as in the plant's run. The rest of the tick (the commander rule, the gate, the answers) is
 the same code both ways and is not timed. On a ROS_DOMAIN_ID of its own.
 
-    python scripts/bench_valve_input.py [--messages 500] [--repeat 7]
+    python -m benchmarks.valve_input [--messages 500] [--repeat 7]
 
 Printed: per round, median and p99 µs a message for each path, and the load.
 """
 
 from __future__ import annotations
 
-import argparse
 import gc
 import os
 import statistics
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
+from benchmarks.common import load_text, parser, positive, table_head, table_row
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id
 
 DT_NS = 1_000_000
 
@@ -54,13 +47,12 @@ def _drain(taker, handle_one, expect: int, timeout_s: float = 5.0) -> list[float
     return times
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--messages", type=int, default=500, help="per path and round")
-    p.add_argument("--repeat", type=int, default=7)
-    args = p.parse_args()
-    if not 1 <= args.messages <= 1000:
+def main(argv: list[str] | None = None) -> int:
+    p = parser(__doc__, full=True)
+    p.add_argument("--messages", type=positive(int), default=500, help="per path and round")
+    p.add_argument("--repeat", type=positive(int), default=7)
+    args = p.parse_args(argv)
+    if args.messages > 1000:
         p.error(f"--messages {args.messages}: 1..1000 (the QoS keeps the last 1000)")
     domain, _fd = reserve_domain_id()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
@@ -99,10 +91,9 @@ def main() -> int:
             gc.collect()
             gc.freeze()
             gc.disable()  # as in the plant's run (nodes/hot_loop.py GcQuiet)
-            print(f"{args.messages} valve commands a round, both paths in turn; "
-                  f"load {os.getloadavg()[0]:.2f}")
-            print("| round | deserialize median [µs] | p99 | raw + wire median [µs] | p99 |")
-            print("|---|---|---|---|---|")
+            print(f"{args.messages} valve commands a round, both paths in turn; {load_text()}")
+            print(table_head("round", "deserialize median [µs]", "p99",
+                             "raw + wire median [µs]", "p99"))
             meds: dict[bool, list[float]] = {False: [], True: []}
             for r in range(args.repeat):
                 for k in range(args.messages):
@@ -117,13 +108,13 @@ def main() -> int:
                     meds[raw].append(statistics.median(ts))
                     row.append((raw, statistics.median(ts), ts[int(0.99 * len(ts))]))
                 row.sort()
-                print(f"| {r} | {row[0][1]:.1f} | {row[0][2]:.1f} | {row[1][1]:.1f} | "
-                      f"{row[1][2]:.1f} |")
+                print(table_row([r, f"{row[0][1]:.1f}", f"{row[0][2]:.1f}",
+                                 f"{row[1][1]:.1f}", f"{row[1][2]:.1f}"]))
             ratio = [a / b for a, b in zip(meds[False], meds[True])]
             print(f"median of the rounds: deserialize {statistics.median(meds[False]):.1f} µs, "
                   f"raw + wire {statistics.median(meds[True]):.1f} µs "
                   f"({statistics.median(ratio):.2f}x, rounds {min(ratio):.2f}-"
-                  f"{max(ratio):.2f}x); load {os.getloadavg()[0]:.2f}")
+                  f"{max(ratio):.2f}x); {load_text()}")
             for taker in takers.values():
                 taker.close()
     finally:

@@ -1,13 +1,12 @@
-#!/usr/bin/env python3
 """Fail-safe benchmark: how late does the controller's 0 V leave after its input dies?
 
-    python scripts/bench_failsafe.py                       # 100 trials over UDP and over SHM
-    python scripts/bench_failsafe.py --trials 20 --transports udp --json failsafe.json
+    python -m benchmarks.failsafe                       # 100 trials over UDP and over SHM
+    python -m benchmarks.failsafe --trials 20 --transports udp --json failsafe.json
 
 One pi_controller (the colcon install, realtime, config/rig_accel_only.yaml,
 `stale_ticks` 5 by default), a bag_recorder on sprung_accel, valve_voltage
 and /diagnostics, and a probe (an rclpy node in this process) stay up for the
-whole run. Each trial starts a fresh feeder process (this script with
+whole run. Each trial starts a fresh feeder process (this module with
 --feeder) that plays the plant: it subscribes valve_voltage like the plant
 does and publishes sprung_accel at 1 kHz until, after a random 0.2-2.5 s (the
 window in which discovery and matching of the new participant are still
@@ -37,7 +36,6 @@ run_trials().
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import random
@@ -52,20 +50,23 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-from pneumatic_suspension_ros.domain_ids import reserve_domain_id  # noqa: E402
-from pneumatic_suspension_ros.launch.procs import (  # noqa: E402
-    LoggedProcess,
-    ProcessGroup,
-    ros_environ,
-    sourced_environ,
+from benchmarks.common import (
+    LIB,
+    ROOT,
+    install_environ,
+    load_text,
+    parser as common_parser,
+    percentiles,
+    positive,
+    start_helper,
+    topic_list,
+    write_json,
 )
-from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory  # noqa: E402
-from pneumatic_suspension_ros.nodes.pi_controller import FAILSAFE_LOG_RE  # noqa: E402
+from pneumatic_suspension_ros.domain_ids import reserve_domain_id
+from pneumatic_suspension_ros.launch.procs import LoggedProcess, ProcessGroup, ros_environ
+from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
+from pneumatic_suspension_ros.nodes.pi_controller import FAILSAFE_LOG_RE
 
-PACKAGE = "pneumatic_suspension_ros"
-LIB = ROOT / "install" / PACKAGE / "lib" / PACKAGE
 CONFIG = ROOT / "config" / "rig_accel_only.yaml"
 DT_NS = 1_000_000
 #: the detection line (every controller version): ROS log wall time, age at detection
@@ -75,13 +76,6 @@ TRANSPORTS = ("udp", "shm")
 
 
 # -- environment ---------------------------------------------------------------------
-def install_environ() -> dict[str, str]:
-    """os.environ after `. scripts/env.sh` (what the tests use)."""
-    if not (LIB / "pi_controller").exists():
-        raise SystemExit(f"bench_failsafe: {LIB / 'pi_controller'} missing: run `make setup`")
-    return sourced_environ(ROOT)
-
-
 def transport_env(base: dict[str, str], transport: str, domain_id: int,
                   log_dir: Path) -> dict[str, str]:
     """The nodes' environment: own domain, this host only, the transport under test."""
@@ -252,8 +246,9 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
     """Run `trials` feeder kills against one controller; nothing raises on a late 0 V."""
     work.mkdir(parents=True, exist_ok=True)
     domain_id, lock_fd = reserve_domain_id()
-    env = transport_env(install_environ() if base_env is None else base_env, transport,
-                        domain_id, work / "ros_log")
+    env = transport_env(install_environ("bench_failsafe", needs="pi_controller")
+                        if base_env is None else base_env, transport, domain_id,
+                        work / "ros_log")
     rng = random.Random(seed)
     # every process in its own session, stopped SIGINT -> TERM -> KILL (launch.procs)
     group = ProcessGroup(work, env)
@@ -271,7 +266,7 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
                         name=f"road_profile_{transport}")
         listeners = 2  # the controller and the probe
         if recorder:
-            topics = "['sprung_accel','valve_voltage','/diagnostics']"
+            topics = topic_list(["sprung_accel", "valve_voltage", "/diagnostics"])
             group.start([LIB / "bag_recorder", "--ros-args", "-p",
                          f"output:={work / ('bag_' + transport)}", "-p",
                          f"topics:={topics}", "-p", "flush_period:=0.2"],
@@ -280,9 +275,9 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
         probe = Probe(env)
 
         def start_feeder() -> LoggedProcess:
-            return group.start([sys.executable, Path(__file__), "--feeder", "--subscribers",
-                                str(listeners), "--feeder-priority", str(feeder_priority)],
-                               name=f"feeder_{transport}", stdin=subprocess.PIPE)
+            return start_helper(group, "failsafe", ["--feeder", "--subscribers", listeners,
+                                                    "--feeder-priority", feeder_priority],
+                                name=f"feeder_{transport}", stdin=subprocess.PIPE)
 
         ahead: LoggedProcess | None = None
         previous_stamp = -1
@@ -360,11 +355,7 @@ def run_trials(transport: str, trials: int, work: Path, base_env: dict[str, str]
 # -- report --------------------------------------------------------------------------------
 def percentile(values: list[float], q: float) -> float:
     """Nearest-rank percentile (q in [0, 100]) of the finite values; nan when none."""
-    vals = sorted(v for v in values if math.isfinite(v))
-    if not vals:
-        return math.nan
-    rank = max(1, math.ceil(q / 100.0 * len(vals)))
-    return vals[rank - 1]
+    return percentiles(values, (q,))[0]
 
 
 def describe(values: list[float]) -> str:
@@ -373,8 +364,9 @@ def describe(values: list[float]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=100, help="kills per transport (100)")
+    parser = common_parser(__doc__)
+    parser.add_argument("--trials", type=positive(int), default=100,
+                        help="kills per transport (100)")
     parser.add_argument("--transports", default="udp,shm",
                         help="comma-separated: udp, shm (default both)")
     parser.add_argument("--stale-ticks", type=int, default=5)
@@ -402,14 +394,12 @@ def main(argv: list[str] | None = None) -> int:
     for t in transports:
         if t not in TRANSPORTS:
             parser.error(f"--transports: {t!r} is not one of {', '.join(TRANSPORTS)}")
-    if args.trials < 1:
-        parser.error(f"--trials: {args.trials} must be at least 1")
     limit = args.stale_ticks * DT_NS * 1e-6 + args.limit_slack_ms
-    base = install_environ()
+    base = install_environ("bench_failsafe", needs="pi_controller")
     load = os.getloadavg()
     print(f"bench_failsafe: {args.trials} trials per transport, stale_ticks "
           f"{args.stale_ticks}, limit {limit:g} ms, recorder {not args.no_recorder}, "
-          f"load average {load[0]:.2f} on {os.cpu_count()} cores")
+          f"{load_text(load[0])}")
     sets: list[TrialSet] = []
     with tempfile.TemporaryDirectory(prefix="bench_failsafe_") as tmp:
         work = args.keep or Path(tmp)
@@ -432,10 +422,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {s.transport:4s} probe      {describe([t.probe_ms for t in s.trials])}")
         for t in bad:
             print(f"    trial {t.index}: sent {t.sent_ms:.2f} ms {t.error}")
-    if args.json:
-        args.json.write_text(json.dumps(
-            {"limit_ms": limit, "load_average": load,
-             "trials": [asdict(t) for s in sets for t in s.trials]}, indent=1) + "\n")
+    write_json(args.json, {"limit_ms": limit, "load_average": load,
+                           "trials": [asdict(t) for s in sets for t in s.trials]})
     return 0 if ok else 1
 
 

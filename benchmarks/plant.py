@@ -1,18 +1,18 @@
-#!/usr/bin/env python3
 """Benchmark of the core: one 1 ms plant step, and `reproduce`'s nine paper runs.
 
-Targets (issue 10): the integrated step (4 RK4 sub-steps) <= 15 us median, so
+Targets: the integrated step (4 RK4 sub-steps) <= 15 us median, so
 the plant node spends ~1.5 % of its 1 ms tick on physics; the nine runs behind
 `reproduce`'s tables <= 1.5 s wall on 2 workers. Beside the fast step it times
 a textbook RK4 on `derivatives()` (the readable equations) in the same run, so
 the speed-up reads the same on a loaded machine. Each figure is taken
 `--repeat` times; a figure with a spread is median [min-max]. Prints figures,
 asserts nothing.
+
+    python -m benchmarks.plant [--steps 20000] [--repeat 1] [--jobs 2] [--per-run]
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import subprocess
@@ -21,6 +21,7 @@ import tempfile
 import time
 from collections.abc import Callable
 
+from benchmarks.common import parser, positive, spread, table_head, table_row
 from pneumatic_suspension_ros.model import QuarterCarPlant, run_closed_loop
 from pneumatic_suspension_ros.model.batch import run_batch
 from pneumatic_suspension_ros.model.paper import CONFIGS, paper_runs
@@ -66,13 +67,6 @@ def median_p99_us(times: list[float]) -> tuple[float, float]:
     return 1e6 * statistics.median(ts), 1e6 * ts[int(0.99 * len(ts))]
 
 
-def spread(values: list[float], fmt: str = ".1f") -> str:
-    if len(values) == 1:
-        return format(values[0], fmt)
-    return (f"{format(statistics.median(values), fmt)} "
-            f"[{format(min(values), fmt)}-{format(max(values), fmt)}]")
-
-
 def verdict(value: float, target: float | None) -> str:
     if target is None:
         return "-"
@@ -97,36 +91,33 @@ def reproduce_command(no_plots: bool) -> None:
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=20000)
-    parser.add_argument("--repeat", type=int, default=1, help="take every figure N times")
-    parser.add_argument("--jobs", type=int, default=2, help="reproduce's worker processes")
-    parser.add_argument("--per-run", action="store_true",
-                        help="also time each paper run alone (real-time factors)")
-    args = parser.parse_args()
+def main(argv: list[str] | None = None) -> int:
+    p = parser(__doc__, full=True)
+    p.add_argument("--steps", type=positive(int), default=20000)
+    p.add_argument("--repeat", type=positive(int), default=1, help="take every figure N times")
+    p.add_argument("--jobs", type=positive(int), default=2, help="reproduce's worker processes")
+    p.add_argument("--per-run", action="store_true",
+                   help="also time each paper run alone (real-time factors)")
+    args = p.parse_args(argv)
     reps = range(args.repeat)
 
     print(f"one 1 ms plant step ({args.steps} steps, x{args.repeat})")
-    print("| configuration | sub-steps | median [us] | p99 [us] | target (median) | "
-          "RK4 on derivatives() median [us] | speed-up |")
-    print("|---|---|---|---|---|---|---|")
+    print(table_head("configuration", "sub-steps", "median [us]", "p99 [us]",
+                     "target (median)", "RK4 on derivatives() median [us]", "speed-up"))
     for c in CONFIGS:
         fast = [median_p99_us(step_times(c, args.steps)) for _ in reps]
         slow = [median_p99_us(step_times(c, args.steps // 4, generic=True))[0] for _ in reps]
         med = [m for m, _ in fast]
         ratio = [s / m for s, m in zip(slow, med)]
-        print(f"| {c} | {QuarterCarPlant(c).substeps} | {spread(med)} | "
-              f"{spread([p for _, p in fast])} | "
-              f"{verdict(statistics.median(med), STEP_TARGET_US.get(c))} | "
-              f"{spread(slow)} | {spread(ratio)}x |")
+        print(table_row([c, QuarterCarPlant(c).substeps, spread(med),
+                         spread([p for _, p in fast]),
+                         verdict(statistics.median(med), STEP_TARGET_US.get(c)),
+                         spread(slow), f"{spread(ratio)}x"]))
 
     runs = paper_runs()
     print(f"\nreproduce: the {len(runs)} paper runs (x{args.repeat}); CPU is this process and "
           f"its workers, so wall >> CPU / workers means the machine was busy")
-    print("| what | wall [s] | CPU [s] | target (wall) |")
-    print("|---|---|---|---|")
+    print(table_head("what", "wall [s]", "CPU [s]", "target (wall)"))
     for workers in (args.jobs, 1):
         walls, cpus = [], []
         for _ in reps:
@@ -136,7 +127,7 @@ def main() -> None:
         what = (f"the {len(runs)} runs, {workers} workers (run_batch, as reproduce runs them)"
                 if workers > 1 else f"the {len(runs)} runs, 1 process")
         target = verdict(statistics.median(walls), REPRODUCE_TARGET_S) if workers > 1 else "-"
-        print(f"| {what} | {spread(walls, '.2f')} | {spread(cpus, '.2f')} | {target} |")
+        print(table_row([what, spread(walls, ".2f"), spread(cpus, ".2f"), target]))
     for no_plots in (True, False):
         label = "--no-plots" if no_plots else "with the 9 plots"
         walls, cpus = [], []
@@ -144,20 +135,21 @@ def main() -> None:
             wall, cpu = timed(lambda: reproduce_command(no_plots))
             walls.append(wall)
             cpus.append(cpu)
-        print(f"| `pneumatic-suspension reproduce {label}` (whole command) | "
-              f"{spread(walls, '.2f')} | {spread(cpus, '.2f')} | - |")
+        print(table_row([f"`pneumatic-suspension reproduce {label}` (whole command)",
+                         spread(walls, ".2f"), spread(cpus, ".2f"), "-"]))
 
     if args.per_run:
         print("\noffline paper runs (plant + controller + metrics, recording the series)")
-        print("| case | configuration | simulated [s] | wall [s] | real-time factor |")
-        print("|---|---|---|---|---|")
+        print(table_head("case", "configuration", "simulated [s]", "wall [s]",
+                         "real-time factor"))
         for (case, c), cfg in runs.items():
             t0 = time.perf_counter()
             run_closed_loop(cfg)
             wall = time.perf_counter() - t0
-            print(f"| {case} | {c} | {cfg.run.duration:g} | {wall:.2f} | "
-                  f"{cfg.run.duration / wall:.1f}x |")
+            print(table_row([case, c, f"{cfg.run.duration:g}", f"{wall:.2f}",
+                             f"{cfg.run.duration / wall:.1f}x"]))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Micro-benchmark: pneumatic_suspension_ros.wire against rclpy's (de)serialization, per message.
 
 For each per-tick loop message (Imu, JointState, PointStamped) it times, in
@@ -12,24 +11,18 @@ one process with no DDS:
            (what a non-raw subscription does before the callback)
 Each figure is the median over --repeat runs of --number calls, in µs per call.
 
-    python scripts/bench_wire.py [--number 20000] [--repeat 7] [--json [FILE]]
+    python -m benchmarks.wire [--number 20000] [--repeat 7] [--json [FILE]]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
-import sys
 import timeit
-from pathlib import Path
 from typing import Any, Callable
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-from pneumatic_suspension_ros import wire  # noqa: E402
+from benchmarks.common import add_json_option, load_text, parser, positive, write_json
+from pneumatic_suspension_ros import wire
 
 
 def _time(fn: Callable[[], Any], number: int, repeat: int) -> float:
@@ -105,20 +98,17 @@ def measure(number: int = 20000, repeat: int = 7) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--number", type=int, default=20000, help="calls per run (20000)")
-    p.add_argument("--repeat", type=int, default=7, help="runs; the median is printed (7)")
-    p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
-                   help="write the figures as JSON to FILE (stdout without FILE)")
+    p = parser(__doc__)
+    p.add_argument("--number", type=positive(int), default=20000, help="calls per run (20000)")
+    p.add_argument("--repeat", type=positive(int), default=7,
+                   help="runs; the median is printed (7)")
+    add_json_option(p)
     args = p.parse_args(argv)
-    if args.number < 1 or args.repeat < 1:
-        p.error(f"--number {args.number} and --repeat {args.repeat} must be >= 1")
     res = measure(args.number, args.repeat)
-    if args.json == "-":
-        print(json.dumps(res, indent=2))
+    if write_json(args.json, res):
         return 0
-    print(f"bench_wire: µs per call, median of {args.repeat} x {args.number}, load "
-          f"{res['load']:.2f} on {res['cpus']} CPUs")
+    print(f"bench_wire: µs per call, median of {args.repeat} x {args.number}, "
+          f"{load_text(res['load'])}")
     print(f"  {'message':<28} {'encode wire':>11} {'rclpy':>8} {'x':>6}   "
           f"{'decode wire':>11} {'rclpy':>8} {'x':>6}")
     for name, r in res["messages"].items():
@@ -126,8 +116,6 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['rclpy_encode_us'] / r['wire_encode_us']:6.1f}   "
               f"{r['wire_decode_us']:11.2f} {r['rclpy_decode_us']:8.2f} "
               f"{r['rclpy_decode_us'] / r['wire_decode_us']:6.1f}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=2))
     return 0
 
 

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Realtime = model? Realtime runs with the defaults against their offline prediction.
 
 For each paper case (sine 20 s, random 10 s, step 1 s) and a 60 s random run,
@@ -12,17 +11,15 @@ the runs, with the share of late answers (the plant's count). The same again
 with one other busy process (`python -c 'while 1: pass'`, started and killed
 here) unless --no-busy.
 
-    python scripts/bench_realtime_model.py [--runs 3] [--cases sine random step random60]
-                                           [--no-busy] [--record] [--sched-priority N]
-                                           [--json FILE]
+    python -m benchmarks.realtime_model [--runs 3] [--cases sine random step random60]
+                                        [--no-busy] [--record] [--sched-priority N]
+                                        [--json FILE]
 
 A figure, not a test: it depends on this machine's load (say so when quoting it).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -31,12 +28,18 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from pneumatic_suspension_ros.launch.procs import LoggedProcess  # noqa: E402
-from pneumatic_suspension_ros.model.config_io import load_suite_config  # noqa: E402
-from pneumatic_suspension_ros.model.simulate import run_closed_loop  # noqa: E402
+from benchmarks.common import (
+    busy_process,
+    parser,
+    positive,
+    run_figures,
+    run_suite_cmd,
+    table_head,
+    table_row,
+    write_json,
+)
+from pneumatic_suspension_ros.model.config_io import load_suite_config
+from pneumatic_suspension_ros.model.simulate import run_closed_loop
 
 #: label -> (run_suite case, duration s)
 CASES = {"sine": ("sine", 20.0), "random": ("random", 10.0), "step": ("step", 1.0),
@@ -49,12 +52,8 @@ TARGETS = {"sprung_displacement_rms": ("RMS z1", 0.10), "sprung_accel_rms": ("RM
 def one_run(case: str, duration: float, out: Path, record: bool, prio: int = 0) -> dict:
     """One realtime run and its offline prediction from the run's params.yaml."""
     out.mkdir(parents=True)
-    cmd = ["bash", str(ROOT / "scripts" / "run_suite.sh"), "--case", case, "--config",
-           "integrated", "--mode", "realtime", "--duration", str(duration), "--out", str(out)]
-    if not record:
-        cmd.append("--no-record")
-    if prio:
-        cmd += ["--sched-priority", str(prio)]
+    cmd = run_suite_cmd(case, "realtime", duration, out, record=record,
+                        extra=["--sched-priority", str(prio)] if prio else [])
     env = dict(os.environ)
     env.pop("ROS_DOMAIN_ID", None)  # run_suite picks one clear of the tests'
     t0 = time.monotonic()
@@ -67,8 +66,7 @@ def one_run(case: str, duration: float, out: Path, record: bool, prio: int = 0) 
         raise RuntimeError(f"run_suite {case} {duration} s failed ({proc.returncode}):\n"
                            f"{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}\n{logs}")
     run = runs[0]
-    doc = json.loads((run / "metrics.json").read_text())
-    stats = json.loads((run / "plant_stats.json").read_text())
+    stats, doc = run_figures(run)
     cfg = load_suite_config(run / "params.yaml")
     offline = run_closed_loop(cfg, record=False).metrics
     answers = stats["answers_on_time"] + stats["answers_late"] + stats["answers_missing"]
@@ -85,10 +83,9 @@ def deviation(r: dict, key: str) -> float:
 
 
 def table(results: dict[str, dict[str, list[dict]]]) -> str:
-    head = ["load", "case", "runs"] + [
-        f"{title} dev. [%] min/med/max (±{100 * tol:g})" for title, tol in TARGETS.values()] + [
-        "offline RMS z1 [mm] / RMS z1'' / max z1 [mm]", "late answers [%]", "within targets"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [table_head("load", "case", "runs", *(
+        f"{title} dev. [%] min/med/max (±{100 * tol:g})" for title, tol in TARGETS.values()),
+        "offline RMS z1 [mm] / RMS z1'' / max z1 [mm]", "late answers [%]", "within targets")]
     for load, by_case in results.items():
         for label, runs in by_case.items():
             if not runs:
@@ -107,14 +104,13 @@ def table(results: dict[str, dict[str, list[dict]]]) -> str:
             ok = sum(all(abs(deviation(r, k)) <= tol for k, (_, tol) in TARGETS.items())
                      for r in runs)
             cells.append(f"{ok}/{len(runs)}")
-            lines.append("| " + " | ".join(cells) + " |")
+            lines.append(table_row(cells))
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--runs", type=int, default=3, help="realtime runs per case (>= 1)")
+    p = parser(__doc__, full=True)
+    p.add_argument("--runs", type=positive(int), default=3, help="realtime runs per case (>= 1)")
     p.add_argument("--cases", nargs="+", choices=list(CASES), default=list(CASES))
     p.add_argument("--no-busy", action="store_true", help="skip the busy-process pass")
     p.add_argument("--record", action="store_true", help="record bags too (more load)")
@@ -123,8 +119,6 @@ def main(argv: list[str] | None = None) -> int:
                         "0: run_suite's default (SCHED_FIFO 20 where allowed)")
     p.add_argument("--json", help="write every run's figures here (updated after each run)")
     args = p.parse_args(argv)
-    if args.runs < 1:
-        p.error(f"--runs must be >= 1, not {args.runs}")
     loads = ["quiet"] + ([] if args.no_busy else ["+1 busy"])
     results: dict[str, dict[str, list[dict]]] = {}
     failed: list[str] = []
@@ -132,13 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"load average at start: {f.read().split()[:3]}", flush=True)
     with tempfile.TemporaryDirectory(prefix="bench_rt_model_") as tmp:
         for load in loads:
-            busy = None
-            if load != "quiet":
-                # a LoggedProcess dies with this bench, however it ends (an orphaned busy
-                # loop once ran on for hours and skewed every later figure)
-                busy = LoggedProcess([sys.executable, "-c", "while 1: pass"], name="busy",
-                                     log_path=Path(tmp) / "busy.log")
-            try:
+            with busy_process(Path(tmp), wanted=load != "quiet"):
                 by_case = results.setdefault(load, {})
                 for label in args.cases:
                     case, duration = CASES[label]
@@ -155,12 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                             f"{TARGETS[k][0]} {100 * deviation(r, k):+.1f} %" for k in TARGETS)
                             + f", late {100 * r['late_share']:.0f} %, RTF "
                             f"{r['real_time_factor']:.3f}, wall {r['wall_s']:.0f} s", flush=True)
-                        if args.json:
-                            Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
-            finally:
-                if busy is not None:
-                    busy.kill()
-                    busy.wait()
+                        write_json(args.json, results)
     with open("/proc/loadavg") as f:
         print(f"load average at end: {f.read().split()[:3]}")
     print(table(results))
