@@ -27,7 +27,7 @@ from ..model.params import FieldSpec, ParamSet, RunParams, param_fields
 from .diagnostics import Diagnostics
 from .hot_loop import HotLoop
 from .params import NodeParam, check_known, descriptor, override_value
-from .process import EXIT_ERROR, EXIT_OK, STOP
+from .stop import EXIT_ERROR, EXIT_OK, STOP
 from .qos import QOS_SAMPLES
 
 #: the run settings of a params file's '/**' section (configuration, mode, dt, ...)
