@@ -35,7 +35,6 @@ import os
 import re
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,57 +93,6 @@ def start(name: str, args: list[str], env: dict[str, str], work: Path) -> NodePr
                                         log_path=work / f"{name}.log", env=env))
 
 
-class DiagnosticsListener:
-    """The newest /diagnostics status of every node, from a thread of this process."""
-
-    def __init__(self) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-        self._rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node("bench_soak", context=self.context)
-        self.latest: dict[str, dict[str, Any]] = {}
-        self.lock = threading.Lock()
-        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on, qos)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = False
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _on(self, msg: Any) -> None:
-        with self.lock:
-            for st in msg.status:
-                node = st.name.split(":", 1)[0]
-                values = {kv.key: kv.value for kv in st.values}
-                self.latest[node] = {"level": st.level[0] if isinstance(st.level, bytes)
-                                     else int(st.level), "message": st.message,
-                                     "values": values, "t": time.monotonic()}
-
-    def _spin(self) -> None:
-        while not self._stop:
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except Exception:  # context shut down under us
-                return
-
-    def get(self, node: str) -> dict[str, Any]:
-        with self.lock:
-            return dict(self.latest.get(node, {}))
-
-    def close(self) -> None:
-        self._stop = True
-        self.thread.join(2.0)
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self._rclpy.try_shutdown(context=self.context)
-
-
 def value(status: dict[str, Any], key: str, default: float = math.nan) -> float:
     try:
         return float(status.get("values", {}).get(key, default))
@@ -184,7 +132,9 @@ def run(args: argparse.Namespace) -> int:
               "-p", f"duration:={duration}"]
     print(f"bench_soak: {args.minutes:g} min realtime, domain {domain_id}, logs in {work}",
           flush=True)
-    diag = DiagnosticsListener()
+    from pneumatic_suspension_ros.nodes.status_watch import DiagnosticsListener
+
+    diag = DiagnosticsListener("bench_soak")
     nodes: dict[str, NodeProc] = {}
     try:
         # the graph's reader count (launch.graph): the metrics node, + the recorder

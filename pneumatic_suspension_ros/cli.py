@@ -34,6 +34,7 @@ from .model import (
 from .model.batch import run_batch, run_limit_ladders
 from .model.config_io import load_suite_config, save_suite_config
 from .model.tuning import LoopMargins
+from .progress import ProgressBar
 from .model.paper import (
     CASES,
     CONFIGS,
@@ -201,24 +202,32 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
 
-    def done(key: tuple[str, str]) -> None:
-        print(f"  {key[0]:>6} {SHORT.get(key[1], key[1])}: done", file=sys.stderr)
-
     from .model.designs import variant_ladders, variant_runs
 
     laws = variant_runs()
     paper = paper_runs()
-    t0, c0 = time.monotonic(), _cpu_s()
-    runs = run_batch(paper, workers=args.jobs,
-                     keep=() if args.no_plots else PLOTTED_SERIES, done=done)
-    t_paper, c_paper = time.monotonic() - t0, _cpu_s() - c0
-    def reused(key: tuple[str, str], source: tuple[str, str]) -> None:
-        print(f"  {key[0]:>6} {key[1]}: as {source[1]} (the limit never acted)",
-              file=sys.stderr)
+    ladders = variant_ladders()
+    bar = ProgressBar("reproduce", len(paper) + sum(map(len, ladders)))
 
-    runs.update(run_limit_ladders(variant_ladders(), workers=args.jobs, keep=(), done=done,
-                                  reused=reused))
-    t_laws = time.monotonic() - t0 - t_paper
+    def done(key: tuple[str, str]) -> None:
+        bar.advance()
+        if not bar.enabled:  # a log keeps a line a run
+            print(f"  {key[0]:>6} {SHORT.get(key[1], key[1])}: done", file=sys.stderr)
+
+    def reused(key: tuple[str, str], source: tuple[str, str]) -> None:
+        bar.advance()
+        if not bar.enabled:
+            print(f"  {key[0]:>6} {key[1]}: as {source[1]} (the limit never acted)",
+                  file=sys.stderr)
+
+    with bar:
+        t0, c0 = time.monotonic(), _cpu_s()
+        runs = run_batch(paper, workers=args.jobs,
+                         keep=() if args.no_plots else PLOTTED_SERIES, done=done)
+        t_paper, c_paper = time.monotonic() - t0, _cpu_s() - c0
+        runs.update(run_limit_ladders(ladders, workers=args.jobs, keep=(), done=done,
+                                      reused=reused))
+        t_laws = time.monotonic() - t0 - t_paper
     results = {key: runs[key].metrics for key in paper}
     series: dict[str, dict[str, dict]] = {}
     for (case, c) in paper:
@@ -278,7 +287,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if args.delay is not None:
         cfg = cfg.replace(run=cfg.run.replace(actuation_delay_ticks=args.delay))
     d = cfg.run.delay_ticks
-    rep = tune_gains(cfg)
+    with ProgressBar("tune", 3) as bar:  # the three searches; the table is quick
+        rep = tune_gains(cfg)
+        bar.advance()
+        check = substep_check(cfg, rep.zn.k_th)
+        bar.advance()
+        robust, robust_m = robust_pi(cfg, rep.zn)
+        bar.advance()
     zn = rep.zn
     print(f"Ziegler-Nichols second method on the {1 / cfg.run.dt:g} Hz sampled loop "
           f"(P only, actuation delay d = {d}):")
@@ -287,7 +302,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
           f"Nyquist {0.5 / cfg.run.dt:g} Hz)")
     print(f"  classic PI       kp = {zn.delta} k_th = {zn.kp:.4g}, "
           f"Ti = {zn.lam} T_th = {1e3 * zn.Ti:.4g} ms")
-    check = substep_check(cfg, zn.k_th)
     print(f"  sub-step check   growth per window at k_th {check.coarse:.4f} with "
           f"{check.substeps} sub-steps, {check.fine:.4f} with {SWEEP_FINER * check.substeps}: "
           + ("converged" if check.change <= SWEEP_CONVERGENCE_TOL else
@@ -295,7 +309,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if check.change > SWEEP_CONVERGENCE_TOL:
         print(f"warning: tune: k_th is not converged in the sub-steps ({100 * check.change:.3g} %)",
               file=sys.stderr)
-    robust, robust_m = robust_pi(cfg, zn)
     print(f"\nMargins on the linearized loop (gain margin: the factor on the whole law at "
           f"which a pole leaves the unit circle; delay margin: the extra delay in ticks the poles "
           f"survive, whole ticks then a blend; extra ticks: its whole part). Default laws need "
@@ -358,17 +371,24 @@ def _sweep_one(job: tuple[float, float]) -> tuple[float, float, dict[str, dict[s
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    jobs = [(kp, ti) for kp in args.kp for ti in args.ti]
+    bar = ProgressBar("sweep", len(CASES) + len(jobs))
+    with bar:
+        pn = {case: run_closed_loop(paper_suite_config(case, "pneumatic"), record=False).metrics
+              for case in bar.wrap(CASES)}
+        return _sweep_table(args, jobs, pn, bar)
+
+
+def _sweep_table(args: argparse.Namespace, jobs: list[tuple[float, float]],
+                 pn: dict[str, dict[str, float]], bar: ProgressBar) -> int:
     from .model.tuning import loop_growth
 
-    pn = {case: run_closed_loop(paper_suite_config(case, "pneumatic"), record=False).metrics
-          for case in CASES}
-    jobs = [(kp, ti) for kp in args.kp for ti in args.ti]
     lines = ["| kp | Ti [s] | loop |z|max | " + " | ".join(
         f"{c} RMS dis / acc (vs Pn)" for c in CASES) + " |", "|---|---|---|---|---|---|"]
     cfg = paper_suite_config("random", "integrated")
     unconverged = 0
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for kp, ti, row, change in pool.map(_sweep_one, jobs):
+        for kp, ti, row, change in bar.wrap(pool.map(_sweep_one, jobs)):
             cells = []
             for case in CASES:
                 m = row[case]
@@ -405,20 +425,25 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     print("| run | sub-steps | " + " | ".join(METRIC_LABELS[m] for m in PAPER_METRICS)
           + " | (relative error vs Radau rtol=1e-10)")
     print("|---|---|" + "---|" * len(PAPER_METRICS))
-    for case in CASES:
-        for c in CONFIGS:
-            cfg = paper_suite_config(case, c)
-            cfg = cfg.replace(run=cfg.run.replace(duration=min(cfg.run.duration,
-                                                                args.duration)))
-            ref = run_reference(cfg)
-            for sub in args.substeps:
-                run = cfg.replace(run=cfg.run.replace(substeps=sub))
-                try:
-                    m = run_closed_loop(run, record=False).metrics
-                    errs = [f"{abs(m[k] / ref[k] - 1):.1e}" for k in PAPER_METRICS]
-                except PlantDivergedError:
-                    errs = ["diverged"] * len(PAPER_METRICS)
-                print(f"| {case}/{SHORT[c]} | {sub} | " + " | ".join(errs) + " |", flush=True)
+    # the Radau reference and each sub-step count: one piece of the bar each
+    with ProgressBar("convergence", len(CASES) * len(CONFIGS) * (1 + len(args.substeps))) as bar:
+        for case in CASES:
+            for c in CONFIGS:
+                cfg = paper_suite_config(case, c)
+                cfg = cfg.replace(run=cfg.run.replace(duration=min(cfg.run.duration,
+                                                                    args.duration)))
+                ref = run_reference(cfg)
+                bar.advance()
+                for sub in args.substeps:
+                    run = cfg.replace(run=cfg.run.replace(substeps=sub))
+                    try:
+                        m = run_closed_loop(run, record=False).metrics
+                        errs = [f"{abs(m[k] / ref[k] - 1):.1e}" for k in PAPER_METRICS]
+                    except PlantDivergedError:
+                        errs = ["diverged"] * len(PAPER_METRICS)
+                    print(f"| {case}/{SHORT[c]} | {sub} | " + " | ".join(errs) + " |",
+                          flush=True)
+                    bar.advance()
     return 0
 
 

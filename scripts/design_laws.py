@@ -47,6 +47,7 @@ from pneumatic_suspension_ros.model.designs import (  # noqa: E402
 )
 from pneumatic_suspension_ros.model.paper import CASES, PAPER_METRICS, paper_suite_config  # noqa: E402
 from pneumatic_suspension_ros.model.plant import PlantDivergedError  # noqa: E402
+from pneumatic_suspension_ros.progress import ProgressBar  # noqa: E402
 from pneumatic_suspension_ros.model.tuning import (  # noqa: E402
     loop_margins,
     loop_model,
@@ -92,8 +93,8 @@ def rig(args: argparse.Namespace) -> None:
     grid = list(itertools.product((5.0, 15.0, 20.0), (1.5, 3.0), (500.0, 1500.0, 2500.0)))
     print("| k_h [V/m] | Ti_h [s] | c_sky [N*s/m] | random 60 s vs Pn |")
     print("|---|---|---|---|")
-    with ProcessPoolExecutor(args.jobs) as pool:
-        for gains, r in pool.map(_rig_candidate, grid):
+    with ProcessPoolExecutor(args.jobs) as pool, ProgressBar("rig grid", len(grid)) as bar:
+        for gains, r in bar.wrap(pool.map(_rig_candidate, grid)):
             shown = "misses the margins" if r is None else " / ".join(f"{v:.3f}" for v in r)
             print(f"| {gains[0]:g} | {gains[1]:g} | {gains[2]:g} | {shown} |", flush=True)
     print(f"shipped: k_h {RIG_D1.height_gain:g}, Ti_h {RIG_D1.height_Ti:g}, "
@@ -191,11 +192,13 @@ def comfort(args: argparse.Namespace) -> None:
         x0 = _comfort_x(COMFORT_DESIGNS[args.start][0])
     best: list = [math.inf, None]
     evals = [0]
+    bar = ProgressBar("comfort search (evaluations)", args.evals)
 
     def cost(x: np.ndarray) -> float:
         j, won = _comfort_eval(_comfort_params(x), args.limit, args.min_gm, args.extra_ticks,
                                args.hinge, args.substeps, args.cap)
         evals[0] += 1
+        bar.advance()
         if j < best[0]:
             best[:] = [j, x.copy()]
             print(f"eval {evals[0]} cost {j:.4f} wins {won}: {json.dumps(list(map(float, x)))}",
@@ -204,8 +207,10 @@ def comfort(args: argparse.Namespace) -> None:
 
     simplex = [x0] + [x0 + args.step * np.eye(COMFORT_DIMENSIONS)[i]
                       for i in range(COMFORT_DIMENSIONS)]
-    minimize(cost, x0, method="Nelder-Mead", options={
-        "maxfev": args.evals, "initial_simplex": np.array(simplex), "xatol": 1e-3, "fatol": 1e-4})
+    with bar:
+        minimize(cost, x0, method="Nelder-Mead", options={
+            "maxfev": args.evals, "initial_simplex": np.array(simplex), "xatol": 1e-3,
+            "fatol": 1e-4})
     shown = _comfort_params(best[1])
     print(json.dumps({k: shown.to_mapping()[k] for k in COMFORT_FIELDS}, indent=2))
     report(shown, args.min_gm, args.extra_ticks, args.substeps)
@@ -244,9 +249,10 @@ def report(params: ControllerParams, min_gm: float = 2.0, extra: int = 0,
 
 
 def verify(args: argparse.Namespace) -> None:
-    for name, (params, gm, extra, limit) in COMFORT_DESIGNS.items():
-        print(f"## {name} (searched at +-{limit:g} V)")
-        report(params, gm, extra, args.substeps)
+    with ProgressBar("verify (designs)", len(COMFORT_DESIGNS)) as bar:
+        for name, (params, gm, extra, limit) in bar.wrap(COMFORT_DESIGNS.items()):
+            print(f"## {name} (searched at +-{limit:g} V)")
+            report(params, gm, extra, args.substeps)
 
 
 def main(argv: list[str] | None = None) -> int:

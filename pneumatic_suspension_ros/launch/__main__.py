@@ -21,6 +21,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..model.config_io import load_suite_config
 from .graph import CONFIGURATIONS, MODES, RigOptions, rig_graph, suite_graph
 from .run import launch
 
@@ -104,7 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.cmd == "sets":
         print("\n".join(graph.sets()))
         return 0
-    return launch(graph, args.run_dir, args.exe_dir)
+    duration = args.run_seconds if args.cmd == "rig" else \
+        load_suite_config(params).run.duration
+    return launch(graph, args.run_dir, args.exe_dir, status_duration=duration)
 
 
 if __name__ == "__main__":

@@ -16,11 +16,13 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Mapping
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
 from typing import TextIO
 
+from ..progress import is_terminal
 from .graph import STOP_GRACE_S, Graph
 from .procs import LoggedProcess, ProcessGroup, StopDeadlines, wait_any
 
@@ -132,13 +134,21 @@ def exe_command(exe_dir: Path | None) -> Callable[[str], list[str]]:
 
 
 def launch(graph: Graph, log_dir: Path, exe_dir: Path | None,
-           env: Mapping[str, str] | None = None) -> int:
-    """The CLI's run: 0 when every node exited cleanly, 1 if not, 130 when interrupted."""
+           env: Mapping[str, str] | None = None, status_duration: float | None = None) -> int:
+    """The CLI's run: 0 when every node exited cleanly, 1 if not, 130 when interrupted.
+
+    ``status_duration``: on a terminal, one status line while the run goes
+    (nodes.status_watch; the only ROS this process imports, and only then).
+    """
     flag = SignalFlag()
     flag.install()
     group = ProcessGroup(log_dir, env, StopDeadlines(interrupt=10.0, terminate=10.0, kill=10.0))
-    try:
-        result = run_graph(graph, group, exe_command(exe_dir), interrupted=flag)
-    except Interrupted:
-        return 130
+    with ExitStack() as stack:
+        if status_duration is not None and is_terminal(sys.stdout):
+            from ..nodes.status_watch import suite_status_line
+            stack.enter_context(suite_status_line(status_duration, sys.stdout))
+        try:
+            result = run_graph(graph, group, exe_command(exe_dir), interrupted=flag)
+        except Interrupted:
+            return 130
     return 0 if result.ok else 1
