@@ -21,6 +21,7 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -134,6 +135,31 @@ def paper_comparison(results: dict[tuple[str, str], dict[str, float]]) -> tuple[
     return "\n".join(lines), table
 
 
+#: reproduce.md's heading of the law table (what follows it is that table)
+LAW_HEADING = "### I-Pn under other laws, delays and valve limits"
+
+
+def paper_side_by_side(doc: dict[str, Any]) -> str:
+    """Tables 3 and 4 in one, from reproduce.json: a row per case and configuration.
+
+    Each cell is ours / the paper's (ratio), ✗ outside ±10 %; the README's
+    block, so a newcomer reads both tables at one glance.
+    """
+    cells = doc["cells"]
+    lines = ["| case | config | " + " | ".join(METRIC_LABELS[m] for m in PAPER_METRICS)
+             + " |", "|---|---|" + "---|" * len(PAPER_METRICS)]
+    for case in CASES:
+        for c in CONFIGS:
+            row = cells[f"{case}/{c}"]
+            lines.append(f"| {case} | {SHORT[c]} | " + " | ".join(
+                f"{row[m]['ours']:.4g} / {row[m]['paper']:g} ({row[m]['ratio']:.3f}"
+                + (")" if abs(row[m]["ratio"] - 1) <= 0.10 else " ✗)") for m in PAPER_METRICS)
+                + " |")
+    lines += ["", f"{doc['pa_pn_within_10pct']} of {doc['pa_pn_cells']} Pa and Pn cells within "
+              "±10 % of the paper; max and RMS of z1 [mm] and z1'' [m/s²]."]
+    return "\n".join(lines)
+
+
 def law_comparison(variants: dict[tuple[str, str], dict[str, float]],
                    results: dict[tuple[str, str], dict[str, float]]) -> tuple[str, dict]:
     """Markdown of I-Pn under each law of model.designs, as ratios to Pn, with wins counted."""
@@ -238,7 +264,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     summary = f"{within} of {len(pa_pn)} Pa and Pn cells within ±10 % of the paper"
     law_md, law_table = law_comparison({key: runs[key].metrics for key in laws}, results)
     text = (f"{markdown}\n{summary} (✗ marks a cell outside ±10 %).\n\n"
-            f"### I-Pn under other laws, delays and valve limits\n\n{law_md}")
+            f"{LAW_HEADING}\n\n{law_md}")
     print(text)
     (out / "reproduce.md").write_text(text)
     (out / "reproduce.json").write_text(json.dumps(

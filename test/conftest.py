@@ -283,9 +283,9 @@ def module_spawn(tmp_path_factory):
 def reproduced(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The output directory of one ``pneumatic-suspension reproduce`` (with plots) per session.
 
-    Why shared: test_cli checks its files and test_readme its table against
-    the README; each ran the command itself, 13-16 s apiece on CI. The table
-    (reproduce.md) does not depend on the plots.
+    Why shared: test_cli checks its files and test_readme its tables against
+    README.md and docs/CONTROL.md; each ran the command itself, 13-16 s apiece
+    on CI. The tables (reproduce.md, reproduce.json) do not depend on the plots.
     """
     from pneumatic_suspension_ros.cli import main
 
@@ -306,8 +306,8 @@ class Tuned(NamedTuple):
 def tuned(tmp_path_factory: pytest.TempPathFactory) -> Tuned:
     """One ``tune --write --json`` per session, for test_cli and test_readme.
 
-    Why shared: both ran the margin search (several seconds); the README shows
-    plain ``tune``'s output, which is this one's but for the last line
+    Why shared: both ran the margin search (several seconds); docs/CONTROL.md
+    shows plain ``tune``'s output, which is this one's but for the last line
     (``wrote <config> ...``).
     """
     from pneumatic_suspension_ros.cli import main
