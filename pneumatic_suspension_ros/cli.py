@@ -278,7 +278,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             _plot_case(case, series[case], out)
     print(f"wrote {out}/reproduce.md, reproduce.json and plots "
           f"({time.monotonic() - start:.1f} s)", file=sys.stderr)
-    # issue 10's target (<= 1.5 s) is the paper runs' wall time; the law rows are extra
+    # the speed target (<= 1.5 s, benchmarks/plant.py) is the paper runs' wall time; the law
+    # rows are extra
     print(f"timing: the {len(paper)} paper runs {t_paper:.2f} s wall ({c_paper:.2f} s CPU) on "
           f"{args.jobs} worker(s), the {len(laws)} law rows {t_laws:.2f} s, the command "
           f"after its imports {time.monotonic() - start:.2f} s", file=sys.stderr)

@@ -243,7 +243,7 @@ def report(params: ControllerParams, min_gm: float = 2.0, extra: int = 0,
                            for case in CASES))
         for case in CASES:
             for name, c, f in zip(PAPER_METRICS, coarse[case], fine[case]):
-                if abs(c / f - 1.0) > 1e-3:   # issue 8: warn above 0.1 %
+                if abs(c / f - 1.0) > 1e-3:   # above 0.1 %: not converged in the sub-steps
                     print(f"  warning: {case} {name}: {c:.4f} with {substeps} sub-steps, "
                           f"{f:.4f} with {5 * substeps} ({100 * (c / f - 1.0):+.2f} %)")
 

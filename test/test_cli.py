@@ -40,7 +40,7 @@ def test_reproduce_draws_each_case_and_quantity(reproduced: Path) -> None:
 
 
 def test_reproduce_reports_the_paper_runs_time_apart(reproduced: Path) -> None:
-    """The figure issue 10 targets (the 9 paper runs) is recorded apart from the law rows."""
+    """The figure the speed target is set on (the 9 paper runs) is kept apart from the law rows."""
     timing = json.loads((reproduced / "reproduce.json").read_text())["timing"]
     assert timing["workers"] == 2
     assert 0 < timing["paper_runs_wall_s"] and 0 < timing["paper_runs_cpu_s"]

@@ -41,7 +41,8 @@ pytestmark = pytest.mark.timeout(90)
 CONFIG = REPO_ROOT / "config" / "rig_accel_only.yaml"
 STALE_TICKS = 5
 TOPICS = ["sprung_accel", "valve_voltage", "/diagnostics"]
-#: how late the 0 V may leave after the stale timeout, either transport (issue 9)
+#: how late the 0 V may leave after the stale timeout, either transport (a rig's valve
+#: must close within a few ticks of its input dying)
 SLACK_MS = 50.0
 #: how often the controller repeats its 0 V while stale
 REPEAT_S = 0.1

@@ -1,4 +1,4 @@
-"""The offline CLI from an activated venv alone (issue 9, item 7).
+"""The offline CLI from an activated venv alone, as a user without scripts/env.sh runs it.
 
 `source .venv/bin/activate` gives PATH and VIRTUAL_ENV only: no PYTHONPATH to
 the colcon install, no AMENT_PREFIX_PATH. The venv's `pneumatic-suspension`

@@ -161,7 +161,7 @@ def recorded_topics(configuration: str, needs_actuator: bool = False,
     sprung_displacement, air_spring_pressure and an unread actuator_state
     repeat its values, and recording them made the plant publish three more
     messages a tick (lockstep 1.34-1.42x -> 1.54-1.86x real time,
-    scripts/bench_suite.py). ``record_all``: every per-tick topic.
+    benchmarks/suite.py). ``record_all``: every per-tick topic.
     """
     if record_all:
         topics = list(SAMPLE_TOPICS)

@@ -13,7 +13,7 @@ catches up are stepped with the answers to their own samples. Why: the
 deadline of a caught-up tick is already past, so each of them used to hold
 the last voltage (up to +-10 V, or the controller's 0 V fail-safe) open loop
 for as long as the stall lasted; a host hiccup of 60-200 ms then put the
-random road's max |z1| at 2-4x the model's (scripts/bench_realtime_model.py,
+random road's max |z1| at 2-4x the model's (benchmarks/realtime_model.py,
 test_loop_realtime.py). When the answers stop coming in time, the deadline
 is the tick's own again, so a dead controller cannot slow the catch-up; a
 missing answer whose wait was over before its tick began (its sample went

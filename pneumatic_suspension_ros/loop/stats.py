@@ -1,10 +1,10 @@
-"""The plant's run statistics as one typed record (was a dict of counters).
+"""The plant's run statistics as one typed record.
 
 Why a record: the scheduler, the answer store and the road input each bump
 their own fields of the same object, and plant_stats.json, the summary log
 line and /diagnostics all read it, so a counter has one name and one type.
 The JSON keys are the ones consumers read (scripts/run_suite.sh,
-scripts/bench_*.py, the node tests); new counters only add keys.
+benchmarks/, the node tests); new counters only add keys.
 """
 
 from __future__ import annotations

@@ -55,7 +55,7 @@ COMFORT_D0_10V = ControllerParams(
     travel_rate_gain=-11.11, height_gain=0.02251, height_Ti=0.01843, relative_damping=-643.6,
     force_Ti=0.006645, force_leak=0.4141)
 
-#: the gain margin an independent search accepted (issue 8: "thin", ~1.3-1.5)
+#: the gain margin an independent search accepted ("thin": it found laws at ~1.3-1.5)
 RELAXED_GAIN_MARGIN = 1.4
 
 #: best d = 0 comfort law with gain margin >= 1.4 only (a 40 % gain error or one late

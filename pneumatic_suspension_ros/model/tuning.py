@@ -401,7 +401,7 @@ def loop_margins(cfg: SuiteConfig, params: ControllerParams | None = None,
                        delay_margin_ticks=dm, extra_ticks_stable=extra)
 
 
-#: margins asked of a default law (issue 8): a factor of 2 on the gain, and
+#: margins asked of a default law: a factor of 2 on the gain (6 dB, the usual floor), and
 #: survival of one whole tick more delay than it is designed for (a late answer)
 MIN_GAIN_MARGIN = 2.0
 MIN_EXTRA_TICKS = 1

@@ -4,7 +4,7 @@ Why: a publish towards a reader whose process died (SIGKILL, power loss)
 blocks in Fast DDS's shared-memory port health check for
 `healthy_check_timeout_ms`, 1 s by default, once that reader's port is full;
 rclpy holds the GIL during publish, so nothing else in the process runs
-meanwhile. Measured in the controller (scripts/bench_failsafe.py, plant
+meanwhile. Measured in the controller (benchmarks/failsafe.py, plant
 stand-in SIGKILLed): an answer's publish blocked 1000.5 ms and 2000.1 ms
 (neither on CPU nor on the run queue), and the fail-safe 0 V left ~1 s late.
 UDP has no such wait.

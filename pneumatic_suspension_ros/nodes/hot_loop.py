@@ -49,7 +49,7 @@ class HotLoop:
 
     Why: SingleThreadedExecutor.spin_once rebuilds its wait set (and a timeout
     timer) over every entity of the node on each call, which costs about as
-    much as the whole 1 ms tick. Measured with scripts/bench_hotloop.py (two
+    much as the whole 1 ms tick. Measured with benchmarks/hotloop.py (two
     processes ping-pong raw Imu/JointState through HotLoop, private=True and
     False alternating, 3 s each, on this 2-core VM busy with other work): the
     private wait set makes 3.4x the round trips/s of spin_once in the median

@@ -20,7 +20,7 @@ are loop.watchdog's; the loop wakes at the watchdog's deadline, and the node
 talks UDP only (nodes/dds_transport.py: a shared-memory publish to a dead
 reader blocked the fail-safe for 1 s).
 
-Hot path (issue 10): sprung_accel and actuator_state are taken raw and only
+Hot path (the 1 kHz loop's CPU): sprung_accel and actuator_state are taken raw and only
 the fields the law uses are read (wire.decode_imu: stamp and
 linear_acceleration.z; wire_state.decode_joint_state_heads: stamp, position[0],
 velocity[0], effort[0]); valve_voltage goes out pre-serialized
@@ -67,7 +67,7 @@ from .rig_end import end_params, make_run_end
 _FIRST_ANSWER_WAIT = 5.0
 #: the fail-safe's log line (_enter_failsafe): sent ms, last good stamp ns, detected ms,
 #: the 0 V's own stamp ns ('' from a controller that did not log it yet); read by
-#: scripts/bench_failsafe.py and test/test_hil_plant_kill.py
+#: benchmarks/failsafe.py and test/test_hil_plant_kill.py
 FAILSAFE_LOG_RE = re.compile(r"fail-safe: 0 V sent ([0-9.]+) ms after the last good sample "
                              r"\(stamp (-?[0-9]+) ns, detected at ([0-9.]+) ms\)"
                              r"(?:; the 0 V is stamped (-?[0-9]+) ns)?")
