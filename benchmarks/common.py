@@ -247,7 +247,10 @@ def positive(kind: type = float) -> Any:
 def parser(doc: str | None, full: bool = False) -> argparse.ArgumentParser:
     """A benchmark's parser: its docstring's first line (the whole of it with `full`)."""
     text = doc or ""
+    script = Path(sys.argv[0])  # run as -m: this package's module file
+    prog = f"python -m benchmarks.{script.stem}" if script.parent == ROOT / "benchmarks" else None
     if full:
-        return argparse.ArgumentParser(description=text,
+        return argparse.ArgumentParser(prog=prog, description=text,
                                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    return argparse.ArgumentParser(description=text.splitlines()[0] if text else None)
+    return argparse.ArgumentParser(prog=prog,
+                                   description=text.splitlines()[0] if text else None)

@@ -64,3 +64,10 @@ def test_the_runner_refuses_an_unknown_benchmark_naming_it() -> None:
                          capture_output=True, text=True)
     assert out.returncode == 2
     assert "no benchmark 'nosuch'" in out.stderr
+
+
+def test_a_benchmark_refuses_a_bad_argument_naming_itself_and_the_value() -> None:
+    out = subprocess.run([sys.executable, "-m", "benchmarks.wire", "--number", "0"],
+                         cwd=REPO_ROOT, capture_output=True, text=True)
+    assert out.returncode == 2
+    assert "python -m benchmarks.wire: error: argument --number: '0'" in out.stderr
