@@ -21,6 +21,7 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -34,6 +35,7 @@ from .model import (
 from .model.batch import run_batch, run_limit_ladders
 from .model.config_io import load_suite_config, save_suite_config
 from .model.tuning import LoopMargins
+from .progress import ProgressBar
 from .model.paper import (
     CASES,
     CONFIGS,
@@ -133,6 +135,31 @@ def paper_comparison(results: dict[tuple[str, str], dict[str, float]]) -> tuple[
     return "\n".join(lines), table
 
 
+#: reproduce.md's heading of the law table (what follows it is that table)
+LAW_HEADING = "### I-Pn under other laws, delays and valve limits"
+
+
+def paper_side_by_side(doc: dict[str, Any]) -> str:
+    """Tables 3 and 4 in one, from reproduce.json: a row per case and configuration.
+
+    Each cell is ours / the paper's (ratio), ✗ outside ±10 %; the README's
+    block, so a newcomer reads both tables at one glance.
+    """
+    cells = doc["cells"]
+    lines = ["| case | config | " + " | ".join(METRIC_LABELS[m] for m in PAPER_METRICS)
+             + " |", "|---|---|" + "---|" * len(PAPER_METRICS)]
+    for case in CASES:
+        for c in CONFIGS:
+            row = cells[f"{case}/{c}"]
+            lines.append(f"| {case} | {SHORT[c]} | " + " | ".join(
+                f"{row[m]['ours']:.4g} / {row[m]['paper']:g} ({row[m]['ratio']:.3f}"
+                + (")" if abs(row[m]["ratio"] - 1) <= 0.10 else " ✗)") for m in PAPER_METRICS)
+                + " |")
+    lines += ["", f"{doc['pa_pn_within_10pct']} of {doc['pa_pn_cells']} Pa and Pn cells within "
+              "±10 % of the paper; max and RMS of z1 [mm] and z1'' [m/s²]."]
+    return "\n".join(lines)
+
+
 def law_comparison(variants: dict[tuple[str, str], dict[str, float]],
                    results: dict[tuple[str, str], dict[str, float]]) -> tuple[str, dict]:
     """Markdown of I-Pn under each law of model.designs, as ratios to Pn, with wins counted."""
@@ -201,24 +228,32 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
 
-    def done(key: tuple[str, str]) -> None:
-        print(f"  {key[0]:>6} {SHORT.get(key[1], key[1])}: done", file=sys.stderr)
-
     from .model.designs import variant_ladders, variant_runs
 
     laws = variant_runs()
     paper = paper_runs()
-    t0, c0 = time.monotonic(), _cpu_s()
-    runs = run_batch(paper, workers=args.jobs,
-                     keep=() if args.no_plots else PLOTTED_SERIES, done=done)
-    t_paper, c_paper = time.monotonic() - t0, _cpu_s() - c0
-    def reused(key: tuple[str, str], source: tuple[str, str]) -> None:
-        print(f"  {key[0]:>6} {key[1]}: as {source[1]} (the limit never acted)",
-              file=sys.stderr)
+    ladders = variant_ladders()
+    bar = ProgressBar("reproduce", len(paper) + sum(map(len, ladders)))
 
-    runs.update(run_limit_ladders(variant_ladders(), workers=args.jobs, keep=(), done=done,
-                                  reused=reused))
-    t_laws = time.monotonic() - t0 - t_paper
+    def done(key: tuple[str, str]) -> None:
+        bar.advance()
+        if not bar.enabled:  # a log keeps a line a run
+            print(f"  {key[0]:>6} {SHORT.get(key[1], key[1])}: done", file=sys.stderr)
+
+    def reused(key: tuple[str, str], source: tuple[str, str]) -> None:
+        bar.advance()
+        if not bar.enabled:
+            print(f"  {key[0]:>6} {key[1]}: as {source[1]} (the limit never acted)",
+                  file=sys.stderr)
+
+    with bar:
+        t0, c0 = time.monotonic(), _cpu_s()
+        runs = run_batch(paper, workers=args.jobs,
+                         keep=() if args.no_plots else PLOTTED_SERIES, done=done)
+        t_paper, c_paper = time.monotonic() - t0, _cpu_s() - c0
+        runs.update(run_limit_ladders(ladders, workers=args.jobs, keep=(), done=done,
+                                      reused=reused))
+        t_laws = time.monotonic() - t0 - t_paper
     results = {key: runs[key].metrics for key in paper}
     series: dict[str, dict[str, dict]] = {}
     for (case, c) in paper:
@@ -229,7 +264,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     summary = f"{within} of {len(pa_pn)} Pa and Pn cells within ±10 % of the paper"
     law_md, law_table = law_comparison({key: runs[key].metrics for key in laws}, results)
     text = (f"{markdown}\n{summary} (✗ marks a cell outside ±10 %).\n\n"
-            f"### I-Pn under other laws, delays and valve limits\n\n{law_md}")
+            f"{LAW_HEADING}\n\n{law_md}")
     print(text)
     (out / "reproduce.md").write_text(text)
     (out / "reproduce.json").write_text(json.dumps(
@@ -243,7 +278,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             _plot_case(case, series[case], out)
     print(f"wrote {out}/reproduce.md, reproduce.json and plots "
           f"({time.monotonic() - start:.1f} s)", file=sys.stderr)
-    # issue 10's target (<= 1.5 s) is the paper runs' wall time; the law rows are extra
+    # the speed target (<= 1.5 s, benchmarks/plant.py) is the paper runs' wall time; the law
+    # rows are extra
     print(f"timing: the {len(paper)} paper runs {t_paper:.2f} s wall ({c_paper:.2f} s CPU) on "
           f"{args.jobs} worker(s), the {len(laws)} law rows {t_laws:.2f} s, the command "
           f"after its imports {time.monotonic() - start:.2f} s", file=sys.stderr)
@@ -278,7 +314,13 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if args.delay is not None:
         cfg = cfg.replace(run=cfg.run.replace(actuation_delay_ticks=args.delay))
     d = cfg.run.delay_ticks
-    rep = tune_gains(cfg)
+    with ProgressBar("tune", 3) as bar:  # the three searches; the table is quick
+        rep = tune_gains(cfg)
+        bar.advance()
+        check = substep_check(cfg, rep.zn.k_th)
+        bar.advance()
+        robust, robust_m = robust_pi(cfg, rep.zn)
+        bar.advance()
     zn = rep.zn
     print(f"Ziegler-Nichols second method on the {1 / cfg.run.dt:g} Hz sampled loop "
           f"(P only, actuation delay d = {d}):")
@@ -287,7 +329,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
           f"Nyquist {0.5 / cfg.run.dt:g} Hz)")
     print(f"  classic PI       kp = {zn.delta} k_th = {zn.kp:.4g}, "
           f"Ti = {zn.lam} T_th = {1e3 * zn.Ti:.4g} ms")
-    check = substep_check(cfg, zn.k_th)
     print(f"  sub-step check   growth per window at k_th {check.coarse:.4f} with "
           f"{check.substeps} sub-steps, {check.fine:.4f} with {SWEEP_FINER * check.substeps}: "
           + ("converged" if check.change <= SWEEP_CONVERGENCE_TOL else
@@ -295,7 +336,6 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if check.change > SWEEP_CONVERGENCE_TOL:
         print(f"warning: tune: k_th is not converged in the sub-steps ({100 * check.change:.3g} %)",
               file=sys.stderr)
-    robust, robust_m = robust_pi(cfg, zn)
     print(f"\nMargins on the linearized loop (gain margin: the factor on the whole law at "
           f"which a pole leaves the unit circle; delay margin: the extra delay in ticks the poles "
           f"survive, whole ticks then a blend; extra ticks: its whole part). Default laws need "
@@ -358,17 +398,24 @@ def _sweep_one(job: tuple[float, float]) -> tuple[float, float, dict[str, dict[s
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    jobs = [(kp, ti) for kp in args.kp for ti in args.ti]
+    bar = ProgressBar("sweep", len(CASES) + len(jobs))
+    with bar:
+        pn = {case: run_closed_loop(paper_suite_config(case, "pneumatic"), record=False).metrics
+              for case in bar.wrap(CASES)}
+        return _sweep_table(args, jobs, pn, bar)
+
+
+def _sweep_table(args: argparse.Namespace, jobs: list[tuple[float, float]],
+                 pn: dict[str, dict[str, float]], bar: ProgressBar) -> int:
     from .model.tuning import loop_growth
 
-    pn = {case: run_closed_loop(paper_suite_config(case, "pneumatic"), record=False).metrics
-          for case in CASES}
-    jobs = [(kp, ti) for kp in args.kp for ti in args.ti]
     lines = ["| kp | Ti [s] | loop |z|max | " + " | ".join(
         f"{c} RMS dis / acc (vs Pn)" for c in CASES) + " |", "|---|---|---|---|---|---|"]
     cfg = paper_suite_config("random", "integrated")
     unconverged = 0
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for kp, ti, row, change in pool.map(_sweep_one, jobs):
+        for kp, ti, row, change in bar.wrap(pool.map(_sweep_one, jobs)):
             cells = []
             for case in CASES:
                 m = row[case]
@@ -405,20 +452,25 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     print("| run | sub-steps | " + " | ".join(METRIC_LABELS[m] for m in PAPER_METRICS)
           + " | (relative error vs Radau rtol=1e-10)")
     print("|---|---|" + "---|" * len(PAPER_METRICS))
-    for case in CASES:
-        for c in CONFIGS:
-            cfg = paper_suite_config(case, c)
-            cfg = cfg.replace(run=cfg.run.replace(duration=min(cfg.run.duration,
-                                                                args.duration)))
-            ref = run_reference(cfg)
-            for sub in args.substeps:
-                run = cfg.replace(run=cfg.run.replace(substeps=sub))
-                try:
-                    m = run_closed_loop(run, record=False).metrics
-                    errs = [f"{abs(m[k] / ref[k] - 1):.1e}" for k in PAPER_METRICS]
-                except PlantDivergedError:
-                    errs = ["diverged"] * len(PAPER_METRICS)
-                print(f"| {case}/{SHORT[c]} | {sub} | " + " | ".join(errs) + " |", flush=True)
+    # the Radau reference and each sub-step count: one piece of the bar each
+    with ProgressBar("convergence", len(CASES) * len(CONFIGS) * (1 + len(args.substeps))) as bar:
+        for case in CASES:
+            for c in CONFIGS:
+                cfg = paper_suite_config(case, c)
+                cfg = cfg.replace(run=cfg.run.replace(duration=min(cfg.run.duration,
+                                                                    args.duration)))
+                ref = run_reference(cfg)
+                bar.advance()
+                for sub in args.substeps:
+                    run = cfg.replace(run=cfg.run.replace(substeps=sub))
+                    try:
+                        m = run_closed_loop(run, record=False).metrics
+                        errs = [f"{abs(m[k] / ref[k] - 1):.1e}" for k in PAPER_METRICS]
+                    except PlantDivergedError:
+                        errs = ["diverged"] * len(PAPER_METRICS)
+                    print(f"| {case}/{SHORT[c]} | {sub} | " + " | ".join(errs) + " |",
+                          flush=True)
+                    bar.advance()
     return 0
 
 
