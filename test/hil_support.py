@@ -44,8 +44,20 @@ def set_stamp(msg: Any, t_ns: int) -> Any:
 
 @dataclass
 class Received:
+    """One message as the probe got it.
+
+    `t` is when the test's callback ran, behind the probe's Python executor;
+    `received_ns` is when the middleware put the sample into the probe's
+    reader (system clock, rmw's message info): what a reader on the wire saw,
+    whatever the executor's lag. `stamp` is header.stamp in ns, read once at
+    receipt so that a wait's predicate does not decode every message again.
+    """
+
     t: float     # time.monotonic() at receipt
     msg: Any
+    received_ns: int = 0
+    source_ns: int = 0   # the writer's publish time (system clock)
+    stamp: int | None = None
 
 
 @dataclass
@@ -79,7 +91,33 @@ class Probe:
         self.inbox: dict[str, list[Received]] = {}
         self.subscriptions: dict[str, Any] = {}
         self.diagnostics: list[Status] = []
+        self._takers: list[tuple[Any, Callable[[Any, dict[str, int]], None]]] = []
         self.subscribe(DiagnosticArray, "/diagnostics", QOS_STATUS, self._on_diag)
+
+    def realtime_receive(self, priority: int) -> bool:
+        """The probe's middleware receive threads at SCHED_FIFO `priority`, as a rig's
+        valve driver would run; False where not permitted (no CAP_SYS_NICE).
+
+        Why: a message's receive time (Received.received_ns) is stamped by these
+        threads; at normal priority beside a busy process they woke 5-15 ms late,
+        which is the probe's own scheduling, not the writer's. Only these: the
+        test's Python thread stays at normal priority.
+        """
+        tids = []
+        for task in os.listdir("/proc/self/task"):
+            try:
+                with open(f"/proc/self/task/{task}/comm") as comm:
+                    name = comm.read().strip()
+            except OSError:
+                continue
+            if name.startswith(("dds.udp", "dds.shm")) and not name.startswith("dds.shm.wdog"):
+                tids.append(int(task))
+        try:
+            for tid in tids:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except PermissionError:
+            return False
+        return bool(tids)
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile = QOS_SAMPLES) -> Any:
         return self.node.create_publisher(msg_type, topic, qos)
@@ -88,12 +126,17 @@ class Probe:
                   callback: Callable[[Any], None] | None = None) -> list[Received]:
         box = self.inbox.setdefault(topic, [])
 
-        def on_msg(msg: Any) -> None:
-            box.append(Received(time.monotonic(), msg))
+        def on_msg(msg: Any, info: dict[str, int]) -> None:
+            header = getattr(msg, "header", None)
+            box.append(Received(time.monotonic(), msg, info.get("received_timestamp", 0),
+                                info.get("source_timestamp", 0),
+                                None if header is None else stamp_ns(header.stamp)))
             if callback is not None:
                 callback(msg)
 
-        self.subscriptions[topic] = self.node.create_subscription(msg_type, topic, on_msg, qos)
+        sub = self.node.create_subscription(msg_type, topic, on_msg, qos)
+        self.subscriptions[topic] = sub
+        self._takers.append((sub, on_msg))
         return box
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
@@ -106,7 +149,31 @@ class Probe:
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.01, max(end - time.monotonic(), 0.0)))
+            self._spin_ready(min(0.01, max(end - time.monotonic(), 0.0)))
+
+    def _spin_ready(self, timeout: float, budget: float = 0.05) -> None:
+        """Wait up to `timeout` for work, then take every message that is ready (for up
+        to `budget` s) before the caller looks again.
+
+        Why: one spin_once runs one callback, rebuilding the wait set each time,
+        and a wait's predicate ran between every two: beside a busy process the
+        probe took a few hundred of the loop's 2 000 messages a second, its
+        readers' queues stayed full, and the controller's fail-safe 0 V, queued
+        in order behind them, reached the test 4-13 s after the plant's kill
+        (the test waited 5 s). The messages are taken straight from the readers,
+        as rclpy's executor takes them.
+        """
+        self.executor.spin_once(timeout_sec=timeout)
+        end = time.monotonic() + budget
+        more = True
+        while more and time.monotonic() < end:
+            more = False
+            for sub, on_msg in self._takers:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is not None:
+                    on_msg(*taken)
+                    more = True
 
     def spin_until(self, predicate: Callable[[], Any], timeout: float, what: str = "") -> Any:
         end = time.monotonic() + timeout
@@ -117,7 +184,7 @@ class Probe:
             if time.monotonic() > end:
                 pytest.fail(f"timed out after {timeout} s waiting for {what or predicate}",
                             pytrace=False)
-            self.executor.spin_once(timeout_sec=0.005)
+            self._spin_ready(0.005)
 
     def wait_for_subscribers(self, pub: Any, count: int = 1, timeout: float = 20.0) -> None:
         self.spin_until(lambda: pub.get_subscription_count() >= count, timeout,

@@ -33,7 +33,7 @@ from hil_support import ERROR, stamp_ns
 from hil_support import probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.bag import BagReader, Decoder
 from pneumatic_suspension_ros.bag.recover import recover_bag
-from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
+from pneumatic_suspension_ros.nodes.dds_transport import HEARTBEAT_WRITER, avoid_shared_memory
 from pneumatic_suspension_ros.nodes.pi_controller import FAILSAFE_LOG_RE
 
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
@@ -43,8 +43,12 @@ pytestmark = pytest.mark.timeout(90)
 CONFIG = REPO_ROOT / "config" / "rig_accel_only.yaml"
 STALE_TICKS = 5
 TOPICS = ["sprung_accel", "valve_voltage", "/diagnostics"]
-#: how late the 0 V may leave after the stale timeout, either transport (issue 9)
+#: how late the 0 V may leave after the stale timeout, either transport (the trials'
+#: controller log figure)
 SLACK_MS = 50.0
+#: the contract at a valve's reader (docs/HIL.md): the answer to the last good sample
+#: is followed by the 0 V within the stale timeout + this
+WIRE_SLACK_MS = 5.0
 #: how often the controller repeats its 0 V while stale
 REPEAT_S = 0.1
 
@@ -52,7 +56,7 @@ REPEAT_S = 0.1
 def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     env = dict(ros_env)
     if transport == "udp":
-        avoid_shared_memory(env)
+        avoid_shared_memory(env, writers=HEARTBEAT_WRITER)  # the nodes' 50 ms heartbeat
     common = ["--ros-args", "--params-file", str(CONFIG), "-p", "mode:=realtime",
               "-p", "duration:=60.0"]
     bag = tmp_path / "bag"
@@ -68,6 +72,9 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     spawn([install_exe("road_profile"), *common], name="road_profile", env=env)
     accel = probe.subscribe(Imu, "sprung_accel")
     volts = probe.subscribe(JointState, "valve_voltage")
+    # the probe plays the valve driver: its receive threads at real-time priority, as on
+    # a rig, where permitted (its receive times are then the wire's, not its scheduling's)
+    rt_probe = probe.realtime_receive(50)
     # the recorder subscribes to a topic once it has seen its publisher: the controller's
     # valve_voltage now, the plant's sprung_accel before the plant starts (it waits for 3)
     probe.spin_until(lambda: probe.node.count_subscribers("/valve_voltage") >= 2, 20.0,
@@ -102,34 +109,46 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     logged = probe.spin_until(final_failsafe, 5.0, "the fail-safe's log line")
     sent_ms, last_k_ns, detected_ms, zero_ns = (float(logged[0]), int(logged[1]),
                                                 float(logged[2]), int(logged[3]))
-    zero = probe.spin_until(
-        lambda: next((r for r in volts if stamp_ns(r.msg.header.stamp) == zero_ns), None),
-        5.0, f"the fail-safe 0 V (stamp {zero_ns} ns) at the probe")
+    zero = probe.spin_until(lambda: next((r for r in volts if r.stamp == zero_ns), None),
+                            5.0, f"the fail-safe 0 V (stamp {zero_ns} ns) at the probe")
     assert zero.msg.effort[0] == 0.0, zero.msg
-    # the probe's own delivery is no measure (a Python executor behind two 1 kHz topics,
-    # and a sample it loses from its queue is repaired only at the writer's next
-    # heartbeat, up to seconds): the latency is checked in the controller's log and the bag
-    print(f"plant SIGKILL: kill -> 0 V at the probe {(zero.t - t_kill) * 1e3:.1f} ms")
     # the last stale event is the plant's death (nothing resumes after it)
     found = re.findall(r"sprung_accel stale: no good sample for ([0-9.]+) ms",
                        spawn.output(ctrl))
     assert found, spawn.output(ctrl)[-2000:]
     assert abs(float(found[-1]) - detected_ms) < 0.1, (found[-1], logged)
-    # the fail-safe command is stamped where the plant would be by now: its stamp says,
-    # in ticks, how long after the last good sample the controller sent it
-    ticks = (zero_ns - last_k_ns) // 1_000_000
-    print(f"controller: 0 V sent {sent_ms} ms after its last good sample (detected at "
-          f"{detected_ms} ms), stamped {ticks} ticks after it (stale timeout {STALE_TICKS} ms)")
-    assert STALE_TICKS <= detected_ms <= sent_ms < STALE_TICKS + SLACK_MS, logged
-    assert STALE_TICKS <= ticks <= STALE_TICKS + SLACK_MS, ticks
     # the controller lives, so the probe gets every command it sent: the answers before
     # the fail-safe answer samples up to its last good one, never a later one
     answers = [r for r in volts if r.t < zero.t and r.msg.effort[0] != 0.0]
     assert answers, "no answer before the fail-safe"
-    assert stamp_ns(answers[-1].msg.header.stamp) <= last_k_ns, (answers[-1].msg, last_k_ns)
+    assert answers[-1].stamp <= last_k_ns, (answers[-1].msg, last_k_ns)
     # nothing but 0 V after the failsafe: no answer to a sample that never came
     after = [r.msg.effort[0] for r in volts if r.t >= zero.t]
     assert after and all(u == 0.0 for u in after)
+    # The contract at a valve's reader (docs/HIL.md): the 0 V follows the answer to the
+    # last good sample within the stale timeout + WIRE_SLACK_MS. Measured on the wire, not
+    # in the controller's log nor in the test's Python callbacks: the writer's source
+    # timestamps of the two commands, and their receive times at the probe's reader
+    # (rmw's message info), the latter asserted where the probe's receive threads run at
+    # real-time priority (at normal priority beside a busy process they woke 5-15 ms late).
+    last_answer = [r for r in volts if r.t < zero.t and r.stamp == last_k_ns]
+    assert last_answer, f"the answer to the last good sample ({last_k_ns} ns) never came"
+    held_ms = (zero.received_ns - last_answer[-1].received_ns) * 1e-6
+    sent_wire_ms = (zero.source_ns - last_answer[-1].source_ns) * 1e-6
+    # the fail-safe command is stamped where the plant would be by now: its stamp says,
+    # in ticks, how long after the last good sample the controller sent it
+    ticks = (zero_ns - last_k_ns) // 1_000_000
+    print(f"plant SIGKILL: last answer -> 0 V written {sent_wire_ms:.2f} ms apart, received "
+          f"{held_ms:.2f} ms apart at the probe's reader (receive threads "
+          f"{'SCHED_FIFO' if rt_probe else 'at normal priority'}); the controller logged 0 V "
+          f"sent {sent_ms} ms after its last good sample (detected at {detected_ms} ms), "
+          f"stamped {ticks} ticks after it (stale timeout {STALE_TICKS} ms); kill -> 0 V in "
+          f"the test's callback {(zero.t - t_kill) * 1e3:.1f} ms")
+    assert STALE_TICKS <= detected_ms <= sent_ms, logged  # never before the timeout
+    assert sent_wire_ms <= STALE_TICKS + WIRE_SLACK_MS, (sent_wire_ms, logged)
+    if rt_probe:
+        assert held_ms <= STALE_TICKS + WIRE_SLACK_MS, (held_ms, sent_wire_ms, logged)
+    assert STALE_TICKS <= ticks <= STALE_TICKS + WIRE_SLACK_MS, (ticks, logged)
     err = probe.wait_status("pi_controller", lambda s: s.level == ERROR, 3.0,
                             since=t_kill, what="ERROR from pi_controller")
     assert "stale" in err.message

@@ -48,6 +48,7 @@ from ..loop.pairing import ActuatorPairing
 from ..loop.watchdog import Action, Feed, StalenessWatchdog
 from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
 from .diagnostics import ERROR, OK, WARN, Diagnostics
+from .hot_loop import GcQuiet
 from .params import NodeParam
 from .process import run_node
 from .qos import QOS_SAMPLES
@@ -420,21 +421,25 @@ class PiControllerNode(SuspensionNode):
             at = 1 if self.pairs.exact else 0
             inputs.insert(at, (JointState, "actuator_state", self._on_actuator))
         raw = ("sprung_accel", "actuator_state")  # decoded here (wire, wire_state)
-        subs = self.open_sample_inputs(inputs, raw=raw)
-        if subs is not None and self.pairing and not self.pairs.exact:
-            self._actuator_sub = subs[0]
-        wake, answered = None, []
-        if subs is not None:
-            # HotLoop services the node after an answer, not as the next sample comes
-            answered = [subs[[topic for _, topic, _ in inputs].index("sprung_accel")]]
-            # cpu_affinity on: the CPU beside the plant's (DDS threads too)
-            pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
-                        self.get_logger())
-            wake = hold_cpu_wake_latency(self.param("cpu_wake_latency"), self.get_logger())
+        # the slow start-up work before the readers exist (plant.run says why): pinned
+        # (cpu_affinity on: the CPU beside the plant's, DDS threads too), the PM QoS
+        # request held, the heap collected and frozen (HotLoop's GcQuiet nests inside)
+        pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
+                    self.get_logger())
+        wake = hold_cpu_wake_latency(self.param("cpu_wake_latency"), self.get_logger())
+        quiet_gc = GcQuiet()
         try:
+            subs = self.open_sample_inputs(inputs, raw=raw)
+            answered = []
+            if subs is not None:
+                if self.pairing and not self.pairs.exact:
+                    self._actuator_sub = subs[0]
+                # HotLoop services the node after an answer, not as the next sample comes
+                answered = [subs[[topic for _, topic, _ in inputs].index("sprung_accel")]]
             return self.spin_hot_until_done(subs, poll=self._poll_timeout,
                                             between=self._between, service_after=answered)
         finally:
+            quiet_gc.close()
             if wake is not None:
                 wake.close()
 

@@ -26,7 +26,7 @@ from ..loop.plant_run import INPUTS, TOPICS, Outcome, PlantRun, PlantSettings
 from ..model.params import ParameterError, SuiteConfig
 from .dds_transport import use_heartbeat_profile
 from .diagnostics import Diagnostics
-from .hot_loop import HotLoop
+from .hot_loop import GcQuiet, HotLoop
 from .params import node_params
 from .process import EXIT_ERROR, STOP, run_node
 from .publisher_gid import GraphNames
@@ -110,25 +110,36 @@ class PlantNode(SuspensionNode):
 
     # -- the run ---------------------------------------------------------------------
     def run(self) -> int:
-        # both raw (CDR bytes, decoded by wire in the core); valve_voltage with its GID
-        inputs = [(PointStamped, "road_height", self.core.on_road),
-                  (JointState, "valve_voltage", self.core.on_valve)]
-        subs = self.open_sample_inputs(inputs, self.param("wait_timeout"), raw=INPUTS,
-                                       waited=self.core.waited_inputs)
-        if subs is None:
-            self.on_shutdown()
-            return self.exit_code
-        sub_road, self.sub_valve = subs
-        self.sub_valve.with_gid = True  # HotLoop: core.on_valve(bytes, publisher GID)
+        # the slow start-up work first, then the 1 kHz readers: road_profile starts its
+        # clock once sample 0 is acknowledged (by the middleware, not by us), and beside
+        # a busy process the collection of HotLoop's GcQuiet took 2.0 s after the readers
+        # existed: the first road sample taken was 1019-1546 (a 1000-deep history), and
+        # the plant waited 30 s for sample 0. road_height's history holds the whole run
+        # too (open_sample_inputs), as whatever else delays the first take (seen: 1.1 s).
         pin_process("plant", self.param("cpu_affinity"), self.run_params.mode, self.get_logger())
         wake = hold_cpu_wake_latency(self.param("cpu_wake_latency"), self.get_logger())
-        # also: gc off until close(); the rest of the node serviced after an answer came
-        self.hot = HotLoop(self, [self.sub_valve, sub_road], service_after=[self.sub_valve])
+        quiet_gc = GcQuiet()  # HotLoop's own nests inside: collected and frozen here
         try:
-            if self.core.run() is Outcome.FAILED:
-                self.finish(EXIT_ERROR)
+            # both raw (CDR bytes, decoded by wire in the core); valve_voltage with its GID
+            inputs = [(PointStamped, "road_height", self.core.on_road),
+                      (JointState, "valve_voltage", self.core.on_valve)]
+            subs = self.open_sample_inputs(inputs, self.param("wait_timeout"), raw=INPUTS,
+                                           waited=self.core.waited_inputs,
+                                           whole_run=("road_height",))
+            if subs is None:
+                self.on_shutdown()
+                return self.exit_code
+            sub_road, self.sub_valve = subs
+            self.sub_valve.with_gid = True  # HotLoop: core.on_valve(bytes, publisher GID)
+            # also: gc off until close(); the rest of the node serviced after an answer came
+            self.hot = HotLoop(self, [self.sub_valve, sub_road], service_after=[self.sub_valve])
+            try:
+                if self.core.run() is Outcome.FAILED:
+                    self.finish(EXIT_ERROR)
+            finally:
+                self.hot.close()
         finally:
-            self.hot.close()
+            quiet_gc.close()
             if wake is not None:
                 wake.close()
         self.on_shutdown()

@@ -203,7 +203,8 @@ class SuspensionNode(ParamNode):
     def open_sample_inputs(self, inputs: Sequence[SampleInput],
                            timeout: float | None = None,
                            raw: Collection[str] = (),
-                           waited: Collection[str] | None = None) -> list[Any] | None:
+                           waited: Collection[str] | None = None,
+                           whole_run: Collection[str] = ()) -> list[Any] | None:
         """Subscribe the 1 kHz inputs; in lockstep only once each topic has a publisher.
 
         Why: a publisher that matched our reader before our reader matched it
@@ -219,9 +220,15 @@ class SuspensionNode(ParamNode):
         With `waited` (topic names), only those are waited for and get that
         history; the others are heard, not relied on (the passive plant's
         valve_voltage: counted, never obeyed), and subscribed with them.
+        Topics in `whole_run` get that history in realtime too: an input whose
+        first sample must not be lost to a start-up that took longer than its
+        KEEP_LAST depth (the plant's road_height: beside a busy process the
+        plant's first take came 1.1-2.5 s after its reader existed, while
+        road_profile, its sample 0 acknowledged, had sent 1 152-2 546 more).
         """
         wait_for = [t for _, t, _ in inputs if waited is None or t in waited]
-        qos = {t: QOS_SAMPLES for _, t, _ in inputs}
+        qos = {t: lockstep_reader_qos(self.n_steps) if t in whole_run else QOS_SAMPLES
+               for _, t, _ in inputs}
         if self.run_params.mode == "lockstep":
             topics = [self.resolve_topic_name(topic) for topic in wait_for]
             if not self._wait_for_publishers(topics, timeout):
