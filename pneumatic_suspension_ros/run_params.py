@@ -147,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = write_run_params(args.params, args.out, node_settings=settings, run={
             "mode": args.mode, "configuration": args.configuration, "duration": args.duration})
     except ParameterError as exc:
-        print(f"run_params: error: {exc}", file=sys.stderr)
+        print(f"run_params: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line
         return 2
     law = LAWS[cfg.controller.law]
     needs = int(cfg.run.configuration == "integrated" and law.needs_actuator_state)

@@ -199,11 +199,17 @@ fi
 params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
 
 file_setting() {  # file_setting KEY -> the '/**' run setting of the params file
-    PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -c '
+    # a file it rejects: one line naming the bad value (a YAML error's lines joined)
+    local got
+    got=$(PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -c '
 import sys
 from pneumatic_suspension_ros.model.config_io import load_suite_config
-print(getattr(load_suite_config(sys.argv[1]).run, sys.argv[2]))' "$params" "$1" \
-        || die "params file '$params' is invalid (see above)"
+from pneumatic_suspension_ros.model.params import ParameterError
+try:
+    print(getattr(load_suite_config(sys.argv[1]).run, sys.argv[2]))
+except ParameterError as exc:
+    sys.exit(" ".join(str(exc).split()))' "$params" "$1" 2>&1) || die "$got"
+    echo "$got"
 }
 # With --params FILE the file decides what --config/--mode do not say.
 if [ "$params_given" = 1 ]; then
@@ -223,7 +229,11 @@ write_params() {
     for kv in "$@"; do sets+=(--set "$kv"); done
     out=$(PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -m "$PKG.run_params" \
         --params "$params" --out "$run_dir/params.yaml" --mode "$mode" --configuration "$config" \
-        ${duration:+--duration "$duration"} "${sets[@]}") || die "cannot write $run_dir/params.yaml (see above)"
+        ${duration:+--duration "$duration"} "${sets[@]}" 2>"$run_dir/run_params.err") || {
+        local err; err="$(tail -n 1 "$run_dir/run_params.err")"   # its one-line error
+        rm -f "$run_dir/run_params.err"; rmdir "$run_dir" 2>/dev/null
+        die "${err#run_params: error: }"; }
+    rm -f "$run_dir/run_params.err"
     echo "${out#needs_actuator_state=}"
 }
 source_params="$params"

@@ -199,6 +199,33 @@ def test_a_bad_cpu_wake_latency_is_refused_naming_it():
     assert "--cpu-wake-latency must be auto, on or off, not 'sometimes'" in proc.stderr
 
 
+BAD_PARAMS = {
+    "unknown": ("plant:\n  ros__parameters:\n    plant:\n      m_s: 1.0\n",
+                "plant.plant: unknown parameter"),
+    "yaml": ("plant: [not closed\n", "not valid YAML"),
+}
+
+
+@pytest.mark.parametrize("bad", sorted(BAD_PARAMS))
+@pytest.mark.parametrize("where", [[], ["--config", "integrated", "--mode", "lockstep"]],
+                         ids=["file_decides", "config_and_mode_given"])
+def test_an_invalid_params_file_is_one_line_naming_it(tmp_path, bad, where):
+    """Both checks of the file (the settings it decides, the run's params.yaml): one line,
+    no Python traceback, no empty run folder left."""
+    text, reason = BAD_PARAMS[bad]
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    out = tmp_path / "runs"
+    proc = subprocess.run(["bash", str(SCRIPT), "--params", str(path), "--out", str(out),
+                           *where], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("run_suite: error: ") and reason in lines[0], lines
+    assert str(path) in lines[0], lines
+    assert not out.exists() or not any(out.iterdir()), list(out.iterdir())
+
+
 def test_cpu_wake_latency_off_reaches_both_loop_nodes(spawn, ros_env, tmp_path):
     """--cpu-wake-latency off: neither plant nor pi_controller holds the PM QoS request
     (auto holds it where allowed: test_nodes_lockstep); the run folder's params say so."""
