@@ -98,6 +98,8 @@ esac
 case "$config" in passive|pneumatic|integrated) ;; *)
     die "--config must be passive, pneumatic or integrated, not '$config'" ;; esac
 case "$mode" in lockstep|realtime) ;; *) die "--mode must be lockstep or realtime, not '$mode'" ;; esac
+py="python3"
+if [ -n "${VIRTUAL_ENV:-}" ] && [ -x "$VIRTUAL_ENV/bin/python" ]; then py="$VIRTUAL_ENV/bin/python"; fi
 if [ "$prio" = auto ]; then
     # realtime runs match the model only when the loop gets the CPU when it needs it
     # (bench_realtime_model: within 2.6 % at SCHED_FIFO 20, off by 50-1400 % without
@@ -109,6 +111,12 @@ if [ "$prio" = auto ]; then
         prio=20
         echo "run_suite: realtime: plant, pi_controller and road_profile at SCHED_FIFO 20" \
              "(--sched-priority 0: normal priority)"
+    elif [ "$mode" = realtime ]; then
+        why=$(PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -c '
+from pneumatic_suspension_ros.nodes.scheduling import fifo_permission
+print(fifo_permission(20) or "refused by the system, though permitted")' 2>/dev/null) || why="refused"
+        echo "run_suite: realtime at normal priority: SCHED_FIFO 20 refused ($why); the loop may" \
+             "stall beside busy processes (docs/INSTALL.md, 'Realtime priority')"
     fi
 fi
 if ! [[ "$prio" =~ ^[0-9]+$ ]] || [ "$prio" -gt 99 ]; then
@@ -162,8 +170,6 @@ if [ -z "${ROS_DOMAIN_ID:-}" ]; then
     export ROS_DOMAIN_ID=$(( 102 + $$ % 130 ))   # clear of the tests' 1..101
 fi
 export PYTHONUNBUFFERED=1
-py="python3"
-if [ -n "${VIRTUAL_ENV:-}" ] && [ -x "$VIRTUAL_ENV/bin/python" ]; then py="$VIRTUAL_ENV/bin/python"; fi
 
 lib_dir=""
 if ! command -v ros2 >/dev/null 2>&1; then

@@ -152,6 +152,10 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
     err = probe.wait_status("pi_controller", lambda s: s.level == ERROR, 3.0,
                             since=t_kill, what="ERROR from pi_controller")
     assert "stale" in err.message
+    # and what scheduling it asked for and got (a refusal names the missing grant)
+    assert err.values["sched_asked"] == "SCHED_FIFO 50", err.values
+    assert (err.values["sched_got"] == "SCHED_FIFO 50"
+            or "CAP_SYS_NICE" in err.values.get("sched_why", "")), err.values
     assert ctrl.poll() is None, "the controller must outlive its plant"
     probe.spin(0.6)  # > flush_period: the failsafe is on disk before any SIGKILL below
     return recorder, bag, zero_ns

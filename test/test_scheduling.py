@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -52,3 +53,44 @@ def test_fifo_for_tick_and_receive_threads_never_for_the_async_writer():
     assert policies["dds.asyn.0.0"] == os.SCHED_OTHER, policies
     assert policies["dds.udp.7412"] == os.SCHED_FIFO, policies
     assert os.SCHED_FIFO in {v for k, v in policies.items() if not k.startswith("dds.")}, policies
+
+
+@pytest.mark.parametrize(("limit", "cap", "refused"), [
+    (0, False, "RLIMIT_RTPRIO 0 < 20 and no CAP_SYS_NICE"), (19, False, "RLIMIT_RTPRIO 19 < 20"),
+    (20, False, None), (0, True, None)])
+def test_fifo_permission_names_the_missing_grant(limit, cap, refused):
+    from pneumatic_suspension_ros.nodes.scheduling import fifo_permission
+    got = fifo_permission(20, rtprio_limit=limit, cap_sys_nice=cap)
+    assert got == refused if refused is None else refused in got
+
+
+DROPPED = r"""
+import json, resource
+resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))  # lowering is always allowed
+from pneumatic_suspension_ros.nodes import scheduling
+
+class Log:
+    lines = []
+    def info(self, text): self.lines.append(text)
+    def warning(self, text): self.lines.append(text)
+
+log = Log()
+ok = scheduling.set_realtime_priority(20, log)
+print(json.dumps({"ok": ok, "got": scheduling.scheduling_values(), "log": log.lines}))
+"""
+
+
+@pytest.mark.skipif(shutil.which("setpriv") is None, reason="needs util-linux setpriv")
+def test_a_refused_fifo_says_why_in_the_log_and_the_report():
+    """Without CAP_SYS_NICE (dropped by setpriv) and RLIMIT_RTPRIO 0: the node runs at
+    normal priority and says which grants are missing (docs/INSTALL.md)."""
+    out = subprocess.run(["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice",
+                          sys.executable, "-c", DROPPED], capture_output=True, text=True,
+                         timeout=60, env=dict(os.environ))
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout.strip().splitlines()[-1])
+    why = "RLIMIT_RTPRIO 0 < 20 and no CAP_SYS_NICE"
+    assert doc["ok"] is False, doc
+    assert doc["got"] == {"sched_asked": "SCHED_FIFO 20", "sched_got": "normal",
+                          "sched_why": why}, doc
+    assert any(why in line and "INSTALL.md" in line for line in doc["log"]), doc["log"]

@@ -11,6 +11,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from .qos import QOS_STATUS
+from .scheduling import scheduling_values
 
 #: DiagnosticStatus levels as ints (the message holds them as one byte)
 OK = int.from_bytes(DiagnosticStatus.OK, "little")
@@ -26,6 +27,9 @@ class Diagnostics:
 
     Runs on the steady clock so it keeps reporting when sim time stalls.
     With `counter` (samples handled so far) the report carries rate_hz.
+    Every report ends with the process's scheduling, asked for and got
+    (scheduling.GOT: sched_asked, sched_got, sched_why, cpu_affinity,
+    cpu_wake_latency), so a run at normal priority says so, and why.
     """
 
     def __init__(self, node: Node, status: Callable[[], Status],
@@ -56,6 +60,7 @@ class Diagnostics:
         arr.header.stamp = self.node.get_clock().now().to_msg()
         st = DiagnosticStatus(level=bytes([level]), name=self.name, message=message,
                               hardware_id=self.hardware_id)
+        values = {**values, **scheduling_values()}
         st.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
         arr.status = [st]
         self.pub.publish(arr)

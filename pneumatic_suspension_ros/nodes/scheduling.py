@@ -15,6 +15,50 @@ from typing import Any
 
 from .params import NodeParam
 
+#: what this process asked for and got (one per process: scheduling is the process's),
+#: logged as it is decided and reported on every node's /diagnostics (scheduling_values)
+GOT: dict[str, str] = {}
+
+#: CAP_SYS_NICE's bit in /proc/self/status CapEff (linux/capability.h)
+CAP_SYS_NICE = 23
+
+
+def _has_cap_sys_nice(status_path: str = "/proc/self/status") -> bool | None:
+    try:
+        with open(status_path) as status:
+            for line in status:
+                if line.startswith("CapEff:"):
+                    return bool(int(line.split()[1], 16) >> CAP_SYS_NICE & 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def fifo_permission(priority: int, rtprio_limit: int | None = None,
+                    cap_sys_nice: bool | None = None) -> str | None:
+    """Why SCHED_FIFO at `priority` will be refused to this process, or None if permitted.
+
+    Why: a refused request alone says EPERM; a user needs to know which of the
+    two grants is missing (docs/INSTALL.md, "Realtime priority"): an
+    RLIMIT_RTPRIO of at least `priority` (limits.conf rtprio, systemd
+    LimitRTPRIO) or CAP_SYS_NICE (root has it unless dropped).
+    """
+    if rtprio_limit is None:
+        import resource
+        rtprio_limit = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
+        if rtprio_limit == resource.RLIM_INFINITY:
+            rtprio_limit = 99
+    if cap_sys_nice is None:
+        cap_sys_nice = bool(_has_cap_sys_nice())
+    if cap_sys_nice or rtprio_limit >= priority:
+        return None
+    return f"RLIMIT_RTPRIO {rtprio_limit} < {priority} and no CAP_SYS_NICE"
+
+
+def scheduling_values() -> dict[str, str]:
+    """The process's scheduling as /diagnostics key-values (sched_*, cpu_*)."""
+    return dict(GOT)
+
 #: the values of cpu_affinity and cpu_wake_latency
 SETTINGS = ("auto", "on", "off")
 #: which of the allowed CPUs each loop role takes (index into the sorted allowed set)
@@ -89,6 +133,7 @@ def hold_cpu_wake_latency(setting: str, logger: Any,
     """The request of `setting`, held; None when not wanted or refused (logged: a
     warning when asked for with on, info under auto)."""
     if not wake_latency_wanted(setting):
+        GOT["cpu_wake_latency"] = f"{setting}: not asked"
         return None
     try:
         fd = os.open(path, os.O_WRONLY)
@@ -96,6 +141,7 @@ def hold_cpu_wake_latency(setting: str, logger: Any,
         say = logger.warning if setting == "on" else logger.info
         say(f"cpu_wake_latency {setting}: {path} refused ({exc.strerror or exc}); idle CPUs "
             "may sleep deep, which delays each message's wake-up (docs/NODES.md)")
+        GOT["cpu_wake_latency"] = f"{setting}: {path} refused ({exc.strerror or exc})"
         return None
     try:
         os.write(fd, struct.pack("i", 0))
@@ -103,8 +149,10 @@ def hold_cpu_wake_latency(setting: str, logger: Any,
         os.close(fd)
         logger.warning(f"cpu_wake_latency {setting}: writing {path} failed "
                        f"({exc.strerror or exc}); no request held")
+        GOT["cpu_wake_latency"] = f"{setting}: writing {path} failed ({exc.strerror or exc})"
         return None
     logger.info(f"cpu_wake_latency {setting}: holding a 0 us PM QoS request on {path}")
+    GOT["cpu_wake_latency"] = f"{setting}: 0 us held"
     return CpuWakeLatency(fd, path)
 
 
@@ -155,13 +203,16 @@ def pin_process(role: str, setting: str, mode: str, logger: Any) -> int | None:
     """Pin every thread of this process (the middleware's too) to affinity_cpu(); the CPU."""
     cpu = affinity_cpu(role, setting, mode)
     if cpu is None:
+        GOT["cpu_affinity"] = f"{setting}: not pinned"
         return None
     refused = _each_thread(lambda tid: os.sched_setaffinity(tid, {cpu}))
     if refused is not None:
         logger.warning(f"cpu_affinity {setting}: pinning {role} to CPU {cpu} refused "
                        f"({refused}); running unpinned")
+        GOT["cpu_affinity"] = f"{setting}: CPU {cpu} refused ({refused})"
         return None
     logger.info(f"cpu_affinity {setting}: {role} pinned to CPU {cpu}")
+    GOT["cpu_affinity"] = f"{setting}: CPU {cpu}"
     return cpu
 
 
@@ -180,20 +231,29 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
     receive and event threads. Measured here with two busy neighbours:
     realtime overruns 4-34 -> 0 in 3 s.
     """
+    GOT["sched_asked"] = f"SCHED_FIFO {priority}" if priority > 0 else "normal"
     if priority <= 0:
+        GOT["sched_got"] = "normal"
+        why = fifo_permission(1)  # would any FIFO priority be granted here?
+        GOT["sched_why"] = "sched_priority 0" + (f"; SCHED_FIFO not permitted: {why}"
+                                                 if why else "")
         return False
     refused = _each_thread(
         lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority)),
         skip=NORMAL_PRIORITY_THREADS)
     if refused is not None:
-        logger.warning(f"sched_priority {priority}: SCHED_FIFO refused ({refused}); "
-                       "running at normal priority")
+        why = fifo_permission(priority) or str(refused)  # permitted, yet refused: the OS's
+        logger.warning(f"sched_priority {priority}: SCHED_FIFO refused ({why}); running at "
+                       "normal priority (docs/INSTALL.md, 'Realtime priority')")
+        GOT["sched_got"], GOT["sched_why"] = "normal", why
         return False
     logger.info(f"running SCHED_FIFO at priority {priority}")
+    GOT["sched_got"] = f"SCHED_FIFO {priority}"
     return True
 
 
-__all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "CPU_DMA_LATENCY", "NORMAL_PRIORITY_THREADS",
+__all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "CPU_DMA_LATENCY", "GOT", "NORMAL_PRIORITY_THREADS",
            "SETTINGS", "CpuWakeLatency", "affinity_cpu", "cpu_affinity_param",
-           "cpu_wake_latency_param", "hold_cpu_wake_latency", "pin_process",
-           "sched_priority_param", "set_realtime_priority", "wake_latency_wanted"]
+           "cpu_wake_latency_param", "fifo_permission", "hold_cpu_wake_latency", "pin_process",
+           "sched_priority_param", "scheduling_values", "set_realtime_priority",
+           "wake_latency_wanted"]
