@@ -98,6 +98,8 @@ esac
 case "$config" in passive|pneumatic|integrated) ;; *)
     die "--config must be passive, pneumatic or integrated, not '$config'" ;; esac
 case "$mode" in lockstep|realtime) ;; *) die "--mode must be lockstep or realtime, not '$mode'" ;; esac
+py="python3"
+if [ -n "${VIRTUAL_ENV:-}" ] && [ -x "$VIRTUAL_ENV/bin/python" ]; then py="$VIRTUAL_ENV/bin/python"; fi
 if [ "$prio" = auto ]; then
     # realtime runs match the model only when the loop gets the CPU when it needs it
     # (bench_realtime_model: within 2.6 % at SCHED_FIFO 20, off by 50-1400 % without
@@ -109,6 +111,12 @@ if [ "$prio" = auto ]; then
         prio=20
         echo "run_suite: realtime: plant, pi_controller and road_profile at SCHED_FIFO 20" \
              "(--sched-priority 0: normal priority)"
+    elif [ "$mode" = realtime ]; then
+        why=$(PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -c '
+from pneumatic_suspension_ros.nodes.scheduling import fifo_permission
+print(fifo_permission(20) or "refused by the system, though permitted")' 2>/dev/null) || why="refused"
+        echo "run_suite: realtime at normal priority: SCHED_FIFO 20 refused ($why); the loop may" \
+             "stall beside busy processes (docs/INSTALL.md, 'Realtime priority')"
     fi
 fi
 if ! [[ "$prio" =~ ^[0-9]+$ ]] || [ "$prio" -gt 99 ]; then
@@ -162,8 +170,6 @@ if [ -z "${ROS_DOMAIN_ID:-}" ]; then
     export ROS_DOMAIN_ID=$(( 102 + $$ % 130 ))   # clear of the tests' 1..101
 fi
 export PYTHONUNBUFFERED=1
-py="python3"
-if [ -n "${VIRTUAL_ENV:-}" ] && [ -x "$VIRTUAL_ENV/bin/python" ]; then py="$VIRTUAL_ENV/bin/python"; fi
 
 lib_dir=""
 if ! command -v ros2 >/dev/null 2>&1; then
@@ -199,11 +205,17 @@ fi
 params="$(cd "$(dirname "$params")" && pwd)/$(basename "$params")"
 
 file_setting() {  # file_setting KEY -> the '/**' run setting of the params file
-    PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -c '
+    # a file it rejects: one line naming the bad value (a YAML error's lines joined)
+    local got
+    got=$(PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -c '
 import sys
 from pneumatic_suspension_ros.model.config_io import load_suite_config
-print(getattr(load_suite_config(sys.argv[1]).run, sys.argv[2]))' "$params" "$1" \
-        || die "params file '$params' is invalid (see above)"
+from pneumatic_suspension_ros.model.params import ParameterError
+try:
+    print(getattr(load_suite_config(sys.argv[1]).run, sys.argv[2]))
+except ParameterError as exc:
+    sys.exit(" ".join(str(exc).split()))' "$params" "$1" 2>&1) || die "$got"
+    echo "$got"
 }
 # With --params FILE the file decides what --config/--mode do not say.
 if [ "$params_given" = 1 ]; then
@@ -223,7 +235,11 @@ write_params() {
     for kv in "$@"; do sets+=(--set "$kv"); done
     out=$(PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}" "$py" -m "$PKG.run_params" \
         --params "$params" --out "$run_dir/params.yaml" --mode "$mode" --configuration "$config" \
-        ${duration:+--duration "$duration"} "${sets[@]}") || die "cannot write $run_dir/params.yaml (see above)"
+        ${duration:+--duration "$duration"} "${sets[@]}" 2>"$run_dir/run_params.err") || {
+        local err; err="$(tail -n 1 "$run_dir/run_params.err")"   # its one-line error
+        rm -f "$run_dir/run_params.err"; rmdir "$run_dir" 2>/dev/null
+        die "${err#run_params: error: }"; }
+    rm -f "$run_dir/run_params.err"
     echo "${out#needs_actuator_state=}"
 }
 source_params="$params"
