@@ -6,6 +6,7 @@
 #                        [--mode lockstep|realtime] [--duration S] [--params FILE]
 #                        [--out DIR] [--no-record | --record-all] [--sched-priority N]
 #                        [--cpu-wake-latency auto|on|off] [--network]
+#                        [--controller python|ecu]
 #
 # Defaults: case 2 (random), integrated, lockstep, the case's paper duration,
 # config/case<N>_<case>_<config>[_realtime: realtime integrated].yaml, out dir runs/.
@@ -30,6 +31,11 @@
 # pi_controller's cpu_wake_latency (a 0 us PM QoS request on /dev/cpu_dma_latency held
 # while they run, so idle CPUs poll instead of sleeping): auto (default) = on in realtime
 # where the device is writable, on = in lockstep too, off = never (docs/NODES.md).
+# --controller picks the controller that runs as pi_controller: python (default, the
+# reference) or ecu (ecu_controller: the same node in C on rcl, the psr_ecu library;
+# docs/ECU.md), in lockstep, realtime and --rig alike; <run>/controller.json says which
+# ran. Without a C compiler at `make setup` there is no ecu_controller and --controller
+# ecu refuses with setup's one-line reason.
 # Exit status: 0 when every node exited cleanly, else 1.
 #
 # --- rig mode (docs/HIL.md) -------------------------------------------------------
@@ -61,7 +67,7 @@ die() { echo "run_suite: error: $*" >&2; exit 2; }
 
 case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
 record_all=0
-config_set=0 mode_set=0 prio=auto network=0 wake=auto
+config_set=0 mode_set=0 prio=auto network=0 wake=auto controller=python
 rig=0 rig_ns=/rig rig_adapter_params="" rig_adapter=1 rig_rebase=0   # --rig mode (docs/HIL.md)
 rig_start_timeout=60 rig_idle_timeout=5
 while [ $# -gt 0 ]; do
@@ -84,6 +90,7 @@ while [ $# -gt 0 ]; do
         --sched-priority) prio="${2:?--sched-priority needs a value}"; shift 2 ;;
         --cpu-wake-latency) wake="${2:?--cpu-wake-latency needs a value}"; shift 2 ;;
         --network) network=1; shift ;;   # discovery beyond this host (docs/HIL.md)
+        --controller) controller="${2:?--controller needs a value}"; shift 2 ;;
         -h|--help) usage; exit 0 ;;
         *) usage >&2; die "unknown argument: $1" ;;
     esac
@@ -116,6 +123,8 @@ if ! [[ "$prio" =~ ^[0-9]+$ ]] || [ "$prio" -gt 99 ]; then
 fi
 case "$wake" in auto|on|off) ;; *)
     die "--cpu-wake-latency must be auto, on or off, not '$wake'" ;; esac
+case "$controller" in python|ecu) ;; *)
+    die "--controller must be python or ecu, not '$controller'" ;; esac
 if [ -n "$duration" ] && ! [[ "$duration" =~ ^[0-9]+([.][0-9]*)?$ ]]; then
     die "--duration must be a number of seconds, not '$duration'"
 fi
@@ -175,6 +184,12 @@ if ! command -v ros2 >/dev/null 2>&1; then
 fi
 exe_dir_args=()   # the launcher starts nodes from lib_dir, else with `ros2 run`
 if [ -n "$lib_dir" ]; then exe_dir_args=(--exe-dir "$lib_dir"); fi
+if [ "$controller" = ecu ] && [ -n "$lib_dir" ] && [ ! -x "$lib_dir/ecu_controller" ]; then
+    # no C compiler at setup: its one line, left beside the executables
+    if [ -f "$lib_dir/ecu_controller.missing" ]; then die "--controller ecu: $(cat "$lib_dir/ecu_controller.missing")"; fi
+    die "--controller ecu: no ecu_controller in $lib_dir (run: make setup)"
+fi
+controller_args=(--controller "$controller")
 launch() {  # launch ARGS...: $PKG.launch's main (pneumatic_suspension_ros/launch/__main__.py),
     # this tree on sys.path of the launcher only: the nodes get the environment as it is
     "$py" -c 'import sys; sys.path.insert(0, sys.argv.pop(1))
@@ -290,6 +305,7 @@ trap cleanup EXIT
 if [ "$rig" = 1 ]; then
     params="$run_dir/params.yaml"
     echo "run_suite: rig mode, no plant: sensors from $rig_ns, valve command to $rig_ns/valve_cmd"
+    echo "run_suite: controller $controller"
     echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir, params $params"
     rig_args=(--run-dir "$run_dir" --needs-actuator "$needs_actuator" --record "$record"
               --rig-ns "$rig_ns" --start-timeout "$rig_start_timeout"
@@ -302,7 +318,7 @@ if [ "$rig" = 1 ]; then
     status=0
     # rms_metrics ends the run (final sample, or its own start/idle timeouts), bounded by
     # duration + both timeouts + 20 s even if it cannot; then the rest are stopped
-    run_nodes rig "${rig_args[@]}" "${exe_dir_args[@]}"
+    run_nodes rig "${rig_args[@]}" "${exe_dir_args[@]}" "${controller_args[@]}"
     print_summary
     if [ "$record" = 1 ]; then echo "bag: $run_dir/bag"; fi
     echo "logs: $run_dir/*.log"
@@ -323,14 +339,14 @@ mapfile -t node_sets <<< "$sets_text"
 write_params "${node_sets[@]}" > /dev/null
 params="$run_dir/params.yaml"
 
-echo "run_suite: case $case_no ($case_name), $config, $mode, params $source_params"
+echo "run_suite: case $case_no ($case_name), $config, $mode, controller $controller, params $source_params"
 echo "run_suite: effective parameters (what the nodes get): $params"
 echo "run_suite: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, run folder $run_dir"
 
 # rms_metrics, pi_controller, [bag_recorder], road_profile, plant; the run ends with the
 # plant, rms_metrics exits by itself after the final sample; the rest get SIGINT, exit 0
 status=0
-run_nodes suite "${graph_args[@]}" "${exe_dir_args[@]}"
+run_nodes suite "${graph_args[@]}" "${exe_dir_args[@]}" "${controller_args[@]}"
 print_summary
 if [ "$record" = 1 ]; then
     if [ -d "$run_dir/bag" ]; then echo "bag: $run_dir/bag"; else echo "run_suite: no bag written" >&2; status=1; fi

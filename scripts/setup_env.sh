@@ -5,7 +5,11 @@
 #   2. build/ install/  `colcon build` of this package in the standard ament
 #                       layout: install/pneumatic_suspension_ros/lib/
 #                       pneumatic_suspension_ros/<executable>, ament index marker,
-#                       share/pneumatic_suspension_ros/{package.xml,config/}
+#                       share/pneumatic_suspension_ros/{package.xml,config/}; setup.py
+#                       also compiles the native controller ecu_controller (ecu/, C on
+#                       the wheels' rcl; docs/ECU.md): without a C compiler one line
+#                       says so and the Python suite stays usable, a C build that
+#                       fails fails the setup
 # Afterwards: `source scripts/env.sh` (or `source install/setup.bash` with
 # .venv/bin on PATH) and run the executables. The offline CLI alone
 # (.venv/bin/pneumatic-suspension) also runs after just `source .venv/bin/activate`.
@@ -106,12 +110,12 @@ fi
 # ---------------------------------------------------------------------- build
 # Everything that ends up in install/: the package's files, the build inputs,
 # the tools (req_hash) and the absolute paths baked into shebangs/setup scripts.
-build_inputs=(setup.py setup.cfg package.xml resource "$PKG" config)
+build_inputs=(setup.py setup.cfg package.xml resource "$PKG" config ecu)
 build_hash="$( {
     printf '%s\n' "$ROOT" "$req_hash" "${PSR_SYMLINK_INSTALL:-0}"
     for p in "${build_inputs[@]}"; do
         if [ -e "$p" ]; then
-            find "$p" -type f ! -name '*.py[co]' ! -path '*/__pycache__/*' -print0
+            find "$p" -type f ! -name '*.py[co]' ! -path '*/__pycache__/*' ! -name 'API_*.txt' -print0
         fi
     done | LC_ALL=C sort -z | xargs -0 -r sha256sum
 } | sha256sum | cut -d' ' -f1)"
@@ -140,6 +144,12 @@ else
     [ -f "install/$PKG/share/$PKG/hook/ament_prefix_path.dsv" ] \
         || die "colcon did not build $PKG as ament_python (does package.xml parse? see log/latest_build/)"
     printf '%s\n' "$build_hash" > "$BUILD_STAMP"
+fi
+# ecu_controller: built by setup.py, or (no C compiler) the one line why not
+if [ -f "install/$PKG/lib/$PKG/ecu_controller.missing" ]; then
+    log "$(cat "install/$PKG/lib/$PKG/ecu_controller.missing")"
+elif [ -x "install/$PKG/lib/$PKG/ecu_controller" ]; then
+    log "ecu_controller (native controller, C on rcl) in install/$PKG/lib/$PKG"
 fi
 
 # The offline CLI on the venv's PATH (node executables stay in lib/$PKG, as in ROS),

@@ -1,7 +1,7 @@
 """run_suite.sh's launch part: ``python -m pneumatic_suspension_ros.launch CMD ...``.
 
   sets  --configuration C --mode M --record 0|1 [--record-all] --needs-actuator 0|1
-        --prio N [--wake auto|on|off] --run-dir D --label L
+        --prio N [--wake auto|on|off] --run-dir D --label L [--controller python|ecu]
       print the node parameters the graph decides (``node.key=value``, one a line),
       for ``run_params --set``
   suite (the same options) --case-name NAME [--exe-dir DIR]
@@ -9,19 +9,33 @@
   rig   --run-dir D --needs-actuator 0|1 --record 0|1 --run-seconds S [--duration S]
         [--rig-ns NS] [--no-adapter] [--adapter-params F] [--rebase]
         [--start-timeout S] [--idle-timeout S] [--prio N] [--wake W] [--exe-dir DIR]
+        [--controller python|ecu]
       run the loop on a rig (docs/HIL.md); exit 0 / 1 / 130
 
 Without --exe-dir nodes start with ``ros2 run``. Node logs: <run-dir>/<node>.log.
+--controller: which implementation runs as pi_controller (python, the default, or
+ecu: the native rcl node ecu_controller, docs/ECU.md); suite and rig write it to
+<run-dir>/controller.json. A missing ecu_controller (no C compiler at setup) exits 2
+with setup's one-line reason.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .graph import CONFIGURATIONS, MODES, RigOptions, rig_graph, suite_graph
+from .graph import (
+    CONFIGURATIONS,
+    CONTROLLER_EXES,
+    CONTROLLERS,
+    MODES,
+    RigOptions,
+    rig_graph,
+    suite_graph,
+)
 from .run import launch
 
 
@@ -61,6 +75,7 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--label", required=True)
         s.add_argument("--case-name", default="")
         s.add_argument("--exe-dir", type=Path)
+        s.add_argument("--controller", choices=CONTROLLERS, default="python")
     r = sub.add_parser("rig")
     r.add_argument("--run-dir", required=True, type=Path)
     r.add_argument("--needs-actuator", required=True, type=_flag)
@@ -77,7 +92,30 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--wake", default="auto",
                    help="pi_controller's cpu_wake_latency (auto, on, off)")
     r.add_argument("--exe-dir", type=Path)
+    r.add_argument("--controller", choices=CONTROLLERS, default="python")
     return p
+
+
+def missing_controller(controller: str, exe_dir: Path | None) -> str | None:
+    """Why ``controller``'s executable cannot run from ``exe_dir`` (None: it can, or
+    ``ros2 run`` will say). Without a C compiler at setup, the build left its reason
+    beside the executables (ecu_controller.missing): the same line as make setup's."""
+    exe = CONTROLLER_EXES[controller]
+    if exe_dir is None or (exe_dir / exe).is_file():
+        return None
+    note = exe_dir / f"{exe}.missing"
+    if note.is_file():
+        return note.read_text().strip()
+    return f"{exe} is not installed in {exe_dir} (make setup builds it)"
+
+
+def record_controller(run_dir: Path, controller: str, exe_dir: Path | None) -> None:
+    """<run-dir>/controller.json: which controller ran (the run folder says so)."""
+    exe = CONTROLLER_EXES[controller]
+    doc = {"controller": controller, "executable": exe,
+           "path": str(exe_dir / exe) if exe_dir is not None else f"ros2 run ... {exe}"}
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "controller.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -91,19 +129,26 @@ def main(argv: Sequence[str] | None = None) -> int:
                 prio=args.prio, wake=args.wake, rig=RigOptions(
                     ns=args.rig_ns, adapter=not args.no_adapter,
                     adapter_params=args.adapter_params, rebase=args.rebase,
-                    start_timeout=args.start_timeout, idle_timeout=args.idle_timeout))
+                    start_timeout=args.start_timeout, idle_timeout=args.idle_timeout),
+                controller=args.controller)
         else:
             graph = suite_graph(configuration=args.configuration, mode=args.mode,
                                 record=args.record, needs_actuator=args.needs_actuator,
                                 params=params, run_dir=args.run_dir, label=args.label,
                                 case_name=args.case_name, prio=args.prio,
-                                record_all=args.record_all, wake=args.wake)
+                                record_all=args.record_all, wake=args.wake,
+                                controller=args.controller)
     except ValueError as exc:
         print(f"launch: error: {exc}", file=sys.stderr)
         return 2
     if args.cmd == "sets":
         print("\n".join(graph.sets()))
         return 0
+    why = missing_controller(args.controller, args.exe_dir)
+    if why is not None:
+        print(f"launch: error: --controller {args.controller}: {why}", file=sys.stderr)
+        return 2
+    record_controller(args.run_dir, args.controller, args.exe_dir)
     return launch(graph, args.run_dir, args.exe_dir)
 
 

@@ -26,6 +26,11 @@ LOOP_NODES = ("plant", "pi_controller", "road_profile")
 #: the nodes that hold the PM QoS request (their cpu_wake_latency; --cpu-wake-latency)
 WAKE_NODES = ("plant", "pi_controller")
 WAKE_SETTINGS = ("auto", "on", "off")  # nodes.scheduling.SETTINGS (launch imports no ROS)
+#: the controller implementations and their executables: the Python reference (default)
+#: and the native rcl node in C (ecu/node, docs/ECU.md). Both are the node pi_controller
+#: of the graph (its name, parameters, topics and /diagnostics are the same)
+CONTROLLER_EXES = {"python": "pi_controller", "ecu": "ecu_controller"}
+CONTROLLERS = tuple(CONTROLLER_EXES)
 #: the 1 kHz sample topics of a simulated run (actuator_state: integrated only)
 SAMPLE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
                  "suspension_state", "valve_voltage")
@@ -97,6 +102,11 @@ def _check_wake(wake: str) -> None:
     if wake not in WAKE_SETTINGS:
         raise ValueError(f"cpu wake latency must be one of {', '.join(WAKE_SETTINGS)}, "
                          f"not {wake!r}")
+
+
+def _check_controller(controller: str) -> None:
+    if controller not in CONTROLLER_EXES:
+        raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, not {controller!r}")
 
 
 def _check(configuration: str, mode: str, prio: int) -> None:
@@ -181,15 +191,18 @@ def _topic_list(topics: list[str]) -> str:
 
 def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: bool,
                 params: Path, run_dir: Path, label: str, case_name: str = "",
-                prio: int = 0, record_all: bool = False, wake: str = "auto") -> Graph:
+                prio: int = 0, record_all: bool = False, wake: str = "auto",
+                controller: str = "python") -> Graph:
     """The simulated loop: rms_metrics, pi_controller, [bag_recorder], road_profile, plant.
 
+    ``controller``: which implementation runs as pi_controller (:data:`CONTROLLER_EXES`).
     Every node reads ``params`` (the run folder's params.yaml, which must hold
     :meth:`Graph.sets`). The run ends when the plant does (its final sample),
     then rms_metrics within :data:`METRICS_GRACE_S`; the rest are stopped.
     """
     _check(configuration, mode, prio)
     _check_wake(wake)
+    _check_controller(controller)
     run_dir = Path(run_dir)
     node_params: dict[str, dict[str, object]] = {
         "rms_metrics": {"summary_path": str(run_dir / "metrics.json"), "label": label},
@@ -206,10 +219,10 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
             node_params.setdefault(node, {})["cpu_wake_latency"] = wake
     file_args = ("--ros-args", "--params-file", str(params))
     nodes = [NodeSpec("rms_metrics", "rms_metrics", file_args),
-             NodeSpec("pi_controller", "pi_controller", file_args)]
+             NodeSpec("pi_controller", CONTROLLER_EXES[controller], file_args)]
     if record:
         custom = [f"label={label}", f"case={case_name}", f"configuration={configuration}",
-                  f"mode={mode}"]
+                  f"mode={mode}", f"controller={controller}"]
         nodes.append(NodeSpec("bag_recorder", "bag_recorder", (
             "--ros-args", "-p", f"output:={run_dir / 'bag'}",
             "-p", f"topics:={_topic_list(recorded_topics(configuration, needs_actuator, record_all))}",
@@ -255,7 +268,7 @@ def _seconds(value: float) -> str:
 def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: bool,
               record: bool, duration: str | None, run_seconds: float,
               mode: Literal["realtime"] = "realtime", configuration: str = "integrated",
-              prio: int = 0, wake: str = "auto") -> Graph:
+              prio: int = 0, wake: str = "auto", controller: str = "python") -> Graph:
     """The loop on a rig: rms_metrics, pi_controller, [bag_recorder], [rig_adapter]; no plant.
 
     Every node gets ``params`` and node-scoped overrides (``-p node:key:=value``:
@@ -265,6 +278,7 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
     """
     _check(configuration, mode, prio)
     _check_wake(wake)
+    _check_controller(controller)
     run_dir, ns = Path(run_dir), rig.ns
 
     def overrides(node: str) -> list[str]:
@@ -320,14 +334,15 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
         + ["-p", "rms_metrics:source:=sprung_topics",
            "-p", f"rms_metrics:summary_path:={run_dir / 'metrics.json'}",
            "-p", "rms_metrics:label:=rig"] + metrics_remaps)))
-    nodes.append(NodeSpec("pi_controller", "pi_controller", tuple(
+    nodes.append(NodeSpec("pi_controller", CONTROLLER_EXES[controller], tuple(
         file_args + overrides("pi_controller") + ends("pi_controller") + ctrl_remaps)))
     if record:
         topics = rig_topics + sensed + [f"{ns}/valve_cmd", "suspension_metrics", "/diagnostics"]
         nodes.append(NodeSpec("bag_recorder", "bag_recorder", (
             "--ros-args", "-p", f"output:={run_dir / 'bag'}", "-p", f"topics:={_topic_list(topics)}",
             "-p", f"drain_after:={ns}/valve_cmd",
-            "-p", "custom_data:=['label=rig','configuration=integrated','mode=realtime']")))
+            "-p", "custom_data:=['label=rig','configuration=integrated','mode=realtime',"
+            f"'controller={controller}']")))
     if adapter is not None:  # the writer last: its readers are up when the rig's samples flow
         nodes.append(adapter)
     # rms_metrics ends after the final sample or by its own end conditions; this bound
