@@ -142,6 +142,7 @@ class Library:
                 ("psr_ecu_shutdown", ctypes.c_int64, [ctypes.c_void_p, ctypes.c_int64]),
                 ("psr_ecu_input_age_ns", ctypes.c_int,
                  [ctypes.c_void_p, ctypes.c_int64, P(ctypes.c_int64)]),
+                ("psr_ecu_last_stamp_ns", ctypes.c_int, [ctypes.c_void_p, P(ctypes.c_int64)]),
                 ("psr_ecu_failsafe", ctypes.c_int, [ctypes.c_void_p]),
                 ("psr_ecu_get_counters", None, [ctypes.c_void_p, P(Counters)]),
                 ("psr_ecu_get_law_status", None, [ctypes.c_void_p, P(self.LawStatus)]),
@@ -282,6 +283,11 @@ class EcuController:
             return self.lib.message(err, g)
         return None
 
+    def last_stamp_ns(self) -> int | None:
+        out = ctypes.c_int64()
+        return out.value if self.dll.psr_ecu_last_stamp_ns(self.state, ctypes.byref(out)) \
+            else None
+
     @property
     def failsafe(self) -> bool:
         return bool(self.dll.psr_ecu_failsafe(self.state))
@@ -413,6 +419,10 @@ class PyController:
 
     def next_deadline_ns(self) -> int | None:
         return None if self.watchdog is None else self.watchdog.next_deadline_ns()
+
+    def last_stamp_ns(self) -> int | None:
+        """_enter_failsafe's log line: the watchdog's last fed stamp."""
+        return None if self.watchdog is None else self.watchdog.last_stamp_ns
 
     def input_age_ns(self, now: int) -> int | None:
         """_status's input_age."""

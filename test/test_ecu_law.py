@@ -337,7 +337,7 @@ def _run_script(ctl: EcuController | PyController, events: list[tuple]) -> list[
         if e[0] == "s":
             out.append(ctl.step(e[1], e[2], e[3], e[4]))
             out.append((ctl.counters(), ctl.next_deadline_ns(), ctl.input_age_ns(e[4]),
-                        ctl.failsafe))
+                        ctl.last_stamp_ns(), ctl.failsafe))
         elif e[0] == "p":
             out.append(ctl.poll(e[1]))
             out.append((ctl.next_deadline_ns(), ctl.failsafe))

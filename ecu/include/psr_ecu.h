@@ -322,6 +322,10 @@ int64_t psr_ecu_shutdown(psr_ecu_state *st, int64_t now_ns);
 /** Time since the last good sample on the staleness clock; 0 if none yet. */
 int psr_ecu_input_age_ns(const psr_ecu_state *st, int64_t now_ns, int64_t *age_ns);
 
+/** The stamp of the last reading the watchdog was fed (pi_controller's fail-safe
+    log line: "stamp <ns> ns"); 0 if none (nothing fed yet, or not judged). */
+int psr_ecu_last_stamp_ns(const psr_ecu_state *st, int64_t *stamp_ns);
+
 /** 1 while the output is forced to 0 V (stale input, or after shutdown). */
 int psr_ecu_failsafe(const psr_ecu_state *st);
 

@@ -255,6 +255,15 @@ int psr_ecu_input_age_ns(const psr_ecu_state *st, int64_t now_ns, int64_t *age_n
     return 1;
 }
 
+int psr_ecu_last_stamp_ns(const psr_ecu_state *st, int64_t *stamp_ns)
+{
+    if (!st->judged || !st->has_wd_stamp) {
+        return 0;
+    }
+    *stamp_ns = st->wd_last_stamp_ns;
+    return 1;
+}
+
 int psr_ecu_failsafe(const psr_ecu_state *st)
 {
     return st->failsafe;
