@@ -60,8 +60,10 @@ def _param_args(params: dict[str, object], extra: list[str]) -> list[str]:
 
 
 def run_suite(spawn, install_exe, tmp_path: Path, cfg: SuiteConfig, label: str,
-              timeout: float = 90.0, extra: dict[str, list[str]] | None = None) -> SuiteRun:
-    """run_suite.sh's graph for ``cfg`` (no recorder); ``extra``: more args per node.
+              timeout: float = 90.0, extra: dict[str, list[str]] | None = None,
+              controller: str = "python") -> SuiteRun:
+    """run_suite.sh's graph for ``cfg`` (no recorder); ``extra``: more args per node;
+    ``controller``: the implementation that runs as pi_controller (python or ecu).
 
     The plant gets ``timeout`` s to finish (then the test fails), rms_metrics 20 s more.
     """
@@ -69,7 +71,7 @@ def run_suite(spawn, install_exe, tmp_path: Path, cfg: SuiteConfig, label: str,
     needs = cfg.run.configuration == "integrated" and LAWS[cfg.controller.law].needs_actuator_state
     graph = suite_graph(configuration=cfg.run.configuration, mode=cfg.run.mode, record=False,
                         needs_actuator=needs, params=params, run_dir=tmp_path, label=label,
-                        prio=0)
+                        prio=0, controller=controller)
     plant_end = dataclasses.replace(graph.ends[0], timeout=timeout, overdue_fails=True)
     graph = dataclasses.replace(graph, ends=(plant_end, EndRule("rms_metrics", 20.0),
                                              *graph.ends[2:]))
