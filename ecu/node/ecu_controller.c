@@ -632,7 +632,7 @@ static void wait_for_valve_readers(ecu_node *n) {
 
 /* what step or poll asked for: a 0 V (trip or repeat), with the trip's log lines */
 static void zero_command(ecu_node *n, const psr_ecu_command *cmd, int64_t now) {
-    int64_t age = 0, sent = 0;
+    int64_t age = 0, sent = 0, last_stamp = 0;
     if (!cmd->zero) {
         return;
     }
@@ -642,12 +642,13 @@ static void zero_command(ecu_node *n, const psr_ecu_command *cmd, int64_t now) {
     }
     psr_ecu_input_age_ns(&n->st, now, &age);
     psr_ecu_input_age_ns(&n->st, now_ns(n), &sent);
+    psr_ecu_last_stamp_ns(&n->st, &last_stamp);
     n->failsafe_sent_ms = (double)sent * 1e-6;
     LOG_ERROR("sprung_accel stale: no good sample for %.1f ms (limit %g ms): valve 0 V, "
               "integrator reset", (double)age * 1e-6, (double)n->stale_ns * 1e-6);
     LOG_INFO("fail-safe: 0 V sent %.3f ms after the last good sample (stamp %lld ns, detected "
              "at %.3f ms); the 0 V is stamped %lld ns", (double)sent * 1e-6,
-             (long long)n->st.wd_last_stamp_ns, (double)age * 1e-6,
+             (long long)last_stamp, (double)age * 1e-6,
              (long long)cmd->zero_stamp_ns);
     publish_diagnostics(n);  /* the ERROR now, not at the next 1 Hz report */
 }
