@@ -10,6 +10,7 @@ double are printed (the table at the end of the run) and bounded by 0.5 %.
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import math
 import shutil
@@ -266,14 +267,66 @@ SCRIPT_GAINS = {
 }
 
 
-def _script(law: ControllerParams, seed: int) -> list[tuple]:
+class _Planned(list):
+    """The script's events, each applied to a Python controller as it is written, so that
+    a sample can be aimed at the law's state at that point (_edge)."""
+
+    def __init__(self, setup: Setup) -> None:
+        super().__init__()
+        self.py = PyController(setup)
+        self.edges = 0
+
+    def append(self, event: tuple) -> None:
+        super().append(event)
+        _apply(self.py, event)
+
+
+def _edge_directions(p: ControllerParams) -> tuple[tuple[float, ...], ...]:
+    """The input directions along which each of the law's integrators is aimed at."""
+    accel, travel, force = (1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+    if p.law == "pi":
+        return (accel,)
+    if p.law == "pi_ride_height":
+        return (accel, travel)
+    return (travel, force) if math.isfinite(p.force_Ti) else (travel,)  # force: W_F
+
+
+def _edge(law: Any, direction: tuple[float, ...]) -> tuple[float, ...] | None:
+    """An input along `direction` whose unlimited output lands just past a limit, so that
+    the held integrator's correction alone decides the answer (anti-windup observable)."""
+    def run(values: tuple[float, ...], **gains: float) -> float:
+        probe = copy.deepcopy(law)
+        if gains:
+            probe.set_gains(**gains)
+        return probe.update(SensorReading(*values))
+
+    def along(lam: float) -> tuple[float, ...]:
+        return tuple(lam * d for d in direction)
+
+    u0 = run(along(0.0), u_min=-math.inf, u_max=math.inf)
+    u1 = run(along(1.0), u_min=-math.inf, u_max=math.inf)
+    p = law.params
+    for limit in (p.u_max, p.u_min):
+        target = limit + math.copysign(1e-9 * max(1.0, abs(limit)), limit)
+        values = along((target - u0) / (u1 - u0))
+        if abs(values[0]) < 400.0 and run(values) != run(values, anti_windup=0.0):
+            return values
+    return None
+
+
+def _script(setup: Setup, seed: int, aim: bool = True) -> _Planned:
     """Samples with every fault the gate and the watchdog know, gaps, and gain changes.
 
     Events: ('s', stamp, accel, actuator or None, now), ('p', now), ('g', changes),
-    ('x', now): shutdown. Lockstep-like: now is the stamp plus a jitter.
+    ('x', now): shutdown. Lockstep-like: now is the stamp plus a jitter; the
+    timeouts are hit exactly, one ns early and one ns late; with `aim` each
+    integrator's hold is met where its correction alone decides the answer.
     """
+    law = setup.controller
+    stale = setup.stale_ticks * setup.dt_ns
+    period = max(int(setup.failsafe_period * 1e9), 1)
     rng = np.random.default_rng(seed)
-    ev: list[tuple] = []
+    ev = _Planned(setup)
     t = 0
 
     def noise(n: int, scale: float = 1.0) -> None:
@@ -286,20 +339,41 @@ def _script(law: ControllerParams, seed: int) -> list[tuple]:
             if rng.random() < 0.3:
                 ev.append(("p", t + 500_000))
 
+    def exact(a: float, actuator: tuple[float, float, float] | None = (0.0, 0.0, 0.0),
+              late: int = 0) -> None:
+        nonlocal t
+        t += MS
+        ev.append(("s", t, a, actuator, t + late))
+
     noise(60)
     for bad in (math.nan, math.inf, -math.inf, 600.0, -500.5):
-        t += MS
-        ev.append(("s", t, bad, (0.01, 0.0, 0.0), t))
+        exact(bad, (0.01, 0.0, 0.0))
         noise(3)
-    t += MS
-    ev.append(("s", t, 500.0, (0.0, 0.0, 0.0), t))            # the bound itself is possible
+    exact(500.0)                                                # the bound itself is possible
     ev.append(("s", t, 1.0, (0.0, 0.0, 0.0), t + 10))          # duplicate stamp
     ev.append(("s", t - 3 * MS, 1.0, (0.0, 0.0, 0.0), t + 20))  # older stamp
     noise(5)
     for actuator in (None, (math.nan, 0.0, 0.0), (0.0, math.inf, 0.0), (0.0, 0.0, -math.inf)):
-        t += MS
-        ev.append(("s", t, 0.5, actuator, t))                   # no / a bad actuator_state
+        exact(0.5, actuator)                                    # no / a bad actuator_state
     noise(40, 8.0)                                              # saturates: anti-windup
+    # each input alone drives the output out both ways (the other inputs at 0)
+    for a, actuator in ((-50.0, (0.0, 0.0, 0.0)), (0.0, (0.5, 0.0, 0.0)), (50.0, (0.0, 0.0, 0.0)),
+                        (0.0, (-0.5, 0.0, 0.0)), (0.0, (0.0, 0.0, -2000.0)),
+                        (0.0, (0.0, 0.0, 2000.0))):
+        exact(a, actuator)
+        noise(2)
+    # each integrator's hold aimed at, where its correction alone decides the answer
+    for direction in _edge_directions(law) if aim else ():
+        noise(3)
+        values = _edge(ev.py.law, direction)
+        if values is not None:
+            ev.edges += 1
+            exact(values[0], values[1:])
+    # exactly at the timeout the stream is still fresh: an older stamp is out of order
+    exact(0.2)
+    ev.append(("s", t - MS // 2, 0.2, (0.0, 0.0, 0.0), t + stale))
+    ev.append(("p", t + stale))
+    noise(5)
     ev.append(("g", {"kp": law.kp * 1.5 if law.kp else 0.0, "height_gain": law.height_gain * 0.5}))
     noise(30, 6.0)
     ev.append(("g", {"u_max": math.inf, "u_min": -math.inf, "Ti": math.inf}))
@@ -308,50 +382,49 @@ def _script(law: ControllerParams, seed: int) -> list[tuple]:
     ev.append(("g", {"law": "skyhook" if law.law != "skyhook" else "pi"}))  # refused
     ev.append(("g", {"force_leak": 0.05, "sky_damping": 100.0, "accel_bias_time": math.inf}))
     noise(20, 6.0)
-    # a stale gap, polled: trip, repeats on the period, a poll in between
-    gap_start = t
-    for now in (t + 5 * MS, t + 10 * MS, t + 10 * MS + 1, t + 11 * MS, t + 60 * MS,
-                t + 110 * MS + 1, t + 150 * MS, t + 211 * MS, t + 212 * MS):
+    # a stale gap, polled: the trip 1 ns past the timeout, repeats on the period (a late
+    # one moves the next), a bad sample while tripped (repeat, held 0 V)
+    exact(0.1)
+    trip = t + stale + 1
+    for now in (t + stale // 2, t + stale, trip, trip + 1, trip + period - 1, trip + period,
+                trip + period + period // 2, trip + 2 * period + 7, trip + 3 * period + 6):
         ev.append(("p", now))
-    t += 300 * MS
-    ev.append(("s", t, math.nan, (0.0, 0.0, 0.0), t))           # bad while tripped: held 0 V
-    ev.append(("s", t + MS, 2.0, (0.0, 0.0, 0.0), t + 400 * MS))  # a repeat due on a bad sample
-    ev.append(("s", gap_start - 20 * MS, 1.0, (0.001, 0.0, 0.0), t + 401 * MS))  # restarted source
-    t = gap_start - 20 * MS
+    gap_end = trip + 3 * period + 7
+    ev.append(("s", t + 400 * MS, math.nan, (0.0, 0.0, 0.0), gap_end))
+    ev.append(("s", t - 20 * MS, 1.0, (0.001, 0.0, 0.0), gap_end + 1))  # a restarted source
+    t -= 20 * MS
     noise(30)
     # a gap nobody polled for: tripped by the next feed, resumes at once
-    t += 50 * MS
-    ev.append(("s", t, 0.3, (0.0, 0.0, 0.0), t))
+    exact(0.3, late=0)
+    ev.append(("s", t + MS, 0.3, (0.0, 0.0, 0.0), t + stale + 1))
+    t += MS
     noise(20)
-    ev.append(("p", t + 11 * MS))                               # trip
-    t += 12 * MS
-    ev.append(("s", t, math.inf, (0.0, 0.0, 0.0), t + 150 * MS))  # a bad value: repeat, held
+    exact(0.3)
+    ev.append(("p", t + stale + 1))                             # trip
+    ev.append(("s", t + MS, math.inf, (0.0, 0.0, 0.0), t + stale + 1 + period))  # repeat, held
+    t += MS
     noise(20)
     ev.append(("x", t + 3 * MS))                                # shutdown: the final 0 V
     return ev
 
 
+def _apply(ctl: EcuController | PyController, e: tuple) -> list[Any]:
+    """One script event; everything the controller says and holds after it."""
+    if e[0] == "s":
+        out = [ctl.step(e[1], e[2], e[3], e[4]),
+               (ctl.counters(), ctl.next_deadline_ns(), ctl.input_age_ns(e[4]),
+                ctl.last_stamp_ns(), ctl.failsafe)]
+    elif e[0] == "p":
+        out = [ctl.poll(e[1]), (ctl.next_deadline_ns(), ctl.failsafe)]
+    elif e[0] == "g":
+        out = [ctl.set_gains(**e[1])]
+    else:
+        out = [ctl.shutdown(e[1]), (ctl.counters(), ctl.failsafe)]
+    return out + [ctl.law_status()]
+
+
 def _run_script(ctl: EcuController | PyController, events: list[tuple]) -> list[Any]:
-    out: list[Any] = []
-    for e in events:
-        if e[0] == "s":
-            out.append(ctl.step(e[1], e[2], e[3], e[4]))
-            out.append((ctl.counters(), ctl.next_deadline_ns(), ctl.input_age_ns(e[4]),
-                        ctl.last_stamp_ns(), ctl.failsafe))
-        elif e[0] == "p":
-            out.append(ctl.poll(e[1]))
-            out.append((ctl.next_deadline_ns(), ctl.failsafe))
-        elif e[0] == "g":
-            out.append(ctl.set_gains(**e[1]))
-        else:
-            out.append(ctl.shutdown(e[1]))
-            out.append((ctl.counters(), ctl.failsafe))
-        out.append(_law_state(ctl))
-    return out
-
-
-def _law_state(ctl: EcuController | PyController) -> dict[str, Any]:
-    return ctl.law_status()
+    return [x for e in events for x in _apply(ctl, e)]
 
 
 def _comparable(c_state: dict, py_state: dict) -> dict:
@@ -369,7 +442,8 @@ SETUPS = {
 @pytest.mark.parametrize("name", sorted(SCRIPT_GAINS))
 def test_scripted_faults_equal_in_double(libs: dict, name: str, setup_name: str) -> None:
     setup = Setup(SCRIPT_GAINS[name], **SETUPS[setup_name])
-    events = _script(setup.controller, seed=len(name) + len(setup_name))
+    events = _script(setup, seed=len(name) + len(setup_name))
+    assert events.edges == len(_edge_directions(setup.controller))
     expected = _run_script(PyController(setup), events)
     kinds = {type(x).__name__ for x in expected}
     assert {"Command", "tuple", "dict"} <= kinds
@@ -393,7 +467,7 @@ def test_scripted_faults_equal_in_double(libs: dict, name: str, setup_name: str)
 def test_scripted_faults_in_float_decide_the_same(libs: dict, name: str) -> None:
     """Float: every verdict, 0 V, stamp and counter as double; the voltages within 1e-4 V."""
     setup = Setup(SCRIPT_GAINS[name])
-    events = _script(setup.controller, seed=11)
+    events = _script(setup, seed=11, aim=False)  # aimed holds are decided by rounding
     expected = [x for x in _run_script(PyController(setup), events) if isinstance(x, Command)]
     worst = 0.0
     for cc in COMPILERS:
