@@ -32,10 +32,11 @@ def _set(probe, client, name: str, value: float):
     return future.result().results[0]
 
 
-def test_answers_each_sample_and_changes_gains_in_flight(spawn, install_exe, probe):
+@pytest.mark.parametrize("exe", ["pi_controller", "ecu_controller"])
+def test_answers_each_sample_and_changes_gains_in_flight(spawn, install_exe, probe, exe):
     # stale_ticks: the samples come in bursts around the service calls; a stale gap
     # would (rightly) reset the integrator (test_hil_controller_faults.py covers that)
-    ctrl = spawn([install_exe("pi_controller"), "--ros-args", "-p", "mode:=realtime",
+    ctrl = spawn([install_exe(exe), "--ros-args", "-p", "mode:=realtime",
                   "-p", "controller.kp:=0.5", "-p", "controller.Ti:=0.2",
                   "-p", "stale_ticks:=100000"], name="pi_controller")
     pub = probe.publisher(Imu, "sprung_accel")

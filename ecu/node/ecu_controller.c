@@ -13,7 +13,9 @@
  * by a sample or by the watchdog's next deadline (at most every 50 ms).
  *
  * pi_controller's docstring is the specification; docs/ECU.md "The native node"
- * says where this one differs (no parameter services: gains are read at start).
+ * says where this one differs. Gains change while running through ~/set_parameters
+ * (what `ros2 param set` calls), validated by psr_ecu_set_gains (bumpless); the
+ * rest is read at start.
  */
 #define _GNU_SOURCE
 #include <dirent.h>
@@ -44,6 +46,11 @@
 #include <diagnostic_msgs/msg/diagnostic_array.h>
 #include <diagnostic_msgs/msg/diagnostic_status.h>
 #include <diagnostic_msgs/msg/key_value.h>
+#include <rcl_interfaces/msg/parameter_type.h>
+#include <rcl_interfaces/msg/parameter_value.h>
+#include <rcl_interfaces/msg/set_parameters_result.h>
+#include <rcl_interfaces/srv/get_parameters.h>
+#include <rcl_interfaces/srv/set_parameters.h>
 #include <rosgraph_msgs/msg/clock.h>
 #include <sensor_msgs/msg/imu.h>
 #include <sensor_msgs/msg/joint_state.h>
@@ -411,7 +418,8 @@ typedef struct {
     rcl_allocator_t alloc;
     rcl_publisher_t pub, diag_pub;
     rcl_subscription_t accel_sub, act_sub, clock_sub;
-    int have_pub, have_diag, have_accel, have_act, have_clock;
+    rcl_service_t set_srv, get_srv;
+    int have_pub, have_diag, have_accel, have_act, have_clock, have_set, have_get;
     ecu_settings set;
     psr_ecu_state st;
     ecu_pairing pairs;
@@ -886,6 +894,146 @@ static int load_settings(ecu_node *n, char *msg, size_t size) {
     return rc;
 }
 
+/* -- parameter services: ~/set_parameters (the gains, in flight), ~/get_parameters ----- */
+
+static void log_gains(const ecu_node *n, const char *what);
+
+/* one parameter of a set_parameters request: "" when applied, else the reason */
+static void set_one(ecu_node *n, const rcl_interfaces__msg__Parameter *p, char *reason,
+                    size_t size) {
+    const char *name = p->name.data != NULL ? p->name.data : "";
+    const rcl_interfaces__msg__ParameterValue *v = &p->value;
+    psr_ecu_gains g = n->set.gains;
+    psr_ecu_error err;
+    ecu_value known;
+    double x;
+    reason[0] = '\0';
+    if (ecu_settings_get(&n->set, name, &known) != 0) {
+        snprintf(reason, size, "parameter '%s' is not declared", name);
+        return;
+    }
+    if (strncmp(name, "controller.", 11) != 0) {
+        snprintf(reason, size, "Trying to set a read-only parameter: %s.", name);
+        return;
+    }
+    if (strcmp(name, "controller.law") == 0) {
+        snprintf(reason, size, "controller.law: the law cannot change in flight");
+        return;
+    }
+    if (v->type == rcl_interfaces__msg__ParameterType__PARAMETER_DOUBLE) {
+        x = v->double_value;
+    } else if (v->type == rcl_interfaces__msg__ParameterType__PARAMETER_INTEGER) {
+        x = (double)v->integer_value;  /* an integer for a double is promoted */
+    } else {
+        snprintf(reason, size, "Wrong parameter type, parameter {%s} is of type {double}", name);
+        return;
+    }
+    ecu_gains_set_field(&g, name + 11, x);
+    if (psr_ecu_set_gains(&n->st, &g, &err) != PSR_ECU_OK) {  /* the integrals are kept */
+        char msg[300];
+        ecu_gains_message(&err, &g, msg, sizeof msg);
+        if (err.reason == PSR_ECU_REASON_OUTSIDE) {
+            snprintf(reason, size, "Parameter %s out of range: %s", name, msg);
+        } else {
+            snprintf(reason, size, "%s", msg);
+        }
+        return;
+    }
+    n->set.gains = g;
+    log_gains(n, "gains changed");
+}
+
+static void serve_set(ecu_node *n) {
+    rcl_interfaces__srv__SetParameters_Request req;
+    rcl_interfaces__srv__SetParameters_Response resp;
+    rmw_request_id_t id;
+    size_t i;
+    for (;;) {
+        rcl_interfaces__srv__SetParameters_Request__init(&req);
+        if (rcl_take_request(&n->set_srv, &id, &req) != RCL_RET_OK) {
+            rcl_reset_error();
+            rcl_interfaces__srv__SetParameters_Request__fini(&req);
+            return;
+        }
+        rcl_interfaces__srv__SetParameters_Response__init(&resp);
+        rcl_interfaces__msg__SetParametersResult__Sequence__init(&resp.results, req.parameters.size);
+        for (i = 0; i < req.parameters.size; i++) {
+            char reason[400];
+            set_one(n, &req.parameters.data[i], reason, sizeof reason);
+            resp.results.data[i].successful = reason[0] == '\0';
+            rosidl_runtime_c__String__assign(&resp.results.data[i].reason, reason);
+        }
+        CHECKED(rcl_send_response(&n->set_srv, &id, &resp));
+        rcl_interfaces__srv__SetParameters_Response__fini(&resp);
+        rcl_interfaces__srv__SetParameters_Request__fini(&req);
+    }
+}
+
+static void serve_get(ecu_node *n) {
+    rcl_interfaces__srv__GetParameters_Request req;
+    rcl_interfaces__srv__GetParameters_Response resp;
+    rmw_request_id_t id;
+    size_t i;
+    for (;;) {
+        rcl_interfaces__srv__GetParameters_Request__init(&req);
+        if (rcl_take_request(&n->get_srv, &id, &req) != RCL_RET_OK) {
+            rcl_reset_error();
+            rcl_interfaces__srv__GetParameters_Request__fini(&req);
+            return;
+        }
+        rcl_interfaces__srv__GetParameters_Response__init(&resp);
+        rcl_interfaces__msg__ParameterValue__Sequence__init(&resp.values, req.names.size);
+        for (i = 0; i < req.names.size; i++) {
+            rcl_interfaces__msg__ParameterValue *out = &resp.values.data[i];
+            ecu_value v;
+            if (ecu_settings_get(&n->set, req.names.data[i].data, &v) != 0) {
+                continue;  /* PARAMETER_NOT_SET, as rclpy answers an undeclared name */
+            }
+            if (v.kind == ECU_V_DOUBLE) {
+                out->type = rcl_interfaces__msg__ParameterType__PARAMETER_DOUBLE;
+                out->double_value = v.d;
+            } else if (v.kind == ECU_V_INT) {
+                out->type = rcl_interfaces__msg__ParameterType__PARAMETER_INTEGER;
+                out->integer_value = v.i;
+            } else {
+                out->type = rcl_interfaces__msg__ParameterType__PARAMETER_STRING;
+                rosidl_runtime_c__String__assign(&out->string_value, v.s);
+            }
+        }
+        CHECKED(rcl_send_response(&n->get_srv, &id, &resp));
+        rcl_interfaces__srv__GetParameters_Response__fini(&resp);
+        rcl_interfaces__srv__GetParameters_Request__fini(&req);
+    }
+}
+
+static void serve_parameters(ecu_node *n) {
+    if (n->have_set) {
+        serve_set(n);
+    }
+    if (n->have_get) {
+        serve_get(n);
+    }
+}
+
+static int open_services(ecu_node *n) {
+    rcl_service_options_t so = rcl_service_get_default_options();
+    n->set_srv = rcl_get_zero_initialized_service();
+    n->get_srv = rcl_get_zero_initialized_service();
+    if (rcl_service_init(&n->set_srv, &n->node,
+                         ROSIDL_GET_SRV_TYPE_SUPPORT(rcl_interfaces, srv, SetParameters),
+                         "~/set_parameters", &so) != RCL_RET_OK) {
+        return -1;
+    }
+    n->have_set = 1;
+    if (rcl_service_init(&n->get_srv, &n->node,
+                         ROSIDL_GET_SRV_TYPE_SUPPORT(rcl_interfaces, srv, GetParameters),
+                         "~/get_parameters", &so) != RCL_RET_OK) {
+        return -1;
+    }
+    n->have_get = 1;
+    return 0;
+}
+
 /* -- set-up and the loop ----------------------------------------------------------- */
 
 static rmw_qos_profile_t samples_qos(size_t depth) {
@@ -948,7 +1096,8 @@ static int wait_for_publishers(ecu_node *n) {
             LOG_INFO("lockstep: waiting for a publisher on %s before subscribing", missing);
             snprintf(logged, sizeof logged, "%s", missing);
         }
-        maybe_diagnostics(n);  /* /diagnostics keeps being served meanwhile */
+        maybe_diagnostics(n);  /* /diagnostics and the parameters keep being served */
+        serve_parameters(n);
         sleep_ns(20000000);
     }
 out:
@@ -1003,7 +1152,8 @@ static void log_gains(const ecu_node *n, const char *what) {
 static void spin(ecu_node *n) {
     rcl_wait_set_t ws = rcl_get_zero_initialized_wait_set();
     size_t nsubs = (size_t)(n->have_accel + n->have_act + n->have_clock);
-    if (rcl_wait_set_init(&ws, nsubs, 0, 0, 0, 0, 0, &n->context, n->alloc) != RCL_RET_OK) {
+    size_t nsrv = (size_t)(n->have_set + n->have_get);
+    if (rcl_wait_set_init(&ws, nsubs, 0, 0, 0, nsrv, 0, &n->context, n->alloc) != RCL_RET_OK) {
         LOG_ERROR("wait set: %s", rcl_get_error_string().str);
         rcl_reset_error();
         n->exit_code = EXIT_ERROR;
@@ -1027,6 +1177,12 @@ static void spin(ecu_node *n) {
         }
         if (n->have_clock) {
             CHECKED(rcl_wait_set_add_subscription(&ws, &n->clock_sub, NULL));
+        }
+        if (n->have_set) {
+            CHECKED(rcl_wait_set_add_service(&ws, &n->set_srv, NULL));
+        }
+        if (n->have_get) {
+            CHECKED(rcl_wait_set_add_service(&ws, &n->get_srv, NULL));
         }
         ret = rcl_wait(&ws, timeout);
         if (ret != RCL_RET_OK && ret != RCL_RET_TIMEOUT) {
@@ -1060,6 +1216,7 @@ static void spin(ecu_node *n) {
             }
         }
         maybe_diagnostics(n);
+        serve_parameters(n);  /* after the answers: a request never delays one */
     }
     CHECKED(rcl_wait_set_fini(&ws));
 }
@@ -1107,6 +1264,12 @@ static void usage(FILE *to) {
 }
 
 static void fini(ecu_node *n) {
+    if (n->have_set) {
+        CHECKED(rcl_service_fini(&n->set_srv, &n->node));
+    }
+    if (n->have_get) {
+        CHECKED(rcl_service_fini(&n->get_srv, &n->node));
+    }
     if (n->have_accel) {
         CHECKED(rcl_subscription_fini(&n->accel_sub, &n->node));
     }
@@ -1252,6 +1415,11 @@ int main(int argc, char **argv) {
         return EXIT_ERROR;
     }
     n->have_diag = 1;
+    if (open_services(n) != 0) {
+        error_line("cannot create the parameter services: %s", rcl_get_error_string().str);
+        fini(n);
+        return EXIT_ERROR;
+    }
     if (!n->realtime) {  /* lockstep follows /clock (use_sim_time) */
         rmw_qos_profile_t q = rmw_qos_profile_default;
         q.depth = 1;

@@ -123,6 +123,12 @@ void ecu_settings_default(ecu_settings *s);
     node_name: for "<node>.<name>: unknown parameter". */
 int ecu_settings_apply(ecu_settings *s, const ecu_value *values, size_t n,
                        const char *node_name, char *msg, size_t msg_size);
+/** The one-line message of a psr_ecu refusal of g (pi_controller's wording). */
+int ecu_gains_message(const psr_ecu_error *err, const psr_ecu_gains *g, char *msg, size_t size);
+/** Set controller.<field> (a gain, not the law) in g; -1 if no such gain. */
+int ecu_gains_set_field(psr_ecu_gains *g, const char *field, double x);
+/** The value of a parameter in force (strings point into s or are constants); -1 if none. */
+int ecu_settings_get(const ecu_settings *s, const char *name, ecu_value *out);
 /** A value as Python's repr writes it (1.0, 1e-06, 'abc', True), for messages. */
 void ecu_repr(const ecu_value *v, char *out, size_t size);
 void ecu_repr_double(double x, char *out, size_t size);

@@ -262,8 +262,8 @@ static int check_spec(const spec *sp, const ecu_value *v, ecu_settings *s, char 
     }
 }
 
-static int gains_message(const psr_ecu_error *err, const psr_ecu_gains *g, char *msg,
-                         size_t size) {
+int ecu_gains_message(const psr_ecu_error *err, const psr_ecu_gains *g, char *msg,
+                      size_t size) {
     char r[40], r2[40];
     const char *name = psr_ecu_status_param(err->status);
     ecu_repr_double(err->value, r, sizeof r);
@@ -273,6 +273,9 @@ static int gains_message(const psr_ecu_error *err, const psr_ecu_gains *g, char 
         break;
     case PSR_ECU_REASON_OUTSIDE:
         snprintf(msg, size, "%s: %s is outside %s", name, r, psr_ecu_status_range(err->status));
+        break;
+    case PSR_ECU_REASON_IN_FLIGHT:
+        snprintf(msg, size, "controller.law: %s cannot change in flight", psr_ecu_law_name(g->law));
         break;
     case PSR_ECU_REASON_NOT_BELOW:
         ecu_repr_double(g->u_min, r, sizeof r);
@@ -389,13 +392,65 @@ int ecu_settings_apply(ecu_settings *s, const ecu_value *values, size_t n,
         memcpy((char *)&s->gains + GAINS[i].off, &x, sizeof x);
     }
     if (psr_ecu_check_gains(&s->gains, &err) != PSR_ECU_OK) {
-        return gains_message(&err, &s->gains, msg, msg_size);
+        return ecu_gains_message(&err, &s->gains, msg, msg_size);
     }
     for (i = 0; i < N_NODE; i++) {
         if (slot[SLOT_NODE + i] != NULL
             && check_spec(&NODE[i], slot[SLOT_NODE + i], s, msg, msg_size) != 0) {
             return -1;
         }
+    }
+    return 0;
+}
+
+/* -- while running (the parameter services) -------------------------------------------- */
+
+int ecu_gains_set_field(psr_ecu_gains *g, const char *field, double x) {
+    size_t i;
+    for (i = 0; i < N_GAINS; i++) {
+        if (strcmp(field, GAINS[i].name) == 0) {
+            memcpy((char *)g + GAINS[i].off, &x, sizeof x);
+            return 0;
+        }
+    }
+    return -1;
+}
+
+int ecu_settings_get(const ecu_settings *s, const char *name, ecu_value *out) {
+    const char *base = (const char *)s;
+    const spec *sp = NULL;
+    int k = slot_of(name);
+    memset(out, 0, sizeof *out);
+    out->name = name;
+    if (k < 0) {
+        return -1;
+    }
+    if ((size_t)k < N_RUN) {
+        sp = &RUN[k];
+    } else if ((size_t)k < SLOT_LAW) {
+        sp = &NODE[(size_t)k - SLOT_NODE];
+    } else if ((size_t)k == SLOT_LAW) {
+        out->kind = ECU_V_STRING;
+        out->s = psr_ecu_law_name(s->gains.law);
+        return 0;
+    } else {
+        out->kind = ECU_V_DOUBLE;
+        memcpy(&out->d, (const char *)&s->gains + GAINS[(size_t)k - SLOT_GAINS].off, sizeof out->d);
+        return 0;
+    }
+    switch (sp->k) {
+    case K_CHOICE:
+        out->kind = ECU_V_STRING;
+        out->s = base + sp->off;
+        break;
+    case K_INT:
+        out->kind = ECU_V_INT;
+        memcpy(&out->i, base + sp->off, sizeof out->i);
+        break;
+    default:
+        out->kind = ECU_V_DOUBLE;
+        memcpy(&out->d, base + sp->off, sizeof out->d);
+        break;
     }
     return 0;
 }
