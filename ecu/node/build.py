@@ -36,7 +36,6 @@ ROS_LIBS = (
     "rcl", "rcl_yaml_param_parser", "rcutils", "rmw", "rosidl_runtime_c",
     "sensor_msgs__rosidl_typesupport_c", "sensor_msgs__rosidl_generator_c",
     "diagnostic_msgs__rosidl_typesupport_c", "diagnostic_msgs__rosidl_generator_c",
-    "rosgraph_msgs__rosidl_typesupport_c", "rosgraph_msgs__rosidl_generator_c",
     "rcl_interfaces__rosidl_typesupport_c", "rcl_interfaces__rosidl_generator_c",
     "std_msgs__rosidl_generator_c", "geometry_msgs__rosidl_generator_c",
     "builtin_interfaces__rosidl_generator_c",

@@ -51,7 +51,6 @@
 #include <rcl_interfaces/msg/set_parameters_result.h>
 #include <rcl_interfaces/srv/get_parameters.h>
 #include <rcl_interfaces/srv/set_parameters.h>
-#include <rosgraph_msgs/msg/clock.h>
 #include <sensor_msgs/msg/imu.h>
 #include <sensor_msgs/msg/joint_state.h>
 
@@ -417,9 +416,9 @@ typedef struct {
     rcl_node_t node;
     rcl_allocator_t alloc;
     rcl_publisher_t pub, diag_pub;
-    rcl_subscription_t accel_sub, act_sub, clock_sub;
+    rcl_subscription_t accel_sub, act_sub;
     rcl_service_t set_srv, get_srv;
-    int have_pub, have_diag, have_accel, have_act, have_clock, have_set, have_get;
+    int have_pub, have_diag, have_accel, have_act, have_set, have_get;
     ecu_settings set;
     psr_ecu_state st;
     ecu_pairing pairs;
@@ -438,8 +437,12 @@ typedef struct {
     char name[256];
 } ecu_node;
 
+/* Steady wall time in realtime (what a valve holds a command for), else sim time: the
+   newest sample's stamp. Why not /clock, as pi_controller: a lockstep plant advances
+   only on our answers, so its /clock is never more than a tick past the newest sample
+   and the watchdog decides the same; not taking /clock halves the controller's
+   wake-ups and messages a tick. */
 static int64_t now_ns(const ecu_node *n) {
-    /* steady wall time in realtime (what a valve holds a command for), else sim time */
     return n->realtime ? mono_ns() : n->sim_now_ns;
 }
 
@@ -763,6 +766,9 @@ static void on_accel(ecu_node *n) {
         return;
     }
     t = (int64_t)sec * 1000000000LL + nsec;
+    if (!n->realtime && t > n->sim_now_ns) {
+        n->sim_now_ns = t;  /* lockstep's sim time: the newest sample (see now_ns) */
+    }
     if (!n->pairing) {
         answer(n, t, a, 0, none);
         return;
@@ -772,13 +778,6 @@ static void on_accel(ecu_node *n) {
     }
     count = ecu_pairing_sample(&n->pairs, t, a, out, ECU_PAIR_BUFFER);
     answer_pairs(n, out, count);
-}
-
-static void on_clock(ecu_node *n) {
-    int64_t ns;
-    if (ecu_decode_clock(n->buf.buffer, n->buf.buffer_length, &ns) == 0) {
-        n->sim_now_ns = ns;
-    }
 }
 
 static void watch(ecu_node *n) {
@@ -1151,7 +1150,7 @@ static void log_gains(const ecu_node *n, const char *what) {
 
 static void spin(ecu_node *n) {
     rcl_wait_set_t ws = rcl_get_zero_initialized_wait_set();
-    size_t nsubs = (size_t)(n->have_accel + n->have_act + n->have_clock);
+    size_t nsubs = (size_t)(n->have_accel + n->have_act);
     size_t nsrv = (size_t)(n->have_set + n->have_get);
     if (rcl_wait_set_init(&ws, nsubs, 0, 0, 0, nsrv, 0, &n->context, n->alloc) != RCL_RET_OK) {
         LOG_ERROR("wait set: %s", rcl_get_error_string().str);
@@ -1175,9 +1174,6 @@ static void spin(ecu_node *n) {
         if (n->have_accel) {
             CHECKED(rcl_wait_set_add_subscription(&ws, &n->accel_sub, NULL));
         }
-        if (n->have_clock) {
-            CHECKED(rcl_wait_set_add_subscription(&ws, &n->clock_sub, NULL));
-        }
         if (n->have_set) {
             CHECKED(rcl_wait_set_add_service(&ws, &n->set_srv, NULL));
         }
@@ -1192,11 +1188,6 @@ static void spin(ecu_node *n) {
             break;
         }
         rcl_reset_error();
-        if (n->have_clock) {
-            while (take(&n->clock_sub, &n->buf)) {
-                on_clock(n);
-            }
-        }
         if (n->have_act && !n->pairs.exact) {
             drain_actuator(n);
         }
@@ -1275,9 +1266,6 @@ static void fini(ecu_node *n) {
     }
     if (n->have_act) {
         CHECKED(rcl_subscription_fini(&n->act_sub, &n->node));
-    }
-    if (n->have_clock) {
-        CHECKED(rcl_subscription_fini(&n->clock_sub, &n->node));
     }
     if (n->have_pub) {
         CHECKED(rcl_publisher_fini(&n->pub, &n->node));
@@ -1419,15 +1407,6 @@ int main(int argc, char **argv) {
         error_line("cannot create the parameter services: %s", rcl_get_error_string().str);
         fini(n);
         return EXIT_ERROR;
-    }
-    if (!n->realtime) {  /* lockstep follows /clock (use_sim_time) */
-        rmw_qos_profile_t q = rmw_qos_profile_default;
-        q.depth = 1;
-        q.reliability = RMW_QOS_POLICY_RELIABILITY_BEST_EFFORT;
-        if (subscribe(n, &n->clock_sub, ROSIDL_GET_MSG_TYPE_SUPPORT(rosgraph_msgs, msg, Clock),
-                      "/clock", q) == 0) {
-            n->have_clock = 1;
-        }
     }
     n->diag_t0 = mono_ns();
     n->diag_next = n->diag_t0 + 1000000000LL;

@@ -29,9 +29,6 @@ int ecu_decode_joint_state_heads(const uint8_t *data, size_t size, int32_t *sec,
                                  uint32_t *nanosec, double heads[3], int has[3],
                                  ecu_wire_error *err);
 
-/** builtin_interfaces/Time of a rosgraph_msgs/Clock. */
-int ecu_decode_clock(const uint8_t *data, size_t size, int64_t *ns);
-
 /** valve_voltage as pi_controller sends it: JointState(name ["servo_valve"], effort [u]),
     frame_id "", pre-serialized once and patched per answer (wire.JointStateEncoder). */
 typedef struct {

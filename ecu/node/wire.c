@@ -133,14 +133,6 @@ int ecu_decode_joint_state_heads(const uint8_t *data, size_t size, int32_t *sec,
     return 0;
 }
 
-int ecu_decode_clock(const uint8_t *data, size_t size, int64_t *ns) {
-    if (size < HDR + 8u || data[0] != 0 || data[1] != 1) {
-        return -1;
-    }
-    *ns = (int64_t)(int32_t)u32_at(data + HDR) * 1000000000LL + (int64_t)u32_at(data + HDR + 4u);
-    return 0;
-}
-
 /* -- valve_voltage ------------------------------------------------------------------ */
 
 static void put_u32(ecu_valve_encoder *e, uint32_t v) {
