@@ -41,7 +41,7 @@ PER_TICK = ("psr_ecu_law.c", "psr_ecu_guard.c")
 #: the flags the library promises to build clean with (docs/ECU.md)
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off", "-O2")
 CPPCHECK = ("cppcheck", "--enable=warning,style,portability", "--error-exitcode=1",
-            "--std=c99", "--inline-suppr", "--quiet")
+            "--std=c99", "--quiet")
 
 #: ControllerParams' fields in the order of psr_ecu_gains (law first)
 GAIN_FIELDS = tuple(name for name in ControllerParams.__dataclass_fields__ if name != "law")

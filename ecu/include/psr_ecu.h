@@ -17,6 +17,9 @@
  * (exp of the leak times, the ns tick); psr_ecu_step, psr_ecu_poll and every
  * other per-tick function use + - * / and compares only, in psr_real.
  *
+ * The per-tick functions do not check their pointers (init and set_gains do);
+ * stamps and clocks are assumed within +-2^62 ns, where no difference overflows.
+ *
  * Number type: psr_real is double unless built with -DPSR_ECU_REAL=float
  * (single-precision FPUs). Parameters are always given and validated in
  * double (they come from a YAML file; the ranges are those of the Python
