@@ -636,3 +636,47 @@ def test_float_closed_loop_metrics_within_half_a_percent(libs: dict, references:
         float_report.setdefault((design, case), {}).update(closed=du, metrics=rel)
         print(f"{design}, {case}: float max |du| {du:.3e} V, paper metrics within {rel:.3e}")
         assert rel < FLOAT_METRIC_BOUND, f"{design}, {case}: float metrics differ by {rel:.3%}"
+
+
+#: gains changed while the loop runs: (tick, changes), per law; the limits narrowed so
+#: that the holds act, then widened again
+GAIN_CHANGES = {
+    "pi": ((300, {"kp": 0.4, "u_min": -2.0, "u_max": 2.0}), (650, {"Ti": 0.05, "u_max": 8.0})),
+    "pi_ride_height": ((300, {"height_gain": 30.0, "u_min": -1.0, "u_max": 1.0}),
+                       (650, {"kp": 0.3, "u_min": -math.inf, "u_max": math.inf})),
+    "skyhook": ((300, {"force_gain": 1e-3, "u_min": -1.0, "u_max": 1.0}),
+                (650, {"sky_damping": 800.0, "force_leak": 0.1, "u_min": -5.0})),
+}
+
+
+@pytest.mark.parametrize("design", ["config case*_integrated.yaml (paper PI), d=0",
+                                    "RIDE_HEIGHT_PI_D1, d=1",
+                                    "COMFORT_D0_10V skyhook at +-10 V, d=0"])
+def test_gain_changes_in_the_closed_loop_equal_in_double(libs: dict,
+                                                        monkeypatch: pytest.MonkeyPatch,
+                                                        design: str) -> None:
+    """The step road with the gains changed twice while running (psr_ecu_set_gains vs
+    law.set_gains, integrals kept): every answer equal, and the changes take effect."""
+    cfg = _config("step", design)
+    setup = Setup(cfg.controller, dt=cfg.run.dt)
+    py = PyController(setup)
+    ctls = [EcuController(libs["gcc", "double"], setup),
+            EcuController(libs["clang", "double"], setup), py]
+    changes = dict(GAIN_CHANGES[setup.controller.law])
+    saturated = []
+
+    def check(answers: list[Command]) -> None:
+        if not all(a == answers[2] for a in answers[:2]):
+            raise AssertionError(f"tick {loop.k - 1}: {answers}")
+        saturated.append(answers[2].saturated)
+        if loop.k in changes:
+            results = [c.set_gains(**changes[loop.k]) for c in ctls]
+            assert results == [None, None, None]
+
+    loop = _InLoop(ctls, check, setup.dt_ns, py.pairing)
+    got = _run_in_loop(monkeypatch, cfg, loop)
+    assert any(saturated[300:650]), "the narrowed limits were never reached"
+    state = ctls[0].law_status()
+    assert {k: state[k] for k in py.law_status()} == py.law_status()
+    unchanged = simulate.run_closed_loop(cfg)
+    assert not np.array_equal(got.series["valve_voltage"], unchanged.series["valve_voltage"])
