@@ -680,3 +680,88 @@ def test_gain_changes_in_the_closed_loop_equal_in_double(libs: dict,
     assert {k: state[k] for k in py.law_status()} == py.law_status()
     unchanged = simulate.run_closed_loop(cfg)
     assert not np.array_equal(got.series["valve_voltage"], unchanged.series["valve_voltage"])
+
+
+class _Recorder:
+    """What pi_controller's per-sample methods touch besides the core: publisher,
+    encoder, logger, diagnostics, run end. Records the published (stamp, volts)."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[int, float]] = []
+
+    def encode(self, sec: int, nanosec: int, u: float) -> tuple[int, float]:
+        return sec * 1_000_000_000 + nanosec, u
+
+    def publish(self, data: Any = None) -> None:
+        if data is not None:
+            self.sent.append(data)
+
+    def wait_for_all_acked(self, _timeout: Any) -> bool:
+        return True
+
+    def sample(self, _now: int) -> None:
+        pass
+
+    def __getattr__(self, name: str) -> Callable[..., None]:  # logger.info/error/warning
+        return lambda *args, **kwargs: None
+
+
+@pytest.mark.parametrize("name", sorted(SCRIPT_GAINS))
+def test_the_python_twin_is_pi_controllers_own_code(monkeypatch: pytest.MonkeyPatch,
+                                                    name: str) -> None:
+    """PyController (the reference the C is held to) against nodes/pi_controller.py's own
+    _answer, _watch, _enter_failsafe, _send_zero, _resume and on_shutdown, run on a
+    stand-in node (no rclpy) with the script's clock: the same commands, the same counts."""
+    from pneumatic_suspension_ros.nodes import pi_controller as node_module
+    cls = node_module.PiControllerNode
+    setup = Setup(SCRIPT_GAINS[name])
+    events = _script(setup, seed=5)
+
+    class StandIn:
+        _answer, _watch, _enter_failsafe = cls._answer, cls._watch, cls._enter_failsafe
+        _send_zero, _resume, on_shutdown = cls._send_zero, cls._resume, cls.on_shutdown
+
+    node: Any = StandIn()
+    core = PyController(setup)  # the gate, watchdog and law as pi_controller builds them
+    rec = _Recorder()
+    node.__dict__.update(
+        law=core.law, pairing=core.pairing, realtime=True, gate=core.gate,
+        watchdog=core.watchdog, failsafe=False, failsafe_sent_ms=math.nan,
+        actuator_rejected=0, held=0, saturated=0, answered=0, zero_commands=0,
+        dt_ns=setup.dt_ns, stale_ns=setup.stale_ticks * setup.dt_ns, run_end=rec,
+        encoder=rec, pub=rec, diagnostics=rec, _await_readers=0,
+        unpaired={"sprung_accel": 0, "actuator_state": 0},
+        pairs=type("Pairs", (), {"exact": True, "age_counts": [0] * 4})())
+    clock = [0]
+    node.get_logger = lambda: rec
+    node._now_ns = lambda: clock[0]
+    monkeypatch.setattr(node_module.time, "monotonic_ns", lambda: clock[0])
+    twin = PyController(setup)
+    expected: list[tuple[int, float]] = []
+    for e in events:
+        if e[0] == "s":
+            clock[0] = e[4]
+            sec, nanosec = divmod(e[1], 1_000_000_000)
+            node._answer(sec, nanosec, e[1], e[2], e[3] if node.pairing else None)
+            c = twin.step(*e[1:])
+        elif e[0] == "p":
+            clock[0] = e[1]
+            node._watch()
+            c = twin.poll(e[1])
+        elif e[0] == "g":
+            try:
+                node.law.set_gains(**e[1])
+            except ParameterError:
+                pass
+            twin.set_gains(**e[1])
+            continue
+        else:
+            clock[0] = e[1]
+            node.on_shutdown()
+            expected.append((twin.shutdown(e[1]), 0.0))
+            continue
+        expected += [(c.zero_stamp_ns, 0.0)] * c.zero + [(c.stamp_ns, c.u)] * c.answer
+    assert rec.sent == expected
+    assert (node.answered, node.held, node.saturated, node.zero_commands, node.failsafe) == \
+        (twin.answered, twin.held, twin.saturated, twin.zero_commands, twin.failsafe)
+    assert len(expected) > 300 and twin.zero_commands >= 5  # trips, repeats, the final 0 V
