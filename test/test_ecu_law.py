@@ -156,13 +156,28 @@ def test_per_tick_code_calls_nothing_outside_the_library(cc: str, tmp_path: Path
 
 
 def test_header_builds_as_cxx_and_with_a_custom_real(tmp_path: Path) -> None:
-    """A C++ node or an ECU project may include the header (extern "C")."""
+    """A C++ node or an ECU project may include the header and link the C objects
+    (extern "C"), here with psr_real float."""
     _need("g++")
-    src = tmp_path / "use.cpp"
-    src.write_text('#include "psr_ecu.h"\nint main() { psr_ecu_state s; '
-                   'return sizeof s.law.output == sizeof(float) ? 0 : 1; }\n')
+    objs = []
+    for src in SOURCES:
+        objs.append(str(tmp_path / (src.stem + ".o")))
+        run_tool(["gcc", *CFLAGS, "-DPSR_ECU_REAL=float", f"-I{INCLUDE}", "-c", str(src),
+                  "-o", objs[-1]])
+    use = tmp_path / "use.cpp"
+    use.write_text('#include "psr_ecu.h"\n'
+                   "int main() {\n"
+                   "    psr_ecu_params p; psr_ecu_state st; psr_ecu_command cmd;\n"
+                   "    psr_ecu_sample s = {1000000, 0.5f, 0.0f, 0.0f, 0.0f, 0};\n"
+                   "    psr_ecu_params_default(&p);\n"
+                   "    p.gains.kp = 1.0;\n"
+                   "    if (psr_ecu_init(&st, &p, 0) != PSR_ECU_OK) return 2;\n"
+                   "    psr_ecu_step(&st, &s, 1000000, &cmd);\n"
+                   "    return sizeof cmd.u == sizeof(float) && cmd.answer && cmd.u == -0.5f"
+                   " + -0.5f * 0.001f ? 0 : 1;\n"
+                   "}\n")
     run_tool(["g++", "-Wall", "-Wextra", "-Werror", "-DPSR_ECU_REAL=float", f"-I{INCLUDE}",
-              str(src), "-o", str(tmp_path / "use")])
+              str(use), *objs, "-lm", "-o", str(tmp_path / "use")])
     assert subprocess.run([str(tmp_path / "use")], check=False).returncode == 0
 
 
