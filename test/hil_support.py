@@ -17,6 +17,8 @@ from typing import Any
 
 import pytest
 
+from pneumatic_suspension_ros.launch.graph import CONTROLLER_EXES, CONTROLLERS
+
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -31,6 +33,8 @@ QOS_STATUS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryP
 MS = 1_000_000
 
 OK, WARN, ERROR = 0, 1, 2
+
+__all__ = ["CONTROLLER_EXES", "CONTROLLERS"]  # for the modules that take controller_fixture
 
 
 def stamp_ns(stamp: Any) -> int:
@@ -181,6 +185,14 @@ def prime_answers(probe: Probe, send: Callable[[int], None], answers: list[Recei
                      timeout, f"the answer to priming sample {k - 1}")
     answers.clear()
     return k
+
+
+@pytest.fixture(name="controller", params=CONTROLLERS)
+def controller_fixture(request) -> str:
+    """python or ecu: which implementation runs as pi_controller (docs/ECU.md); its
+    executable is CONTROLLER_EXES[controller]. Import controller_fixture into a test
+    module to run its tests against both."""
+    return request.param
 
 
 @pytest.fixture(name="probe")

@@ -1,5 +1,8 @@
 """Fault injection into the installed pi_controller: the test process plays the rig.
 
+Every test runs against both controllers (controller_fixture: the Python node and
+ecu_controller, the C node on rcl, docs/ECU.md).
+
 Every sample is published by an in-process probe on the test's own domain and
 the controller's answers are checked against model.controller.PIDController
 fed only the samples the guard should let through: bit-equal, so a single bad
@@ -16,7 +19,7 @@ import time
 import pytest
 
 from hil_support import ERROR, MS, OK, WARN, prime_answers, set_stamp, stamp_ns
-from hil_support import probe_fixture  # noqa: F401
+from hil_support import CONTROLLER_EXES, controller_fixture, probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.model import ControllerParams, PIDController
 
 from sensor_msgs.msg import Imu, JointState  # noqa: E402  (after hil_support's importorskip)
@@ -29,8 +32,9 @@ DT = 1e-3
 PRIMING = 100_000
 
 
-def start_controller(spawn, install_exe, *params: str, name: str = "pi_controller"):
-    cmd = [str(install_exe("pi_controller")), "--ros-args", "-p", "mode:=realtime",
+def start_controller(spawn, install_exe, *params: str, name: str = "pi_controller",
+                     controller: str = "python"):
+    cmd = [str(install_exe(CONTROLLER_EXES[controller])), "--ros-args", "-p", "mode:=realtime",
            "-p", f"controller.kp:={KP}", "-p", f"controller.Ti:={TI}",
            "-p", "controller.u_min:=-10.0", "-p", "controller.u_max:=10.0"]
     for p in params:
@@ -84,8 +88,9 @@ class Rig:
 
 
 def test_non_finite_and_impossible_samples_never_reach_integrator_or_output(
-        spawn, install_exe, probe) -> None:
-    ctrl = start_controller(spawn, install_exe, "stale_ticks:=100000", "max_abs_accel:=500.0")
+        spawn, install_exe, probe, controller) -> None:
+    ctrl = start_controller(spawn, install_exe, "stale_ticks:=100000", "max_abs_accel:=500.0",
+                            controller=controller)
     rig = Rig(probe)
     rig.connect()
     ref = PIDController(ControllerParams(kp=KP, Ti=TI, u_min=-10.0, u_max=10.0), DT)
@@ -116,8 +121,9 @@ def test_non_finite_and_impossible_samples_never_reach_integrator_or_output(
     assert st.level == OK and st.num("rejected") == bad
 
 
-def test_duplicates_and_out_of_order_stamps_are_ignored(spawn, install_exe, probe) -> None:
-    ctrl = start_controller(spawn, install_exe, "stale_ticks:=100000")
+def test_duplicates_and_out_of_order_stamps_are_ignored(spawn, install_exe, probe,
+                                                        controller) -> None:
+    ctrl = start_controller(spawn, install_exe, "stale_ticks:=100000", controller=controller)
     rig = Rig(probe)
     rig.connect()
     ref = PIDController(ControllerParams(kp=KP, Ti=TI, u_min=-10.0, u_max=10.0), DT)
@@ -170,8 +176,9 @@ def wind_up_then_fall_silent(rig: Rig, probe) -> tuple[int, float, float]:
 
 
 def test_stale_input_goes_to_zero_volts_with_error_and_resumes_reset(
-        spawn, install_exe, probe) -> None:
-    ctrl = start_controller(spawn, install_exe, f"stale_ticks:={STALE_TICKS}")
+        spawn, install_exe, probe, controller) -> None:
+    ctrl = start_controller(spawn, install_exe, f"stale_ticks:={STALE_TICKS}",
+                            controller=controller)
     rig = Rig(probe)
     rig.connect()
     last_k, t_last, _ = wind_up_then_fall_silent(rig, probe)
@@ -198,17 +205,18 @@ def test_stale_input_goes_to_zero_volts_with_error_and_resumes_reset(
 
 @pytest.mark.realtime
 def test_stale_input_reaches_zero_volts_within_200_ms_of_the_timeout(
-        spawn, install_exe, probe) -> None:
-    start_controller(spawn, install_exe, f"stale_ticks:={STALE_TICKS}")
+        spawn, install_exe, probe, controller) -> None:
+    start_controller(spawn, install_exe, f"stale_ticks:={STALE_TICKS}", controller=controller)
     rig = Rig(probe)
     rig.connect()
     _, _, latency = wind_up_then_fall_silent(rig, probe)
     assert latency < STALE_TICKS * DT + 0.2, latency
 
 
-def test_saturation_with_anti_windup_is_reported(spawn, install_exe, probe) -> None:
+def test_saturation_with_anti_windup_is_reported(spawn, install_exe, probe, controller) -> None:
     ctrl = start_controller(spawn, install_exe, "stale_ticks:=100000",
-                            "controller.u_min:=-1.0", "controller.u_max:=1.0")
+                            "controller.u_min:=-1.0", "controller.u_max:=1.0",
+                            controller=controller)
     rig = Rig(probe)
     rig.connect()
     ref = PIDController(ControllerParams(kp=KP, Ti=TI, u_min=-1.0, u_max=1.0), DT)
@@ -223,8 +231,8 @@ def test_saturation_with_anti_windup_is_reported(spawn, install_exe, probe) -> N
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_final_zero_volts_on_shutdown(spawn, install_exe, probe, sig) -> None:
-    ctrl = start_controller(spawn, install_exe, "stale_ticks:=100000")
+def test_final_zero_volts_on_shutdown(spawn, install_exe, probe, controller, sig) -> None:
+    ctrl = start_controller(spawn, install_exe, "stale_ticks:=100000", controller=controller)
     rig = Rig(probe)
     rig.connect()
     for k in range(50):
