@@ -542,6 +542,8 @@ def build_parser() -> argparse.ArgumentParser:
 DELEGATED = {
     "report": ("pneumatic_suspension_ros.report", "tables, CSV and plots from recorded bags"),
     "bag-recover": ("pneumatic_suspension_ros.bag.recover", "recover a killed recorder's bag"),
+    "lifecycle": ("pneumatic_suspension_ros.nodes.lifecycle_client",
+                  "get or change a managed node's lifecycle state (ros2 lifecycle's job)"),
 }
 
 

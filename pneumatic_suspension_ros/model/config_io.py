@@ -65,7 +65,7 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     # the input guards (docs/HIL.md)
     "pi_controller": {"sched_priority", "cpu_affinity", "cpu_wake_latency", "stale_ticks",
                       "max_abs_accel", "failsafe_period", "wait_valve_subscribers", "start_timeout",
-                      "idle_timeout", "actuator_pairing", "actuator_max_age_ticks"},
+                      "idle_timeout", "actuator_pairing", "actuator_max_age_ticks", "autostart"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete",
                     "take_period",
                     "start_timeout", "idle_timeout"},

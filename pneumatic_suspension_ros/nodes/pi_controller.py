@@ -20,7 +20,16 @@ are loop.watchdog's; the loop wakes at the watchdog's deadline, and the node
 talks UDP only (nodes/dds_transport.py: a shared-memory publish to a dead
 reader blocked the fail-safe for 1 s).
 
-Hot path (issue 10): sprung_accel and actuator_state are taken raw and only
+Managed (docs/NODES.md "Lifecycle"): a lifecycle node whose states decide
+what the valve is told (loop/managed.ValveStates): the law only when
+active, 0 V answers while inactive, nothing unconfigured; activate resets
+the law, deactivate sends 0 V at once; an error while active sends the
+fail-safe 0 V and goes through error processing to unconfigured. Configure
+builds the law, guard and publisher from the parameters as they are then
+(set while unconfigured, validated by the core). autostart (default true)
+configures and activates at start, as a plain run always did.
+
+Hot path: sprung_accel and actuator_state are taken raw and only
 the fields the law uses are read (wire.decode_imu: stamp and
 linear_acceleration.z; wire_state.decode_joint_state_heads: stamp, position[0],
 velocity[0], effort[0]); valve_voltage goes out pre-serialized
@@ -37,19 +46,24 @@ import time
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
 from ..wire import JointStateEncoder, decode_imu
 from ..wire_state import decode_joint_state_heads
 from ..model.laws import SensorReading, make_law
-from ..model.params import ControllerParams, ParameterError
+from ..model.params import ControllerParams, ParameterError, param_fields
+from ..loop.managed import ValveStates, ZeroCommand
 from ..loop.pairing import ActuatorPairing
 from ..loop.watchdog import Action, Feed, StalenessWatchdog
 from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
 from .diagnostics import ERROR, OK, WARN, Diagnostics
+from .hot_loop import HotLoop
+from .lifecycle import FAILURE, SUCCESS, autostart, autostart_param, init_lifecycle
 from .params import NodeParam
-from .process import run_node
+from .process import EXIT_ERROR, STOP, run_node
 from .qos import QOS_SAMPLES
 from .scheduling import (
     cpu_affinity_param,
@@ -77,7 +91,7 @@ _MAX_POLL = 0.05
 _TRANSPORT_NOTE = ""
 
 
-class PiControllerNode(SuspensionNode):
+class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
     """PI controller: sprung_accel (Imu) -> valve_voltage (JointState effort, V)."""
 
     NAME = "pi_controller"
@@ -108,61 +122,150 @@ class PiControllerNode(SuspensionNode):
                   "actuator_state not newer than k and at most this much older; none: a bad "
                   "reading (held output)", 0, 1000, "ticks"),
         *end_params(),
+        autostart_param(),
     )
 
     def __init__(self) -> None:
         super().__init__()
-        params = self.groups["controller"]
-        assert isinstance(params, ControllerParams)
-        self.law = make_law(params, self.run_params.dt)
-        self.pairing = self.law.needs_actuator_state
         self.realtime = self.run_params.mode == "realtime"
+        # lockstep judges staleness in sim time, which only the plant advances, and only
+        # an integrated plant waits for this controller (otherwise it may run ahead of it)
+        self.judged = self.realtime or self.run_params.configuration == "integrated"
+        self.stale_ns = self.param("stale_ticks") * self.dt_ns
+        self.valve = ValveStates(self.dt_ns, max(int(self.param("failsafe_period") * 1e9), 1))
+        self.law = None  # made by configure, from the parameters as they are then
+        self.pairing = False
+        self.gate: SampleGate | None = None
+        self.watchdog: StalenessWatchdog | None = None
+        self.pub = None
+        self._subs: list | None = None   # the 1 kHz inputs, opened by run() once configured
+        self._release = False             # cleanup/error: run() closes the inputs
+        self._fault: str | None = None    # an error while active, for on_deactivate
+        self._actuator_sub = None  # realtime: drained before each answer (_take_actuator)
+        self.actuator_rejected = 0
+        self.undecodable = {"sprung_accel": 0, "actuator_state": 0}
+        self.answered = 0
+        self.zero_commands = 0  # fail-safe, lifecycle and final 0 V commands (not answers)
+        self.held = 0
+        self.saturated = 0
+        self.failsafe = False  # output forced to 0 V: the input is stale
+        self.failsafe_sent_ms = float("nan")  # last trip: last good sample -> 0 V published
+        self._reported = {"rejected": 0, "saturated": 0}
+        self.run_end = make_run_end(self)
+        self.encoder = JointStateEncoder("", "servo_valve")  # valve_voltage, pre-serialized
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.answered)
+        init_lifecycle(self, self._on_shutdown_transition)
+        if _TRANSPORT_NOTE:
+            self.get_logger().info(_TRANSPORT_NOTE)
+
+    # -- lifecycle transitions (loop/managed.py decides what the valve is told) -------
+    def _controller_params(self) -> ControllerParams:
+        """The controller group as its parameters are now (set while unconfigured)."""
+        values = {name: self.get_parameter(f"controller.{name}").value
+                  for name, _, _ in param_fields(ControllerParams)}
+        return ControllerParams.from_mapping(values)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Build the law, the guard and the valve publisher; a bad value refuses, named."""
+        try:
+            params = self._controller_params()
+            law = make_law(params, self.run_params.dt)
+        except (ParameterError, ValueError) as exc:
+            self.get_logger().error(f"configure refused: {exc}")
+            return FAILURE
+        self.law = law
+        self.pairing = law.needs_actuator_state
         # sprung_accel (sec, nanosec, accel) with actuator_state (travel, rate, force)
         self.pairs: ActuatorPairing[tuple[int, int, float], tuple[float, float, float]] = \
             ActuatorPairing(self._exact_pairing(), self.dt_ns,
                             self.param("actuator_max_age_ticks"))
         self.unpaired = self.pairs.unpaired
-        self._actuator_sub = None  # realtime: drained before each answer (_take_actuator)
-        self.actuator_rejected = 0
-        self.undecodable = {"sprung_accel": 0, "actuator_state": 0}
-        self.answered = 0
-        self.zero_commands = 0  # fail-safe and final 0 V commands (not answers)
-        self.held = 0
-        self.saturated = 0
-        # lockstep judges staleness in sim time, which only the plant advances, and only
-        # an integrated plant waits for this controller (otherwise it may run ahead of it)
-        judged = self.realtime or self.run_params.configuration == "integrated"
-        self.stale_ns = self.param("stale_ticks") * self.dt_ns
         # the gate judges values and stamp order (any stamp after a gap: a restarted
         # source); the 0 V decisions are the watchdog's, on the same timeout
         self.gate = SampleGate(GateLimits.symmetric(self.param("max_abs_accel")),
-                               stale_after_ns=self.stale_ns if judged else None)
+                               stale_after_ns=self.stale_ns if self.judged else None)
         self.watchdog = StalenessWatchdog(
             self.stale_ns, max(int(self.param("failsafe_period") * 1e9), 1),
-            self.dt_ns) if judged else None
-        self.failsafe = False  # output forced to 0 V: the input is stale
-        self.failsafe_sent_ms = float("nan")  # last trip: last good sample -> 0 V published
-        self._reported = {"rejected": 0, "saturated": 0}
-        self.run_end = make_run_end(self)
+            self.dt_ns) if self.judged else None
+        self.failsafe = False
         self.pub = self.create_publisher(JointState, "valve_voltage", QOS_SAMPLES)
         need = self.param("wait_valve_subscribers")
         if need < 0:
             need = 1 if self.run_params.configuration == "integrated" else 0
         self._await_readers = 0 if self.realtime else need
-        self.encoder = JointStateEncoder("", "servo_valve")  # valve_voltage, pre-serialized
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.answered)
+        self.valve.configure()
+        self._release = False
         self.get_logger().info(
             f"input guard: |a| <= {self.param('max_abs_accel'):g} m/s^2, stale after "
             f"{self.param('stale_ticks')} ticks"
-            + ("" if judged else " (not judged: a lockstep plant that is not integrated "
+            + ("" if self.judged else " (not judged: a lockstep plant that is not integrated "
                "does not wait for this controller)"))
         if self.run_params.configuration != "integrated":
             self.get_logger().info(
                 f"configuration {self.run_params.configuration}: the plant ignores valve_voltage")
-        if _TRANSPORT_NOTE:
-            self.get_logger().info(_TRANSPORT_NOTE)
-        self._log_gains("gains")
+        self._log_gains("configured, inactive (valve 0 V): gains")
+        return SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Engage: the law from a reset state (integrators, filters, bias tracker)."""
+        assert self.law is not None
+        self.law.reset()
+        self.valve.activate()
+        self.get_logger().info("active: the law drives the valve (from a reset state)")
+        self.diagnostics.publish()
+        return SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Disengage: 0 V now, held; an error while active leaves through here (ERROR)."""
+        self._publish_zero(self.valve.deactivate(self._now_ns()))
+        assert self.law is not None
+        self.law.reset()
+        if self._fault is not None:
+            return TransitionCallbackReturn.ERROR
+        self.get_logger().info("inactive: valve 0 V, held until activated")
+        self.diagnostics.publish()
+        return SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.valve.cleanup()
+        self._unconfigure()
+        self.get_logger().info("unconfigured: valve publisher and inputs released")
+        return SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Error processing: the fail-safe 0 V (if not sent yet), then unconfigured."""
+        zero = self.valve.error(self._now_ns())
+        if zero is not None and self.pub is not None:
+            self._publish_zero(zero)
+        self.get_logger().error(f"error processing ({self._fault or 'a transition failed'}): "
+                                "valve 0 V; unconfigured, configure to start again")
+        self._fault = None
+        self._unconfigure()
+        self.diagnostics.publish()
+        return SUCCESS
+
+    def _on_shutdown_transition(self, state: LifecycleState) -> TransitionCallbackReturn:
+        zero = self.valve.shutdown(self._now_ns())
+        if zero is not None and self.pub is not None:
+            self._publish_zero(zero)
+        self.finish()
+        return SUCCESS
+
+    def _unconfigure(self) -> None:
+        """Publisher now; the inputs once the hot loop is out (run() closes them)."""
+        if self.pub is not None:
+            self.pub.wait_for_all_acked(Duration(seconds=1.0))  # the 0 V reaches the valve
+            self.destroy_publisher(self.pub)
+            self.pub = None
+        self.law = None
+        self._release = True
+
+    def _on_fault(self, exc: Exception) -> None:
+        """An error while active: the fail-safe 0 V first, then deactivate -> error processing."""
+        self._fault = f"{type(exc).__name__}: {exc}"
+        self.get_logger().error(f"error while active: {self._fault}")
+        self.trigger_deactivate()
 
     def _exact_pairing(self) -> bool:
         """auto: exact in lockstep (bit-exact, the plant waits), newest in realtime."""
@@ -238,6 +341,9 @@ class PiControllerNode(SuspensionNode):
         enough, loop.pairing) has no reading: judged as non-finite, like a
         non-finite actuator_state.
         """
+        valve = self.valve
+        if not valve.configured:  # in flight across a cleanup: unconfigured answers nothing
+            return
         # lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock
         now = time.monotonic_ns() if self.realtime else t
         self.run_end.sample(now)
@@ -257,14 +363,24 @@ class PiControllerNode(SuspensionNode):
                 else verdict is Verdict.RESUMED
             if resumed:
                 self._resume()
-            reading = SensorReading(a) if actuator is None else SensorReading(a, *actuator)
-            u = self.law.update(reading)
-            if self.law.saturated:
-                self.saturated += 1
+            if valve.drives:  # inactive: the law is not run (activate resets it anyway)
+                reading = SensorReading(a) if actuator is None else SensorReading(a, *actuator)
+                try:
+                    u = self.law.update(reading)
+                    if not math.isfinite(u):
+                        raise ArithmeticError(f"the law's output is {u!r} V")
+                except Exception as exc:  # noqa: BLE001  any: the valve must not follow it
+                    self._on_fault(exc)
+                    return
+                if self.law.saturated:
+                    self.saturated += 1
+            else:
+                u = None
         else:  # a bad value: answered with the held output, never used; feeds nothing
             self._watch()
             self.held += 1
             u = self.law.output
+        u = valve.answer(t, u, now)  # 0 V unless active
         data = self.encoder.encode(sec, nanosec, u)  # the sample's own stamp
         if self._await_readers:
             self._wait_for_valve_readers()
@@ -301,8 +417,10 @@ class PiControllerNode(SuspensionNode):
             self._send_zero(now)
 
     def _between(self) -> None:
-        """After every wake-up: the watchdog first, then the rig mode's end conditions."""
+        """After every wake-up: the watchdog, the inactive hold, the rig mode's end."""
         self._watch()
+        if self.pub is not None and (held := self.valve.poll(self._now_ns())) is not None:
+            self._publish_zero(held)
         if self.run_end.enabled:
             now = time.monotonic_ns()
             reason = self.run_end.check(now)
@@ -314,6 +432,9 @@ class PiControllerNode(SuspensionNode):
         """Sleep until the watchdog's next deadline (at most _MAX_POLL): trips on time."""
         wd = self.watchdog
         deadline = None if wd is None or not self.realtime else wd.next_deadline_ns()
+        hold = self.valve.next_deadline_ns() if self.realtime else None
+        if hold is not None:
+            deadline = hold if deadline is None else min(deadline, hold)
         if deadline is None:
             return _MAX_POLL
         return min(_MAX_POLL, max(deadline - time.monotonic_ns(), 0) * 1e-9)
@@ -341,10 +462,14 @@ class PiControllerNode(SuspensionNode):
         wd = self.watchdog
         elapsed = max((wd.age_ns(now) or 0) if wd is not None else 0, 0)
         stamp = failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns)
-        sec, nanosec = divmod(stamp, 1_000_000_000)
+        self._publish_zero(ZeroCommand(stamp, "fail-safe"))
+        return stamp
+
+    def _publish_zero(self, zero: ZeroCommand) -> None:
+        assert self.pub is not None
+        sec, nanosec = divmod(zero.stamp_ns, 1_000_000_000)
         self.pub.publish(self.encoder.encode(sec, nanosec, 0.0))
         self.zero_commands += 1
-        return stamp
 
     def _resume(self) -> None:
         """First good sample after a gap (or ever): start again from a reset integrator."""
@@ -363,7 +488,7 @@ class PiControllerNode(SuspensionNode):
                 if isinstance(value, int) and not isinstance(value, bool):
                     value = float(value)
                 changes[p.name[len("controller."):]] = value
-        if not changes:
+        if not changes or self.law is None:  # unconfigured: configure validates them
             return SetParametersResult(successful=True)
         try:
             self.law.set_gains(**changes)  # the integrals are kept: a bumpless gain change
@@ -373,6 +498,13 @@ class PiControllerNode(SuspensionNode):
         return SetParametersResult(successful=True)
 
     def _status(self) -> tuple[int, str, dict[str, object]]:
+        v = self.valve
+        managed: dict[str, object] = {
+            "lifecycle_state": v.state, "activations": v.activations,
+            "inactive_answers": v.zero_answers, "held_zero_commands": v.held_zeros}
+        if self.law is None:
+            return OK, f"{v.state}: no valve commands (configure, then activate)", {
+                **managed, "answered": self.answered}
         p, g, wd = self.law.params, self.gate, self.watchdog
         age = (wd if wd is not None else g).age_ns(self._now_ns())
         new_rejected = g.rejected - self._reported["rejected"]
@@ -383,6 +515,8 @@ class PiControllerNode(SuspensionNode):
                                   "valve 0 V until fresh data")
         elif g.state is StreamState.WAITING:
             level, text = WARN, "waiting for sprung_accel"
+        elif not v.drives:
+            level, text = OK, f"{v.state}: valve 0 V (activate to engage)"
         else:
             problems = []
             if new_rejected:
@@ -409,11 +543,56 @@ class PiControllerNode(SuspensionNode):
                    for i, n in enumerate(self.pairs.age_counts)}}
                if self.pairing else {}),
             "kp": p.kp, "Ti": p.Ti, "Td": p.Td,
-            "u_min": p.u_min, "u_max": p.u_max, "last_voltage": self.law.output,
+            "u_min": p.u_min, "u_max": p.u_max,
+            "last_voltage": self.law.output if v.drives else 0.0, **managed,
         }
         return level, text, values
 
     def run(self) -> int:
+        """Autostart (or wait for a client), then the hot loop whenever configured."""
+        if self.param("autostart"):
+            why = autostart(self)
+            if why is not None:
+                self.get_logger().error(f"autostart: {why}")
+                self.finish(EXIT_ERROR)
+        else:
+            self.get_logger().info("unconfigured: waiting for a lifecycle client "
+                                   "(pneumatic-suspension lifecycle pi_controller configure)")
+        wake = None
+        try:
+            while not self.done and not STOP:
+                if not self.valve.configured:
+                    self._spin_services()
+                    continue
+                subs = self._open_inputs()
+                if subs is None:  # stopped (or gave up) while waiting for its inputs
+                    break
+                if wake is None:
+                    # cpu_affinity on: the CPU beside the plant's (DDS threads too)
+                    pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
+                                self.get_logger())
+                    wake = hold_cpu_wake_latency(self.param("cpu_wake_latency"),
+                                                 self.get_logger())
+                self._spin_hot(subs)
+                self._close_inputs()
+        finally:
+            if wake is not None:
+                wake.close()
+        self.on_shutdown()
+        return self.exit_code
+
+    def _spin_services(self, period: float = 0.05) -> None:
+        """Unconfigured: only the node's services (lifecycle, parameters) and timers."""
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        try:
+            while not self.done and not STOP and not self.valve.configured:
+                executor.spin_once(timeout_sec=period)
+        finally:
+            executor.remove_node(self)
+            executor.shutdown()
+
+    def _open_inputs(self) -> list | None:
         inputs = [(Imu, "sprung_accel", self._on_accel)]
         if self.pairing:
             # realtime: actuator_state first, so a wake-up with both ready takes it first
@@ -421,26 +600,39 @@ class PiControllerNode(SuspensionNode):
             inputs.insert(at, (JointState, "actuator_state", self._on_actuator))
         raw = ("sprung_accel", "actuator_state")  # decoded here (wire, wire_state)
         subs = self.open_sample_inputs(inputs, raw=raw)
-        if subs is not None and self.pairing and not self.pairs.exact:
+        if subs is None:
+            return None
+        if self.pairing and not self.pairs.exact:
             self._actuator_sub = subs[0]
-        wake, answered = None, []
-        if subs is not None:
-            # HotLoop services the node after an answer, not as the next sample comes
-            answered = [subs[[topic for _, topic, _ in inputs].index("sprung_accel")]]
-            # cpu_affinity on: the CPU beside the plant's (DDS threads too)
-            pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
-                        self.get_logger())
-            wake = hold_cpu_wake_latency(self.param("cpu_wake_latency"), self.get_logger())
+        self._subs = subs
+        self._answered_sub = subs[[topic for _, topic, _ in inputs].index("sprung_accel")]
+        return subs
+
+    def _spin_hot(self, subs: list) -> None:
+        """HotLoop until finished, or cleanup/error processing released the inputs."""
+        # HotLoop services the node after an answer, not as the next sample comes
+        hot = HotLoop(self, subs, service_after=[self._answered_sub])
         try:
-            return self.spin_hot_until_done(subs, poll=self._poll_timeout,
-                                            between=self._between, service_after=answered)
+            while not self.done and not STOP and not self._release:
+                hot.spin(self._poll_timeout())
+                self._between()
         finally:
-            if wake is not None:
-                wake.close()
+            hot.close()
+
+    def _close_inputs(self) -> None:
+        if self._release and self._subs is not None:
+            for sub in self._subs:
+                self.destroy_subscription(sub)
+            self._subs = self._actuator_sub = None
+        self._release = False
 
     def on_shutdown(self) -> None:
         """Leave the valve at 0 V: a last command, acknowledged before the process goes."""
         self.failsafe = True
+        if self.pub is None:
+            self.get_logger().info(f"{self.valve.state}: no valve publisher, nothing to send; "
+                                   f"answered {self.answered} samples")
+            return
         self._send_zero(self._now_ns())
         acked = self.pub.wait_for_all_acked(Duration(seconds=1.0))
         g = self.gate

@@ -1,0 +1,177 @@
+"""What a managed controller may tell the valve in each lifecycle state (ROS-free).
+
+Why a core of its own: the Python and the C controller obey one contract
+(docs/NODES.md "Lifecycle"), and the rules are timing rules a fake clock
+can test: only `active` drives the valve with the law's output; every other
+state sends 0 V or nothing; leaving `active` (deactivate, an error, shutdown)
+sends one 0 V at once, stamped one tick past the last answer
+(model.safety.failsafe_stamp_ns), and holds it; activation starts the law
+from a reset state. A configured controller answers each sample it is sent,
+0 V while inactive: the lockstep plant steps on answers and would stall
+otherwise, and a rig's valve driver hears a fresh "valve closed" each tick
+instead of a silence its own watchdog would have to judge.
+Without samples an inactive controller repeats the 0 V every `hold_period`
+(a valve driver that holds the newest command by stamp keeps it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+from ..model.safety import failsafe_stamp_ns
+
+#: lifecycle_msgs/State labels of the primary states and the transition states
+UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED = "unconfigured", "inactive", "active", "finalized"
+PRIMARY_STATES = (UNCONFIGURED, INACTIVE, ACTIVE, FINALIZED)
+#: the valve commands a state allows: None (nothing: no publisher), "zero" or "law"
+VALVE_IN_STATE = {UNCONFIGURED: None, INACTIVE: "zero", ACTIVE: "law", FINALIZED: None}
+
+
+class Transition(str, Enum):
+    """The lifecycle_msgs/Transition labels a client asks for (ros2 lifecycle set)."""
+
+    CONFIGURE = "configure"
+    CLEANUP = "cleanup"
+    ACTIVATE = "activate"
+    DEACTIVATE = "deactivate"
+    SHUTDOWN = "shutdown"
+
+
+#: primary state -> {transition: goal state} (the standard machine, error processing aside)
+TRANSITIONS: dict[str, dict[Transition, str]] = {
+    UNCONFIGURED: {Transition.CONFIGURE: INACTIVE, Transition.SHUTDOWN: FINALIZED},
+    INACTIVE: {Transition.CLEANUP: UNCONFIGURED, Transition.ACTIVATE: ACTIVE,
+               Transition.SHUTDOWN: FINALIZED},
+    ACTIVE: {Transition.DEACTIVATE: INACTIVE, Transition.SHUTDOWN: FINALIZED},
+    FINALIZED: {},
+}
+
+
+class LifecycleRefused(ValueError):
+    """A transition the state does not have (the service answers success=false)."""
+
+
+@dataclass(frozen=True)
+class ZeroCommand:
+    """A 0 V command that answers no sample: send it now with this stamp."""
+
+    stamp_ns: int
+    why: str
+
+
+class ValveStates:
+    """The valve's side of the lifecycle: which state, what an answer is, when 0 V is due.
+
+    The node calls the transition methods from its transition callbacks and
+    `answer()` for every sample its input guard let through; `poll(now)`
+    after every wake-up says whether a held 0 V is due. Time is passed in
+    (steady ns in realtime, sim ns in lockstep), so tests use a fake clock.
+    """
+
+    def __init__(self, dt_ns: int, hold_period_ns: int) -> None:
+        if dt_ns <= 0:
+            raise ValueError(f"dt_ns: {dt_ns!r} must be positive")
+        if hold_period_ns <= 0:
+            raise ValueError(f"hold_period_ns: {hold_period_ns!r} must be positive")
+        self.dt_ns = dt_ns
+        self.hold_period_ns = hold_period_ns
+        self.state = UNCONFIGURED
+        self.activations = 0
+        self.zero_answers = 0      # samples answered 0 V because not active
+        self.held_zeros = 0        # 0 V commands repeated without samples
+        self._last_stamp_ns: int | None = None  # newest command's stamp (answer or 0 V)
+        self._last_sent_ns: int | None = None   # when a command last went out
+
+    # -- transitions ------------------------------------------------------------
+    def _goal(self, transition: Transition) -> str:
+        goal = TRANSITIONS[self.state].get(transition)
+        if goal is None:
+            raise LifecycleRefused(f"{transition.value} is not a transition of state "
+                                   f"{self.state!r}")
+        return goal
+
+    def configure(self) -> None:
+        self.state = self._goal(Transition.CONFIGURE)
+
+    def cleanup(self) -> None:
+        self.state = self._goal(Transition.CLEANUP)
+        self._last_stamp_ns = self._last_sent_ns = None
+
+    def activate(self) -> None:
+        """The law must start from a reset state (the caller resets it before the next sample)."""
+        self.state = self._goal(Transition.ACTIVATE)
+        self.activations += 1
+
+    def deactivate(self, now_ns: int) -> ZeroCommand:
+        self.state = self._goal(Transition.DEACTIVATE)
+        return self._zero(now_ns, "deactivated")
+
+    def shutdown(self, now_ns: int) -> ZeroCommand | None:
+        """Finalized from any primary state; a 0 V first if a publisher exists (configured)."""
+        was = self.state
+        self.state = self._goal(Transition.SHUTDOWN)
+        return None if was == UNCONFIGURED else self._zero(now_ns, "shut down")
+
+    def error(self, now_ns: int) -> ZeroCommand | None:
+        """An error (while active, or in a transition): the fail-safe 0 V, then unconfigured.
+
+        Error processing ends in unconfigured (on_error's SUCCESS): the node
+        releases what configure made and a new configure starts over.
+        """
+        was = self.state
+        self.state = UNCONFIGURED
+        zero = None if was in (UNCONFIGURED, FINALIZED) else self._zero(now_ns, "error")
+        self._last_stamp_ns = self._last_sent_ns = None
+        return zero
+
+    # -- commands ---------------------------------------------------------------
+    @property
+    def drives(self) -> bool:
+        """True only when active: the law's output may reach the valve."""
+        return self.state == ACTIVE
+
+    @property
+    def configured(self) -> bool:
+        return self.state in (INACTIVE, ACTIVE)
+
+    def answer(self, stamp_ns: int, law_output: float | None, now_ns: int) -> float:
+        """The voltage that answers the sample stamped `stamp_ns`: the law's, or 0 V.
+
+        `law_output` is None when the law was not run (not active).
+        """
+        if not self.configured:
+            raise LifecycleRefused(f"no valve command in state {self.state!r}")
+        self._last_stamp_ns = stamp_ns
+        self._last_sent_ns = now_ns
+        if self.drives and law_output is not None:
+            return law_output
+        self.zero_answers += 1
+        return 0.0
+
+    def poll(self, now_ns: int) -> ZeroCommand | None:
+        """Inactive and no command for `hold_period`: repeat the 0 V (None otherwise)."""
+        if self.state != INACTIVE or self._last_sent_ns is None:
+            return None
+        if now_ns - self._last_sent_ns < self.hold_period_ns:
+            return None
+        self.held_zeros += 1
+        return self._zero(now_ns, "held")
+
+    def next_deadline_ns(self) -> int | None:
+        """When poll() may next send (the loop sleeps until then at most)."""
+        if self.state != INACTIVE or self._last_sent_ns is None:
+            return None
+        return self._last_sent_ns + self.hold_period_ns
+
+    def _zero(self, now_ns: int, why: str) -> ZeroCommand:
+        elapsed = 0 if self._last_sent_ns is None else now_ns - self._last_sent_ns
+        stamp = failsafe_stamp_ns(self._last_stamp_ns, elapsed, self.dt_ns)
+        self._last_stamp_ns = stamp
+        self._last_sent_ns = now_ns
+        return ZeroCommand(stamp, why)
+
+
+__all__ = ["ACTIVE", "FINALIZED", "INACTIVE", "LifecycleRefused", "PRIMARY_STATES",
+           "TRANSITIONS", "Transition", "UNCONFIGURED", "VALVE_IN_STATE", "ValveStates",
+           "ZeroCommand"]

@@ -1,0 +1,150 @@
+"""A lifecycle client (no ros2cli here): get, list and change a managed node's state.
+
+`pneumatic-suspension lifecycle NODE get|list|configure|activate|deactivate|cleanup|shutdown`
+is `ros2 lifecycle get/list/set` on the standard services; run_suite's bring-up
+(launch) and the tests use LifecycleClient and bring_up from Python.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import rclpy
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from ..loop.managed import Transition as Label
+
+TRANSITIONS = tuple(t.value for t in Label)
+
+
+class LifecycleError(RuntimeError):
+    """A node that does not answer, or refuses a transition (one line: names both)."""
+
+
+def _target(name: str) -> str:
+    return name if name.startswith("/") else "/" + name
+
+
+class LifecycleClient:
+    """Calls one node's lifecycle services from `node`, spun by `executor` while waiting."""
+
+    def __init__(self, node: Node, target: str, executor: Any, timeout: float = 10.0) -> None:
+        self.target = _target(target)
+        self.node = node
+        self.executor = executor
+        self.timeout = timeout
+        self._change = node.create_client(ChangeState, f"{self.target}/change_state")
+        self._get = node.create_client(GetState, f"{self.target}/get_state")
+        self._transitions = node.create_client(GetAvailableTransitions,
+                                               f"{self.target}/get_available_transitions")
+
+    def _call(self, client: Any, request: Any) -> Any:
+        deadline = time.monotonic() + self.timeout
+        while not client.service_is_ready():
+            if time.monotonic() > deadline:
+                raise LifecycleError(f"{client.srv_name}: no such service within "
+                                     f"{self.timeout:g} s (is {self.target} running?)")
+            self.executor.spin_once(timeout_sec=0.02)
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, max(deadline - time.monotonic(), 0.1))
+        if not future.done() or future.result() is None:
+            raise LifecycleError(f"{client.srv_name}: no answer within {self.timeout:g} s")
+        return future.result()
+
+    def get_state(self) -> str:
+        return str(self._call(self._get, GetState.Request()).current_state.label)
+
+    def available_transitions(self) -> list[str]:
+        reply = self._call(self._transitions, GetAvailableTransitions.Request())
+        return [str(t.transition.label) for t in reply.available_transitions]
+
+    def change_state(self, transition: str) -> bool:
+        """Ask for `transition` (configure, activate, ...); whether the node did it."""
+        if transition not in TRANSITIONS:
+            raise LifecycleError(f"transition {transition!r} is not one of "
+                                 f"{', '.join(TRANSITIONS)}")
+        request = ChangeState.Request()
+        request.transition = Transition(label=transition)
+        return bool(self._call(self._change, request).success)
+
+    def require(self, transition: str, goal: str) -> None:
+        """`transition`, then the node must be in `goal` (LifecycleError naming both otherwise)."""
+        ok = self.change_state(transition)
+        state = self.get_state()
+        if not ok or state != goal:
+            raise LifecycleError(f"{self.target}: {transition} "
+                                 f"{'refused' if not ok else 'did not reach ' + goal}; "
+                                 f"state {state} (its log says why)")
+
+    def close(self) -> None:
+        for client in (self._change, self._get, self._transitions):
+            self.node.destroy_client(client)
+
+
+def bring_up(node: Node, executor: Any, configure: Sequence[str], activate: Sequence[str],
+             timeout: float = 10.0) -> None:
+    """Configure every node in `configure`, check each is inactive, then activate `activate`
+    in order (a rig: the hardware first, the controller last). LifecycleError on the first
+    node that refuses."""
+    clients = {name: LifecycleClient(node, name, executor, timeout) for name in configure}
+    try:
+        for client in clients.values():
+            client.require("configure", "inactive")
+        for name in activate:
+            clients[name].require("activate", "active")
+    finally:
+        for client in clients.values():
+            client.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="pneumatic-suspension lifecycle",
+        description="Drive a managed node through its lifecycle services (ros2 lifecycle "
+                    "get/list/set); the domain is ROS_DOMAIN_ID's.")
+    p.add_argument("node", help="node name, e.g. pi_controller or /rig/pi_controller")
+    p.add_argument("command", choices=("get", "list", *TRANSITIONS),
+                   help="get: the state; list: the transitions it has now; else a transition")
+    p.add_argument("--timeout", type=float, default=10.0,
+                   help="seconds to wait for the node's services and answer (default 10)")
+    args = p.parse_args(argv)
+    if not args.timeout > 0:
+        p.error(f"--timeout must be > 0, not {args.timeout!r}")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    node = rclpy.create_node("lifecycle_client", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    client = LifecycleClient(node, args.node, executor, args.timeout)
+    try:
+        if args.command == "get":
+            print(client.get_state())
+        elif args.command == "list":
+            print("\n".join(client.available_transitions()))
+        else:
+            ok = client.change_state(args.command)
+            # a node shut down has ended: no state to ask
+            state = "finalized" if ok and args.command == "shutdown" else client.get_state()
+            print(f"{client.target}: {args.command} {'done' if ok else 'refused'}; "
+                  f"state {state}")
+            return 0 if ok else 1
+        return 0
+    except LifecycleError as exc:
+        print(f"pneumatic-suspension lifecycle: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        client.close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+__all__ = ["LifecycleClient", "LifecycleError", "TRANSITIONS", "bring_up", "main"]

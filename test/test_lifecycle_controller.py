@@ -1,0 +1,260 @@
+"""The managed controller driven through its lifecycle services, as any client would.
+
+The test process plays the rig (an in-process probe publishes sprung_accel
+and reads the valve) and is the lifecycle client (nodes/lifecycle_client.py
+on the probe's node). At each step the valve is checked against the contract
+(docs/NODES.md "Lifecycle"): nothing unconfigured, 0 V answers inactive, the
+law from a reset state once active (bit-equal to a fresh model.controller
+PIDController), 0 V within one tick of deactivate and nothing else after it,
+a refused configure naming the value, an error while active ending in 0 V and
+unconfigured. Realtime, with the valve on its own topic and remapped as the
+rig mode runs it (valve_voltage:=/rig/valve_cmd). The controller is a
+fixture: a C controller with the same contract is one more CONTROLLERS line.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from hil_support import MS, QOS_SAMPLES, node_cmd, prime_answers, set_stamp, stamp_ns
+from hil_support import probe_fixture  # noqa: F401
+from pneumatic_suspension_ros.model import ControllerParams, PIDController
+
+from lifecycle_msgs.msg import TransitionEvent  # noqa: E402  (after hil_support's importorskip)
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from sensor_msgs.msg import Imu, JointState  # noqa: E402
+
+from pneumatic_suspension_ros.nodes.lifecycle_client import LifecycleClient  # noqa: E402
+
+pytestmark = pytest.mark.timeout(180)
+
+KP, TI, DT = 2.0, 0.5, 1e-3
+#: executable -> node name of every controller that obeys the lifecycle contract
+CONTROLLERS = {"pi_controller": "pi_controller"}
+#: the valve's topic: the simulated loop's, and the rig mode's remap (launch.graph.rig_graph)
+VALVES = {"realtime": ((), "valve_voltage"),
+          "rig": (("-r", "valve_voltage:=/rig/valve_cmd"), "/rig/valve_cmd")}
+#: service and transition waits (the 2-core test machine is shared)
+WAIT = 30.0
+
+
+@pytest.fixture(params=sorted(CONTROLLERS))
+def controller(request) -> tuple[str, str]:
+    return request.param, CONTROLLERS[request.param]
+
+
+@pytest.fixture(params=sorted(VALVES))
+def valve(request) -> tuple[tuple[str, ...], str]:
+    return VALVES[request.param]
+
+
+def fresh_pi() -> PIDController:
+    return PIDController(ControllerParams(kp=KP, Ti=TI, u_min=-10.0, u_max=10.0), DT)
+
+
+class Managed:
+    """One managed controller process, the probe's rig side of it and its lifecycle client."""
+
+    def __init__(self, spawn, install_exe, probe, controller, valve, *params: str) -> None:
+        exe, name = controller
+        remaps, self.valve_topic = valve
+        self.probe = probe
+        self.spawn = spawn
+        self.proc = spawn(node_cmd(install_exe, exe, "mode:=realtime", "autostart:=false",
+                                   f"controller.kp:={KP}", f"controller.Ti:={TI}",
+                                   "controller.u_min:=-10.0", "controller.u_max:=10.0",
+                                   "stale_ticks:=100000", *params, args=remaps), name=exe)
+        self.name = name
+        self.client = LifecycleClient(probe.node, name, probe.executor, timeout=WAIT)
+        self.pub = probe.publisher(Imu, "sprung_accel")
+        self.answers = probe.subscribe(JointState, self.valve_topic)
+        self.events = probe.subscribe(TransitionEvent, f"/{name}/transition_event")
+        self.msg = Imu()
+        self.k = 0
+
+    def state(self) -> str:
+        return self.client.get_state()
+
+    def ready(self) -> str:
+        """The services answer and the transition events reach the probe; the state."""
+        state = self.state()
+        self.probe.wait_for_matched_publishers(f"/{self.name}/transition_event", timeout=WAIT)
+        return state
+
+    def change(self, transition: str) -> bool:
+        return self.client.change_state(transition)
+
+    def send(self, accel: float) -> int:
+        """Sample self.k (stamped k ms) with `accel`; its k."""
+        k = self.k
+        set_stamp(self.msg, k * MS)
+        self.msg.linear_acceleration.z = accel
+        self.pub.publish(self.msg)
+        self.k += 1
+        return k
+
+    def connect(self) -> None:
+        """Both directions matched, and the valve's answers reach the probe (0 V: inactive)."""
+        self.probe.wait_for_subscribers(self.pub, timeout=WAIT)
+        self.probe.wait_for_matched_publishers(self.valve_topic, timeout=WAIT)
+        self.k = prime_answers(self.probe, lambda k: self.send(0.0), self.answers,
+                               timeout=WAIT)
+
+    def ask(self, accel: float) -> float:
+        before = len(self.answers)
+        k = self.send(accel)
+        found = self.probe.spin_until(
+            lambda: next((r for r in self.answers[before:]
+                          if stamp_ns(r.msg.header.stamp) == k * MS), None),
+            10.0, f"the answer to sample {k}")
+        return found.msg.effort[0]
+
+    def log(self) -> str:
+        return self.spawn.output(self.proc)
+
+
+def test_states_drive_the_valve_deactivate_holds_zero_and_reactivate_resets(
+        spawn, install_exe, probe, controller, valve) -> None:
+    m = Managed(spawn, install_exe, probe, controller, valve)
+    assert m.ready() == "unconfigured"
+    assert probe.node.count_publishers(m.valve_topic) == 0  # unconfigured: no valve writer
+    assert m.client.available_transitions() == ["configure", "shutdown"]
+    assert m.change("configure") and m.state() == "inactive"
+    m.connect()
+
+    # inactive: every sample answered, 0 V only, whatever the reading
+    assert [m.ask(a) for a in (3.0, -7.5, 1.0)] == [0.0, 0.0, 0.0]
+    st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "inactive",
+                           timeout=5.0, what="lifecycle_state inactive on /diagnostics")
+    assert st.num("inactive_answers") >= 3
+
+    # active: the law from a reset state, bit-equal to a fresh PI
+    assert m.change("activate") and m.state() == "active"
+    ref = fresh_pi()
+    for a in (1.0, 0.5, 2.0, -0.25):
+        assert m.ask(a) == ref.update(a)
+
+    # deactivate while samples stream at 1 kHz: the command after the last law answer is
+    # the 0 V, sent before the service's reply (which comes by another writer, so not
+    # ordered with it: within 50 ms, half the hold period), and nothing but 0 V after it
+    streaming = probe.node.create_timer(0.001, lambda: m.send(1.0))
+    probe.spin(0.2)
+    before = len(m.answers)
+    assert m.change("deactivate")
+    t_reply = time.monotonic()
+    probe.spin(0.2)
+    probe.node.destroy_timer(streaming)
+    probe.spin(0.2)
+    after = m.answers[before:]
+    volts = [r.msg.effort[0] for r in after]
+    assert 0.0 in volts, "no 0 V after deactivate"
+    first_zero = volts.index(0.0)
+    assert all(v != 0.0 for v in volts[:first_zero])  # the law's answers until then
+    assert all(v == 0.0 for v in volts[first_zero:]), "a non-zero command after deactivate"
+    zero = after[first_zero]
+    assert zero.t - t_reply < 0.05, "the 0 V came long after the transition's reply"
+    if first_zero:  # stamped one tick past the last law answer (the valve's next tick)
+        last = after[first_zero - 1]
+        gap = stamp_ns(zero.msg.header.stamp) - stamp_ns(last.msg.header.stamp)
+        assert gap >= MS and gap % MS == 0
+    assert m.state() == "inactive"
+    assert m.ask(5.0) == 0.0
+
+    # held without samples: the 0 V is repeated (failsafe_period, 0.1 s)
+    n = len(m.answers)
+    probe.spin(0.5)
+    assert len(m.answers) - n >= 2 and all(r.msg.effort[0] == 0.0 for r in m.answers[n:])
+
+    # re-activate: control resumes from a reset state
+    assert m.change("activate")
+    ref = fresh_pi()
+    for a in (1.0, 1.0, -3.0):
+        assert m.ask(a) == ref.update(a)
+
+    # deactivate, cleanup: back to no valve writer at all; the transitions were announced
+    assert m.change("deactivate") and m.change("cleanup") and m.state() == "unconfigured"
+    probe.spin_until(lambda: probe.node.count_publishers(m.valve_topic) == 0, 10.0,
+                     "the valve writer gone after cleanup")
+    goals = [e.msg.goal_state.label for e in m.events]
+    assert goals == ["configuring", "inactive", "activating", "active", "deactivating",
+                     "inactive", "activating", "active", "deactivating", "inactive",
+                     "cleaningup", "unconfigured"]
+    assert m.change("shutdown")
+    assert m.proc.wait(timeout=WAIT) == 0
+
+
+def _set_double(probe, node: str, values: dict[str, float]) -> list[bool]:
+    client = probe.node.create_client(SetParameters, f"/{node}/set_parameters")
+    probe.spin_until(client.service_is_ready, WAIT, f"/{node}/set_parameters")
+    request = SetParameters.Request(parameters=[
+        ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                     double_value=v))
+        for name, v in values.items()])
+    future = client.call_async(request)
+    probe.spin_until(future.done, WAIT, "set_parameters' answer")
+    probe.node.destroy_client(client)
+    return [r.successful for r in future.result().results]
+
+
+def test_a_refused_configure_names_the_value_and_stays_unconfigured(
+        spawn, install_exe, probe, controller) -> None:
+    m = Managed(spawn, install_exe, probe, controller, VALVES["realtime"])
+    assert m.ready() == "unconfigured"
+    # each value is in its own range; together they are not a valve range
+    assert _set_double(probe, m.name, {"controller.u_min": 0.0, "controller.u_max": 0.0}) \
+        == [True, True]
+    assert not m.change("configure")
+    assert m.state() == "unconfigured"
+    assert "configure refused: controller.u_min: 0.0 must be below u_max 0.0" in m.log()
+    probe.spin(0.5)
+    assert probe.node.count_publishers(m.valve_topic) == 0
+    # corrected, it configures; the law has the new limits
+    assert _set_double(probe, m.name, {"controller.u_min": -1.0}) == [True]
+    assert m.change("configure") and m.state() == "inactive"
+    st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "inactive",
+                           timeout=5.0)
+    assert st.num("u_min") == -1.0 and st.num("u_max") == 0.0
+
+
+def test_an_error_while_active_sends_zero_and_ends_unconfigured(
+        spawn, install_exe, probe, controller) -> None:
+    # a ride-height law with no valve limits: an absurd (finite) travel reading makes its
+    # output infinite, which must never reach the valve
+    m = Managed(spawn, install_exe, probe, controller, VALVES["realtime"],
+                "controller.law:=pi_ride_height", "controller.height_gain:=1000000.0",
+                "controller.u_min:=-.inf", "controller.u_max:=.inf")
+    actuator = probe.publisher(JointState, "actuator_state", QOS_SAMPLES)
+    state = JointState(name=["suspension_travel", "travel_rate", "actuator_force"],
+                       position=[0.0], velocity=[0.0], effort=[0.0])
+
+    def send(accel: float, travel: float = 0.0) -> None:
+        set_stamp(state, m.k * MS)
+        state.position = [travel]
+        actuator.publish(state)
+        m.send(accel)
+
+    assert m.ready() == "unconfigured" and m.change("configure")
+    probe.wait_for_subscribers(actuator, timeout=WAIT)
+    m.connect()
+    assert m.change("activate")
+    before = len(m.answers)
+    send(1.0)
+    probe.spin_until(lambda: len(m.answers) > before, 10.0, "an answer while active")
+    assert m.answers[-1].msg.effort[0] != 0.0
+    n = len(m.answers)
+    send(1.0, travel=1e308)
+    probe.spin_until(lambda: any(e.msg.goal_state.label == "unconfigured" for e in m.events),
+                     WAIT, "error processing to end in unconfigured")
+    volts = [r.msg.effort[0] for r in m.answers[n:]]
+    assert volts and all(v == 0.0 for v in volts), volts  # the fail-safe 0 V, nothing else
+    goals = [e.msg.goal_state.label for e in m.events]
+    assert goals[-3:] == ["deactivating", "errorprocessing", "unconfigured"]
+    assert m.state() == "unconfigured"
+    assert "error while active: ArithmeticError: the law's output is inf V" in m.log()
+    assert m.proc.poll() is None
+    # configure starts again
+    assert m.change("configure") and m.state() == "inactive"
