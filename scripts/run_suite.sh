@@ -6,6 +6,7 @@
 #                        [--mode lockstep|realtime] [--duration S] [--params FILE]
 #                        [--out DIR] [--no-record | --record-all] [--sched-priority N]
 #                        [--cpu-wake-latency auto|on|off] [--network]
+#                        [--engage auto|manual|autostart]
 #
 # Defaults: case 2 (random), integrated, lockstep, the case's paper duration,
 # config/case<N>_<case>_<config>[_realtime: realtime integrated].yaml, out dir runs/.
@@ -30,6 +31,11 @@
 # pi_controller's cpu_wake_latency (a 0 us PM QoS request on /dev/cpu_dma_latency held
 # while they run, so idle CPUs poll instead of sleeping): auto (default) = on in realtime
 # where the device is writable, on = in lockstep too, off = never (docs/NODES.md).
+# pi_controller is a managed (lifecycle) node: --engage auto (default) configures it
+# through its lifecycle services, checks it is inactive, activates it before the plant
+# (or the rig adapter) starts, and deactivates it (valve 0 V) first at the end; manual
+# leaves it inactive (valve 0 V) for an operator to engage by hand (docs/HIL.md);
+# autostart lets it configure and activate itself (no lifecycle client).
 # Exit status: 0 when every node exited cleanly, else 1.
 #
 # --- rig mode (docs/HIL.md) -------------------------------------------------------
@@ -61,7 +67,7 @@ die() { echo "run_suite: error: $*" >&2; exit 2; }
 
 case_arg=random config=integrated mode=lockstep duration="" params="" out="$ROOT/runs" record=1
 record_all=0
-config_set=0 mode_set=0 prio=auto network=0 wake=auto
+config_set=0 mode_set=0 prio=auto network=0 wake=auto engage=auto
 rig=0 rig_ns=/rig rig_adapter_params="" rig_adapter=1 rig_rebase=0   # --rig mode (docs/HIL.md)
 rig_start_timeout=60 rig_idle_timeout=5
 while [ $# -gt 0 ]; do
@@ -83,6 +89,7 @@ while [ $# -gt 0 ]; do
         --record-all) record_all=1; shift ;;
         --sched-priority) prio="${2:?--sched-priority needs a value}"; shift 2 ;;
         --cpu-wake-latency) wake="${2:?--cpu-wake-latency needs a value}"; shift 2 ;;
+        --engage) engage="${2:?--engage needs a value}"; shift 2 ;;
         --network) network=1; shift ;;   # discovery beyond this host (docs/HIL.md)
         -h|--help) usage; exit 0 ;;
         *) usage >&2; die "unknown argument: $1" ;;
@@ -116,6 +123,8 @@ if ! [[ "$prio" =~ ^[0-9]+$ ]] || [ "$prio" -gt 99 ]; then
 fi
 case "$wake" in auto|on|off) ;; *)
     die "--cpu-wake-latency must be auto, on or off, not '$wake'" ;; esac
+case "$engage" in auto|manual|autostart) ;; *)
+    die "--engage must be auto, manual or autostart, not '$engage'" ;; esac
 if [ -n "$duration" ] && ! [[ "$duration" =~ ^[0-9]+([.][0-9]*)?$ ]]; then
     die "--duration must be a number of seconds, not '$duration'"
 fi
@@ -294,7 +303,7 @@ if [ "$rig" = 1 ]; then
     rig_args=(--run-dir "$run_dir" --needs-actuator "$needs_actuator" --record "$record"
               --rig-ns "$rig_ns" --start-timeout "$rig_start_timeout"
               --idle-timeout "$rig_idle_timeout" --prio "$prio" --wake "$wake"
-              --run-seconds "${duration:-$(file_setting duration)}")
+              --engage "$engage" --run-seconds "${duration:-$(file_setting duration)}")
     if [ -n "$duration" ]; then rig_args+=(--duration "$duration"); fi
     if [ "$rig_adapter" = 0 ]; then rig_args+=(--no-adapter); fi
     if [ -n "$rig_adapter_params" ]; then rig_args+=(--adapter-params "$rig_adapter_params"); fi
@@ -314,7 +323,7 @@ fi
 label="case${case_no}_${case_name}_${config}"
 graph_args=(--configuration "$config" --mode "$mode" --record "$record"
             --needs-actuator "$needs_actuator" --prio "$prio" --wake "$wake" --run-dir "$run_dir"
-            --label "$label" --case-name "$case_name")
+            --label "$label" --case-name "$case_name" --engage "$engage")
 if [ "$record_all" = 1 ]; then graph_args+=(--record-all); fi
 # the graph's node parameters (summary/stats paths, how many readers each lockstep
 # writer waits for, sched priorities) go into the run's params.yaml

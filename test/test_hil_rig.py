@@ -25,6 +25,7 @@ import re
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 
 import pytest
 
@@ -240,11 +241,15 @@ def test_realtime_rig_path_answers_in_time(spawn, install_exe, probe, tmp_path) 
 
 
 def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
-                   duration: float = 2.0) -> tuple[dict, str]:
+                   duration: float = 2.0, engage: str = "auto",
+                   during: Callable[[], None] | None = None,
+                   suite_args: tuple[str, ...] = ()) -> tuple[dict, str]:
     """scripts/run_suite.sh --rig on the stand-in rig: the rig plant's stats, the suite's output.
 
     rig_default.yaml's law (skyhook) reads actuator_state: run_suite then turns on the
-    adapter's actuator channel (the stand-in's LVDT and dP transducer)."""
+    adapter's actuator channel (the stand-in's LVDT and dP transducer). `engage` is
+    run_suite's --engage, `suite_args` more of its options; `during` runs once the rig
+    plant has started (an operator)."""
     skyhook = load_suite_config(REPO_ROOT / "config" / config).controller.law != "pi"
     adapter = tmp_path / "my_rig.yaml"
     lines = ["rig_adapter:", "  ros__parameters:"]
@@ -255,8 +260,8 @@ def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
     adapter.write_text("\n".join(lines) + "\n")
     cfg = REPO_ROOT / "config" / config
     suite = spawn(["bash", REPO_ROOT / "scripts" / "run_suite.sh", "--rig", "--rig-adapter",
-                   adapter, "--params", cfg, "--duration", str(duration), "--out", tmp_path / "runs"],
-                  name="run_suite")
+                   adapter, "--params", cfg, "--duration", str(duration), "--out", tmp_path / "runs",
+                   "--engage", engage, *suite_args], name="run_suite")
     graph = {"/rig/imu": (0, 1), "/rig/valve_cmd": (1, 0), "sprung_accel": (1, 2)}
     if skyhook:
         graph.update({"/rig/ride_height": (0, 1), "/rig/delta_p": (0, 1)})
@@ -274,6 +279,8 @@ def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
                    "-r", "air_spring_pressure:=standin/pressure",
                    "-r", "sprung_displacement:=standin/displacement",
                    "-r", "actuator_state:=standin/actuator_state"], name="rig_plant")
+    if during is not None:
+        during()
     assert suite.wait(90) == 0, spawn.output(suite)[-4000:]
     out = spawn.output(suite)
     assert "rig mode, no plant" in out and "complete True" in out

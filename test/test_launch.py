@@ -470,3 +470,91 @@ def test_a_node_already_told_to_stop_gets_no_second_sigint(tmp_path):
                            (EndRule("plant", None, then_stop=("controller",)),
                             EndRule("metrics", 20.0)), stop_grace=20.0)
     assert result.codes == {"plant": 0, "metrics": 0, "controller": 0}, err
+
+
+# ------------------------------------------------------------------ lifecycle bring-up
+
+class FakeLifecycle:
+    """A LifecycleDriver that records what it was asked, and which nodes had started."""
+
+    def __init__(self, tmp_path: Path, refuse: str = "") -> None:
+        self.tmp_path = tmp_path
+        self.refuse = refuse
+        self.calls: list[tuple[str, str, tuple[str, ...]]] = []
+
+    def _started(self) -> tuple[str, ...]:
+        return tuple(sorted(p.stem for p in self.tmp_path.glob("*.log")))
+
+    def bring_up(self, node: str, activate: bool) -> str:
+        self.calls.append(("bring_up" if activate else "bring_up_inactive", node, self._started()))
+        if node == self.refuse:
+            raise RuntimeError(f"/{node}: configure refused; state unconfigured")
+        return f"{node}: up"
+
+    def disengage(self, node: str) -> str | None:
+        self.calls.append(("disengage", node, ()))
+        return f"{node}: deactivated"
+
+    def close(self) -> None:
+        pass
+
+
+def _managed_fake(tmp_path, driver, activate: bool = True):
+    scripts = {"controller": WAITS, "plant": after_up(tmp_path, "controller")}
+    graph = Graph(tuple(NodeSpec(n, n) for n in scripts),
+                  (EndRule("plant", None, then_stop=("controller",)),),
+                  managed={"controller": activate})
+    group = ProcessGroup(tmp_path, deadlines=StopDeadlines(1.0, 1.0, 2.0))
+    err, out = io.StringIO(), io.StringIO()
+    result = run_graph(graph, group, lambda exe: [PY, "-c", scripts[exe]], err=err, out=out,
+                       stop_grace=1.0, lifecycle=driver)
+    assert group.procs == []
+    return result, err.getvalue(), out.getvalue()
+
+
+def test_managed_nodes_are_brought_up_before_the_next_starts_and_disengaged_first(tmp_path):
+    driver = FakeLifecycle(tmp_path)
+    result, err, out = _managed_fake(tmp_path, driver)
+    assert result.ok and result.codes == {"plant": 0, "controller": 0}, err
+    # configured and activated once started, before the plant existed; deactivated at the
+    # end, before its SIGINT
+    assert driver.calls == [("bring_up", "controller", ("controller",)),
+                            ("disengage", "controller", ())]
+    assert out == "run_suite: controller: up\nrun_suite: controller: deactivated\n"
+
+
+def test_a_refused_bring_up_fails_the_run_and_starts_nothing_more(tmp_path):
+    driver = FakeLifecycle(tmp_path, refuse="controller")
+    result, err, _ = _managed_fake(tmp_path, driver, activate=False)
+    assert result.failed == ["controller"] and not result.ok
+    assert "run_suite: controller: /controller: configure refused; state unconfigured" in err
+    assert not (tmp_path / "plant.log").exists()
+    assert [c[0] for c in driver.calls] == ["bring_up_inactive"]
+
+
+def test_a_graph_with_managed_nodes_needs_a_driver(tmp_path):
+    graph = Graph((NodeSpec("c", "c"),), (), managed={"c": True})
+    with pytest.raises(ValueError, match="managed nodes c need a lifecycle driver"):
+        run_graph(graph, ProcessGroup(tmp_path), lambda exe: [PY, "-c", WAITS])
+
+
+def test_engage_sets_autostart_off_and_what_the_launch_activates(tmp_path):
+    common = dict(configuration="integrated", mode="lockstep", record=False,
+                  needs_actuator=False, params=tmp_path / "p.yaml", run_dir=tmp_path, label="x")
+    assert suite_graph(**common).managed == {}
+    assert not any(".autostart=" in s for s in suite_graph(**common).sets())
+    auto = suite_graph(**common, engage="auto")
+    assert auto.managed == {"pi_controller": True}
+    assert "pi_controller.autostart=false" in auto.sets()
+    assert suite_graph(**common, engage="manual").managed == {"pi_controller": False}
+    with pytest.raises(ValueError, match="engage must be one of autostart, auto, manual, "
+                                         "not 'later'"):
+        suite_graph(**common, engage="later")
+    rig = rig_graph(params=tmp_path / "p.yaml", run_dir=tmp_path, needs_actuator=False,
+                    record=False, duration=None, run_seconds=1.0, rig=RigOptions(),
+                    engage="manual")
+    assert rig.managed == {"pi_controller": False}
+    ctrl = next(n for n in rig.nodes if n.name == "pi_controller")
+    assert "pi_controller:autostart:=false" in ctrl.args
+    other = next(n for n in rig.nodes if n.name == "rms_metrics")
+    assert not any(":autostart:=" in a for a in other.args)

@@ -20,6 +20,7 @@ import pytest
 
 from hil_support import MS, QOS_SAMPLES, node_cmd, prime_answers, set_stamp, stamp_ns
 from hil_support import probe_fixture  # noqa: F401
+from test_hil_rig import _run_suite_rig
 from pneumatic_suspension_ros.model import ControllerParams, PIDController
 
 from lifecycle_msgs.msg import TransitionEvent  # noqa: E402  (after hil_support's importorskip)
@@ -258,3 +259,42 @@ def test_an_error_while_active_sends_zero_and_ends_unconfigured(
     assert m.proc.poll() is None
     # configure starts again
     assert m.change("configure") and m.state() == "inactive"
+
+
+def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
+        spawn, install_exe, probe, tmp_path) -> None:
+    """run_suite.sh --rig --engage manual on the stand-in rig: the operator's procedure.
+
+    The controller is configured and checked by run_suite, answers the rig's samples
+    with 0 V until activated by hand, drives the valve once active, and after a
+    deactivate sends 0 V only; run_suite ends the run as usual."""
+    client = LifecycleClient(probe.node, "pi_controller", probe.executor, timeout=WAIT)
+    valve = probe.subscribe(JointState, "/rig/valve_cmd")
+    marks: dict[str, int] = {}
+
+    def operator() -> None:
+        probe.spin_until(lambda: len(valve) >= 100, WAIT, "100 commands of the inactive controller")
+        assert client.get_state() == "inactive"
+        marks["inactive"] = len(valve)
+        assert client.change_state("activate")
+        marks["active"] = len(valve)
+        probe.spin_until(lambda: any(r.msg.effort[0] != 0.0 for r in valve[marks["active"]:]),
+                         10.0, "a command of the law")
+        probe.spin(0.2)
+        marks["deactivate"] = len(valve)
+        assert client.change_state("deactivate") and client.get_state() == "inactive"
+        probe.spin(0.3)
+        marks["end"] = len(valve)
+
+    # the run's end stays the rig's (its final sample), not the idle timeout's, however
+    # slowly a busy machine runs the stand-in
+    _, out = _run_suite_rig(spawn, install_exe, probe, tmp_path, "rig_accel_only.yaml",
+                            duration=3.0, engage="manual", during=operator,
+                            suite_args=("--rig-idle-timeout", "30"))
+    assert "pi_controller: configured, left inactive (valve 0 V)" in out
+    assert all(r.msg.effort[0] == 0.0 for r in valve[:marks["inactive"]])
+    after = [r.msg.effort[0] for r in valve[marks["deactivate"]:marks["end"]]]
+    assert 0.0 in after
+    first_zero = after.index(0.0)
+    assert all(v == 0.0 for v in after[first_zero:]), "a non-zero command after deactivate"
+    assert marks["end"] - marks["deactivate"] > first_zero + 10  # samples kept coming

@@ -1,15 +1,21 @@
 """run_suite.sh's launch part: ``python -m pneumatic_suspension_ros.launch CMD ...``.
 
   sets  --configuration C --mode M --record 0|1 [--record-all] --needs-actuator 0|1
-        --prio N [--wake auto|on|off] --run-dir D --label L
+        --prio N [--wake auto|on|off] [--engage autostart|auto|manual] --run-dir D --label L
       print the node parameters the graph decides (``node.key=value``, one a line),
       for ``run_params --set``
   suite (the same options) --case-name NAME [--exe-dir DIR]
       run the simulated loop on <run-dir>/params.yaml; exit 0 / 1 / 130
   rig   --run-dir D --needs-actuator 0|1 --record 0|1 --run-seconds S [--duration S]
         [--rig-ns NS] [--no-adapter] [--adapter-params F] [--rebase]
-        [--start-timeout S] [--idle-timeout S] [--prio N] [--wake W] [--exe-dir DIR]
+        [--start-timeout S] [--idle-timeout S] [--prio N] [--wake W] [--engage E]
+        [--exe-dir DIR]
       run the loop on a rig (docs/HIL.md); exit 0 / 1 / 130
+
+--engage: autostart = the controller configures and activates itself; auto = this
+launcher configures it through its lifecycle services, checks it, activates it (before
+the plant or the rig adapter starts); manual = configures it and leaves it inactive (valve
+0 V) for an operator: `pneumatic-suspension lifecycle pi_controller activate`.
 
 Without --exe-dir nodes start with ``ros2 run``. Node logs: <run-dir>/<node>.log.
 """
@@ -21,8 +27,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .graph import CONFIGURATIONS, MODES, RigOptions, rig_graph, suite_graph
-from .run import launch
+from .graph import CONFIGURATIONS, ENGAGE_SETTINGS, MODES, Graph, RigOptions, rig_graph, suite_graph
+from .run import LifecycleDriver, launch
 
 
 def _flag(text: str) -> bool:
@@ -57,6 +63,8 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--prio", type=int, default=0)
         s.add_argument("--wake", default="auto",
                        help="plant's and pi_controller's cpu_wake_latency (auto, on, off)")
+        s.add_argument("--engage", default="autostart", choices=ENGAGE_SETTINGS,
+                       help="how the controller is engaged (default autostart)")
         s.add_argument("--run-dir", required=True, type=Path)
         s.add_argument("--label", required=True)
         s.add_argument("--case-name", default="")
@@ -76,6 +84,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--prio", type=int, default=0)
     r.add_argument("--wake", default="auto",
                    help="pi_controller's cpu_wake_latency (auto, on, off)")
+    r.add_argument("--engage", default="autostart", choices=ENGAGE_SETTINGS,
+                   help="how the controller is engaged (default autostart)")
     r.add_argument("--exe-dir", type=Path)
     return p
 
@@ -88,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             graph = rig_graph(
                 params=params, run_dir=args.run_dir, needs_actuator=args.needs_actuator,
                 record=args.record, duration=args.duration, run_seconds=args.run_seconds,
-                prio=args.prio, wake=args.wake, rig=RigOptions(
+                prio=args.prio, wake=args.wake, engage=args.engage, rig=RigOptions(
                     ns=args.rig_ns, adapter=not args.no_adapter,
                     adapter_params=args.adapter_params, rebase=args.rebase,
                     start_timeout=args.start_timeout, idle_timeout=args.idle_timeout))
@@ -97,14 +107,29 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 record=args.record, needs_actuator=args.needs_actuator,
                                 params=params, run_dir=args.run_dir, label=args.label,
                                 case_name=args.case_name, prio=args.prio,
-                                record_all=args.record_all, wake=args.wake)
+                                record_all=args.record_all, wake=args.wake,
+                                engage=args.engage)
     except ValueError as exc:
         print(f"launch: error: {exc}", file=sys.stderr)
         return 2
     if args.cmd == "sets":
         print("\n".join(graph.sets()))
         return 0
-    return launch(graph, args.run_dir, args.exe_dir)
+    driver = _lifecycle(graph)
+    try:
+        return launch(graph, args.run_dir, args.exe_dir, lifecycle=driver)
+    finally:
+        if driver is not None:
+            driver.close()
+
+
+def _lifecycle(graph: Graph) -> LifecycleDriver | None:
+    """The lifecycle client, for a graph with managed nodes only (it brings rclpy in)."""
+    if not graph.managed:
+        return None
+    from ..nodes.lifecycle_client import LaunchLifecycle
+
+    return LaunchLifecycle()
 
 
 if __name__ == "__main__":

@@ -26,6 +26,12 @@ LOOP_NODES = ("plant", "pi_controller", "road_profile")
 #: the nodes that hold the PM QoS request (their cpu_wake_latency; --cpu-wake-latency)
 WAKE_NODES = ("plant", "pi_controller")
 WAKE_SETTINGS = ("auto", "on", "off")  # nodes.scheduling.SETTINGS (launch imports no ROS)
+#: how the controller is engaged: autostart = it configures and activates itself (a plain
+#: run); auto = the launch configures and checks it, then activates it; manual = the launch
+#: configures it and leaves it inactive (valve 0 V) for an operator (docs/HIL.md)
+ENGAGE_SETTINGS = ("autostart", "auto", "manual")
+#: the managed nodes the launch drives through their lifecycle services
+MANAGED_NODES = ("pi_controller",)
 #: the 1 kHz sample topics of a simulated run (actuator_state: integrated only)
 SAMPLE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
                  "suspension_state", "valve_voltage")
@@ -73,6 +79,9 @@ class Graph:
     ends: tuple[EndRule, ...]
     #: node parameters the graph decides: {node: {key: value}} (the params file gets them)
     node_params: Mapping[str, Mapping[str, object]] = field(default_factory=dict)
+    #: managed nodes the run configures once started (in start order), {node: activate
+    #: it too}; at the end they are deactivated before anything is stopped
+    managed: Mapping[str, bool] = field(default_factory=dict)
 
     def sets(self) -> list[str]:
         """``node.key=value`` words for ``run_params --set`` (the run folder's params.yaml)."""
@@ -97,6 +106,12 @@ def _check_wake(wake: str) -> None:
     if wake not in WAKE_SETTINGS:
         raise ValueError(f"cpu wake latency must be one of {', '.join(WAKE_SETTINGS)}, "
                          f"not {wake!r}")
+
+
+def _managed(engage: str) -> dict[str, bool]:
+    if engage not in ENGAGE_SETTINGS:
+        raise ValueError(f"engage must be one of {', '.join(ENGAGE_SETTINGS)}, not {engage!r}")
+    return {} if engage == "autostart" else dict.fromkeys(MANAGED_NODES, engage == "auto")
 
 
 def _check(configuration: str, mode: str, prio: int) -> None:
@@ -181,15 +196,19 @@ def _topic_list(topics: list[str]) -> str:
 
 def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: bool,
                 params: Path, run_dir: Path, label: str, case_name: str = "",
-                prio: int = 0, record_all: bool = False, wake: str = "auto") -> Graph:
+                prio: int = 0, record_all: bool = False, wake: str = "auto",
+                engage: str = "autostart") -> Graph:
     """The simulated loop: rms_metrics, pi_controller, [bag_recorder], road_profile, plant.
 
     Every node reads ``params`` (the run folder's params.yaml, which must hold
     :meth:`Graph.sets`). The run ends when the plant does (its final sample),
     then rms_metrics within :data:`METRICS_GRACE_S`; the rest are stopped.
+    ``engage`` (:data:`ENGAGE_SETTINGS`): with auto the controller is active
+    before the plant starts, so a lockstep run stays the offline core's.
     """
     _check(configuration, mode, prio)
     _check_wake(wake)
+    managed = _managed(engage)
     run_dir = Path(run_dir)
     node_params: dict[str, dict[str, object]] = {
         "rms_metrics": {"summary_path": str(run_dir / "metrics.json"), "label": label},
@@ -204,6 +223,8 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
     if wake != "auto":
         for node in WAKE_NODES:
             node_params.setdefault(node, {})["cpu_wake_latency"] = wake
+    for node in managed:
+        node_params.setdefault(node, {})["autostart"] = False
     file_args = ("--ros-args", "--params-file", str(params))
     nodes = [NodeSpec("rms_metrics", "rms_metrics", file_args),
              NodeSpec("pi_controller", "pi_controller", file_args)]
@@ -224,7 +245,7 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
     # its handler is gone (exit 130, seen under load)
     ends = (EndRule("plant", None, then_stop=("pi_controller",)),
             EndRule("rms_metrics", METRICS_GRACE_S), EndRule("road_profile", METRICS_GRACE_S))
-    return Graph(tuple(nodes), ends, node_params)
+    return Graph(tuple(nodes), ends, node_params, managed)
 
 
 @dataclass(frozen=True)
@@ -255,7 +276,7 @@ def _seconds(value: float) -> str:
 def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: bool,
               record: bool, duration: str | None, run_seconds: float,
               mode: Literal["realtime"] = "realtime", configuration: str = "integrated",
-              prio: int = 0, wake: str = "auto") -> Graph:
+              prio: int = 0, wake: str = "auto", engage: str = "autostart") -> Graph:
     """The loop on a rig: rms_metrics, pi_controller, [bag_recorder], [rig_adapter]; no plant.
 
     Every node gets ``params`` and node-scoped overrides (``-p node:key:=value``:
@@ -265,6 +286,7 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
     """
     _check(configuration, mode, prio)
     _check_wake(wake)
+    managed = _managed(engage)
     run_dir, ns = Path(run_dir), rig.ns
 
     def overrides(node: str) -> list[str]:
@@ -275,6 +297,8 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
             words += ["-p", f"{node}:sched_priority:={prio}"]
         if node in WAKE_NODES and wake != "auto":
             words += ["-p", f"{node}:cpu_wake_latency:={_yaml_word(wake)}"]
+        if node in managed:
+            words += ["-p", f"{node}:autostart:=false"]
         return words
 
     def ends(node: str) -> list[str]:
@@ -335,4 +359,5 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
     limit = int(run_seconds + rig.start_timeout + rig.idle_timeout) + 20
     return Graph(tuple(nodes), (EndRule(
         "rms_metrics", float(limit), overdue_fails=True,
-        message=f"rms_metrics still running after {limit} s: stopping the rig run"),))
+        message=f"rms_metrics still running after {limit} s: stopping the rig run"),),
+        managed=managed)

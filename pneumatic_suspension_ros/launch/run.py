@@ -4,7 +4,10 @@ One run's rules (run_suite.sh's, the node tests' and the benchmarks'): the
 nodes start in the graph's order, each in its own session with a log in the
 run folder; the :class:`~.graph.EndRule` nodes are waited for in turn (an
 overdue one is stopped; once one failed, the next get 1 s at most); then
-every other node gets SIGINT and must exit 0.
+every other node gets SIGINT and must exit 0. The graph's managed nodes are
+configured (and activated, or left inactive) through a LifecycleDriver as
+soon as each has started, before the next node starts, and deactivated
+before any node is stopped at the end.
 A node that exits non-zero fails the run and is named on stderr. SIGINT or
 SIGTERM to this process stops every node (SIGINT, TERM, KILL) and ends with
 130. Whatever happens, no node outlives the run.
@@ -19,7 +22,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import TextIO
+from typing import Protocol, TextIO
 
 from .graph import STOP_GRACE_S, Graph
 from .procs import LoggedProcess, ProcessGroup, StopDeadlines, wait_any
@@ -27,6 +30,19 @@ from .procs import LoggedProcess, ProcessGroup, StopDeadlines, wait_any
 
 class Interrupted(Exception):
     """SIGINT or SIGTERM arrived while the run was going."""
+
+
+class LifecycleDriver(Protocol):
+    """The run's lifecycle client (nodes/lifecycle_client.LaunchLifecycle: ROS lives there).
+
+    Each method returns a line for the run's log, or raises with a one-line reason.
+    """
+
+    def bring_up(self, node: str, activate: bool) -> str: ...
+
+    def disengage(self, node: str) -> str | None: ...
+
+    def close(self) -> None: ...
 
 
 @dataclass
@@ -50,20 +66,40 @@ def shell_code(code: int) -> int:
 def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[str]],
               *, stop_grace: float = STOP_GRACE_S, err: TextIO = sys.stderr,
               prefix: str = "run_suite: ", extra_args: Mapping[str, list[str]] | None = None,
-              interrupted: Callable[[], bool] = lambda: False, log_prefix: str = "") -> RunResult:
+              interrupted: Callable[[], bool] = lambda: False, log_prefix: str = "",
+              lifecycle: LifecycleDriver | None = None, out: TextIO = sys.stdout) -> RunResult:
     """Start ``graph`` in ``group`` and run it to its end; stops everything it started.
 
     ``command(exe)`` gives the words that start an executable; ``extra_args``
     appends per-node arguments; ``log_prefix`` + node name names each process
     (its log file). ``interrupted()`` is polled while waiting:
-    True stops every node at once and raises :class:`Interrupted`.
+    True stops every node at once and raises :class:`Interrupted`. ``lifecycle``
+    drives the graph's managed nodes (required when it has some); a node that
+    refuses fails the run, which then stops everything.
     """
+    if graph.managed and lifecycle is None:
+        raise ValueError(f"managed nodes {', '.join(graph.managed)} need a lifecycle driver")
     result = RunResult()
     procs: dict[str, LoggedProcess] = {}
+    engaged: list[str] = []
+
+    def disengage() -> None:
+        """Deactivate the managed nodes still running, before anything is stopped."""
+        assert lifecycle is not None or not engaged
+        for name in engaged:
+            if procs[name].poll() is None:
+                try:
+                    line = lifecycle.disengage(name)  # type: ignore[union-attr]
+                except Exception as exc:  # noqa: BLE001  reported; the SIGINT still follows
+                    print(f"{prefix}{name}: deactivate failed: {exc}", file=err, flush=True)
+                    continue
+                if line:
+                    print(f"{prefix}{line}", file=out, flush=True)
+        engaged.clear()
 
     def note(name: str, code: int) -> None:
         result.codes[name] = code
-        if code != 0:
+        if code != 0 and name not in result.failed:
             print(f"{prefix}{name} exited with {code}", file=err, flush=True)
             result.failed.append(name)
 
@@ -83,7 +119,16 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
             procs[spec.name] = group.start(command(spec.exe) + list(spec.args)
                                            + list((extra_args or {}).get(spec.name, [])),
                                            name=log_prefix + spec.name)
-        for rule in graph.ends:
+            if spec.name in graph.managed and lifecycle is not None:
+                try:
+                    line = lifecycle.bring_up(spec.name, graph.managed[spec.name])
+                except Exception as exc:  # noqa: BLE001  the run fails, naming the node
+                    print(f"{prefix}{spec.name}: {exc}", file=err, flush=True)
+                    result.failed.append(spec.name)
+                    break
+                engaged.append(spec.name)
+                print(f"{prefix}{line}", file=out, flush=True)
+        for rule in graph.ends if not result.failed else ():
             proc = procs[rule.node]
             # after a failure nothing waits long for the rest (a reader of a dead writer)
             timeout = rule.timeout if not result.failed else min(rule.timeout or 1.0, 1.0)
@@ -94,9 +139,12 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
                     result.overdue.append(rule.node)
                     result.failed.append(rule.node)
             note(rule.node, shell_code(group.stop_many([proc], interrupt=10.0)[proc.name]))
+            if rule.then_stop:
+                disengage()
             for name in rule.then_stop:
                 if name in procs and procs[name].poll() is None:
                     procs[name].signal_group(signal.SIGINT)
+        disengage()
         rest = [p for name, p in procs.items() if name not in result.codes]
         codes = group.stop_many(rest, interrupt=stop_grace)
         for name, proc in procs.items():  # in start order, as the shell named them
@@ -132,13 +180,15 @@ def exe_command(exe_dir: Path | None) -> Callable[[str], list[str]]:
 
 
 def launch(graph: Graph, log_dir: Path, exe_dir: Path | None,
-           env: Mapping[str, str] | None = None) -> int:
+           env: Mapping[str, str] | None = None,
+           lifecycle: LifecycleDriver | None = None) -> int:
     """The CLI's run: 0 when every node exited cleanly, 1 if not, 130 when interrupted."""
     flag = SignalFlag()
     flag.install()
     group = ProcessGroup(log_dir, env, StopDeadlines(interrupt=10.0, terminate=10.0, kill=10.0))
     try:
-        result = run_graph(graph, group, exe_command(exe_dir), interrupted=flag)
+        result = run_graph(graph, group, exe_command(exe_dir), interrupted=flag,
+                           lifecycle=lifecycle)
     except Interrupted:
         return 130
     return 0 if result.ok else 1

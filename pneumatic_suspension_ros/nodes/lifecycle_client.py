@@ -2,7 +2,7 @@
 
 `pneumatic-suspension lifecycle NODE get|list|configure|activate|deactivate|cleanup|shutdown`
 is `ros2 lifecycle get/list/set` on the standard services; run_suite's bring-up
-(launch) and the tests use LifecycleClient and bring_up from Python.
+(launch: LaunchLifecycle) and the tests use LifecycleClient from Python.
 """
 
 from __future__ import annotations
@@ -89,20 +89,50 @@ class LifecycleClient:
             self.node.destroy_client(client)
 
 
-def bring_up(node: Node, executor: Any, configure: Sequence[str], activate: Sequence[str],
-             timeout: float = 10.0) -> None:
-    """Configure every node in `configure`, check each is inactive, then activate `activate`
-    in order (a rig: the hardware first, the controller last). LifecycleError on the first
-    node that refuses."""
-    clients = {name: LifecycleClient(node, name, executor, timeout) for name in configure}
-    try:
-        for client in clients.values():
-            client.require("configure", "inactive")
-        for name in activate:
-            clients[name].require("activate", "active")
-    finally:
-        for client in clients.values():
+class LaunchLifecycle:
+    """run_suite's lifecycle side (launch.run.LifecycleDriver): one client node for the run.
+
+    `timeout` covers a node that is still starting (its Python import alone
+    took 6 s on the shared 2-core test machine).
+    """
+
+    def __init__(self, timeout: float = 60.0) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+        self.node = rclpy.create_node("run_suite_lifecycle", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.timeout = timeout
+        self.clients: dict[str, LifecycleClient] = {}
+
+    def _client(self, name: str) -> LifecycleClient:
+        if name not in self.clients:
+            self.clients[name] = LifecycleClient(self.node, name, self.executor, self.timeout)
+        return self.clients[name]
+
+    def bring_up(self, node: str, activate: bool) -> str:
+        client = self._client(node)
+        client.require("configure", "inactive")
+        if activate:
+            client.require("activate", "active")
+            return f"{node}: configured, checked inactive, activated"
+        return (f"{node}: configured, left inactive (valve 0 V); engage it with "
+                f"`pneumatic-suspension lifecycle {node} activate` "
+                f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})")
+
+    def disengage(self, node: str) -> str | None:
+        client = self._client(node)
+        if client.get_state() != "active":
+            return None
+        client.require("deactivate", "inactive")
+        return f"{node}: deactivated (valve 0 V) before the nodes stop"
+
+    def close(self) -> None:
+        for client in self.clients.values():
             client.close()
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -147,4 +177,4 @@ def main(argv: Sequence[str] | None = None) -> int:
         rclpy.try_shutdown(context=context)
 
 
-__all__ = ["LifecycleClient", "LifecycleError", "TRANSITIONS", "bring_up", "main"]
+__all__ = ["LaunchLifecycle", "LifecycleClient", "LifecycleError", "TRANSITIONS", "main"]
