@@ -116,6 +116,8 @@ def _check_wake(wake: str) -> None:
 def _check_controller(controller: str) -> None:
     if controller not in CONTROLLER_EXES:
         raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, not {controller!r}")
+
+
 def _managed(engage: str) -> dict[str, bool]:
     if engage not in ENGAGE_SETTINGS:
         raise ValueError(f"engage must be one of {', '.join(ENGAGE_SETTINGS)}, not {engage!r}")
