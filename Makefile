@@ -34,6 +34,8 @@ run: setup
 
 # Lint and tests both run; the target fails if either failed. pytest's exit
 # code 5 (no tests collected) is a failure too.
+# make test also installs the C tools the ECU tests need (scripts/setup_env.sh)
+test: export PSR_TEST_TOOLS := 1
 test: setup
 	@$(ENV); \
 	lint_rc=0; ruff check . || lint_rc=$$?; \

@@ -24,6 +24,7 @@
 #   PSR_SYMLINK_INSTALL=1  `colcon build --symlink-install` (edits to .py files
 #                          apply without rebuilding; see docs/INSTALL.md)
 #   PSR_VERBOSE=1          show colcon's full setup.py output
+#   PSR_TEST_TOOLS=1       (make test) install gcc, clang and cppcheck when missing
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -107,12 +108,37 @@ else
     log "requirements up to date (.venv)"
 fi
 
+# ---- the C toolchain: gcc builds ecu_controller; clang and cppcheck check the ECU library
+# PSR_TEST_TOOLS=1 (`make test`): whatever is missing is installed as root, as the venv
+# module is; without root one line says which tests will fail. Without it (make setup,
+# make run) nothing is installed: no compiler means no ecu_controller, one line why.
+if [ "${PSR_TEST_TOOLS:-0}" = 1 ]; then
+    missing_tools=()
+    for tool in gcc clang cppcheck; do
+        command -v "$tool" >/dev/null 2>&1 || missing_tools+=("$tool")
+    done
+    if [ "${#missing_tools[@]}" -gt 0 ]; then
+        if command -v apt-get >/dev/null 2>&1 && { [ "$(id -u)" -eq 0 ] || command -v sudo >/dev/null 2>&1; }; then
+            log "installing ${missing_tools[*]} (the ECU library's builds and checks, test/test_ecu_law.py)"
+            export DEBIAN_FRONTEND=noninteractive
+            { as_root apt-get install -y --no-install-recommends "${missing_tools[@]}" \
+                || { as_root apt-get update \
+                     && as_root apt-get install -y --no-install-recommends "${missing_tools[@]}"; }; } \
+                >/dev/null 2>&1 || die "could not install ${missing_tools[*]}: apt-get install ${missing_tools[*]}"
+        else
+            log "missing ${missing_tools[*]}: the ECU tests will fail (apt-get install ${missing_tools[*]})"
+        fi
+    fi
+fi
+
 # ---------------------------------------------------------------------- build
 # Everything that ends up in install/: the package's files, the build inputs,
 # the tools (req_hash) and the absolute paths baked into shebangs/setup scripts.
 build_inputs=(setup.py setup.cfg package.xml resource "$PKG" config ecu)
 build_hash="$( {
     printf '%s\n' "$ROOT" "$req_hash" "${PSR_SYMLINK_INSTALL:-0}"
+    # a compiler installed since the last build builds ecu_controller now
+    command -v cc gcc clang 2>/dev/null || true
     for p in "${build_inputs[@]}"; do
         if [ -e "$p" ]; then
             find "$p" -type f ! -name '*.py[co]' ! -path '*/__pycache__/*' ! -name 'API_*.txt' -print0
