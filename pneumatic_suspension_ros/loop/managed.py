@@ -77,6 +77,9 @@ class ValveStates:
         self.dt_ns = dt_ns
         self.hold_period_ns = hold_period_ns
         self.state = UNCONFIGURED
+        #: plain attributes, not properties: read twice per sample on the hot path
+        self.drives = False       # active: the law's output may reach the valve
+        self.configured = False   # inactive or active: every sample is answered
         self.activations = 0
         self.zero_answers = 0      # samples answered 0 V because not active
         self.held_zeros = 0        # 0 V commands repeated without samples
@@ -84,33 +87,39 @@ class ValveStates:
         self._last_sent_ns: int | None = None   # when a command last went out
 
     # -- transitions ------------------------------------------------------------
-    def _goal(self, transition: Transition) -> str:
-        goal = TRANSITIONS[self.state].get(transition)
+    def _go(self, transition: Transition) -> str:
+        """Take `transition`; the state it left."""
+        was = self.state
+        goal = TRANSITIONS[was].get(transition)
         if goal is None:
-            raise LifecycleRefused(f"{transition.value} is not a transition of state "
-                                   f"{self.state!r}")
-        return goal
+            raise LifecycleRefused(f"{transition.value} is not a transition of state {was!r}")
+        self._set(goal)
+        return was
+
+    def _set(self, state: str) -> None:
+        self.state = state
+        self.drives = state == ACTIVE
+        self.configured = state in (INACTIVE, ACTIVE)
 
     def configure(self) -> None:
-        self.state = self._goal(Transition.CONFIGURE)
+        self._go(Transition.CONFIGURE)
 
     def cleanup(self) -> None:
-        self.state = self._goal(Transition.CLEANUP)
+        self._go(Transition.CLEANUP)
         self._last_stamp_ns = self._last_sent_ns = None
 
     def activate(self) -> None:
         """The law must start from a reset state (the caller resets it before the next sample)."""
-        self.state = self._goal(Transition.ACTIVATE)
+        self._go(Transition.ACTIVATE)
         self.activations += 1
 
     def deactivate(self, now_ns: int) -> ZeroCommand:
-        self.state = self._goal(Transition.DEACTIVATE)
+        self._go(Transition.DEACTIVATE)
         return self._zero(now_ns, "deactivated")
 
     def shutdown(self, now_ns: int) -> ZeroCommand | None:
         """Finalized from any primary state; a 0 V first if a publisher exists (configured)."""
-        was = self.state
-        self.state = self._goal(Transition.SHUTDOWN)
+        was = self._go(Transition.SHUTDOWN)
         return None if was == UNCONFIGURED else self._zero(now_ns, "shut down")
 
     def error(self, now_ns: int) -> ZeroCommand | None:
@@ -120,21 +129,12 @@ class ValveStates:
         releases what configure made and a new configure starts over.
         """
         was = self.state
-        self.state = UNCONFIGURED
+        self._set(UNCONFIGURED)
         zero = None if was in (UNCONFIGURED, FINALIZED) else self._zero(now_ns, "error")
         self._last_stamp_ns = self._last_sent_ns = None
         return zero
 
     # -- commands ---------------------------------------------------------------
-    @property
-    def drives(self) -> bool:
-        """True only when active: the law's output may reach the valve."""
-        return self.state == ACTIVE
-
-    @property
-    def configured(self) -> bool:
-        return self.state in (INACTIVE, ACTIVE)
-
     def answer(self, stamp_ns: int, law_output: float | None, now_ns: int) -> float:
         """The voltage that answers the sample stamped `stamp_ns`: the law's, or 0 V.
 

@@ -55,7 +55,7 @@ from ..wire import JointStateEncoder, decode_imu
 from ..wire_state import decode_joint_state_heads
 from ..model.laws import SensorReading, make_law
 from ..model.params import ControllerParams, ParameterError, param_fields
-from ..loop.managed import ValveStates, ZeroCommand
+from ..loop.managed import INACTIVE, ValveStates, ZeroCommand
 from ..loop.pairing import ActuatorPairing
 from ..loop.watchdog import Action, Feed, StalenessWatchdog
 from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
@@ -419,7 +419,9 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
     def _between(self) -> None:
         """After every wake-up: the watchdog, the inactive hold, the rig mode's end."""
         self._watch()
-        if self.pub is not None and (held := self.valve.poll(self._now_ns())) is not None:
+        # the state first: active, no clock read (a sim-time read costs a few us a wake-up)
+        if self.valve.state == INACTIVE and self.pub is not None \
+                and (held := self.valve.poll(self._now_ns())) is not None:
             self._publish_zero(held)
         if self.run_end.enabled:
             now = time.monotonic_ns()
