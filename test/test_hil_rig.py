@@ -265,11 +265,12 @@ def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
     graph = {"/rig/imu": (0, 1), "/rig/valve_cmd": (1, 0), "sprung_accel": (1, 2)}
     if skyhook:
         graph.update({"/rig/ride_height": (0, 1), "/rig/delta_p": (0, 1)})
-    _wait_graph(probe, graph)
+    # the valve writer exists once run_suite's lifecycle client configured the controller:
+    # one more process start and service discovery before it (start-up, not the loop)
+    _wait_graph(probe, graph, timeout=60.0)
     common = ["--ros-args", "--params-file", str(cfg), "-p", f"duration:={duration}"]
     stats = tmp_path / "rig_plant.json"
     standin = spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
-    spawn([install_exe("road_profile"), *common], name="rig_road")
     readers = {"imu": 2, **({"ride_height": 1, "delta_p": 1} if skyhook else {})}  # + recorder
     _wait_graph(probe, {"standin/accel": (0, 1), "/rig/imu": (1, 1)},
                 standin=(spawn, standin, readers))
@@ -279,6 +280,10 @@ def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
                    "-r", "air_spring_pressure:=standin/pressure",
                    "-r", "sprung_displacement:=standin/displacement",
                    "-r", "actuator_state:=standin/actuator_state"], name="rig_plant")
+    # the road once the rig plant reads it: a realtime road waits 5 s at most for its
+    # readers, and a plant that took longer to start (8 s at load 15) never had sample 0
+    _wait_graph(probe, {"road_height": (0, 1)}, timeout=60.0)
+    spawn([install_exe("road_profile"), *common], name="rig_road")
     if during is not None:
         during()
     assert suite.wait(90) == 0, spawn.output(suite)[-4000:]

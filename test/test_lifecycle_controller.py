@@ -129,9 +129,10 @@ def test_states_drive_the_valve_deactivate_holds_zero_and_reactivate_resets(
 
     # inactive: every sample answered, 0 V only, whatever the reading
     assert [m.ask(a) for a in (3.0, -7.5, 1.0)] == [0.0, 0.0, 0.0]
-    st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "inactive",
-                           timeout=5.0, what="lifecycle_state inactive on /diagnostics")
-    assert st.num("inactive_answers") >= 3
+    st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "inactive"
+                           and s.num("inactive_answers") >= 3, timeout=5.0,
+                           what="lifecycle_state inactive, 3 answers 0 V, on /diagnostics")
+    assert st.level == 0 and st.message == "inactive: valve 0 V (activate to engage)"
 
     # active: the law from a reset state, bit-equal to a fresh PI
     assert m.change("activate") and m.state() == "active"
