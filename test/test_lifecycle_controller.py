@@ -299,3 +299,28 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
     first_zero = after.index(0.0)
     assert all(v == 0.0 for v in after[first_zero:]), "a non-zero command after deactivate"
     assert marks["end"] - marks["deactivate"] > first_zero + 10  # samples kept coming
+
+
+def test_the_lifecycle_cli_drives_the_node_and_exits_by_the_outcome(
+        spawn, install_exe, probe, ros_env, controller) -> None:
+    """`pneumatic-suspension lifecycle NODE ...`: what an operator types (no ros2cli here)."""
+    import subprocess
+    import sys
+
+    m = Managed(spawn, install_exe, probe, controller, VALVES["realtime"])
+    assert m.ready() == "unconfigured"
+
+    def cli(*words: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "pneumatic_suspension_ros.cli", "lifecycle",
+                               m.name, *words, "--timeout", str(WAIT)], env=ros_env,
+                              capture_output=True, text=True, timeout=2 * WAIT)
+
+    done = cli("configure")
+    assert (done.returncode, done.stdout) == (0, f"/{m.name}: configure done; state inactive\n")
+    assert cli("get").stdout == "inactive\n"
+    assert sorted(cli("list").stdout.split()) == ["activate", "cleanup", "shutdown"]
+    refused = cli("deactivate")  # not a transition of inactive
+    assert (refused.returncode, refused.stdout) == (
+        1, f"/{m.name}: deactivate refused; state inactive\n")
+    assert cli("engage").returncode == 2  # not a transition: the usage
+    assert m.state() == "inactive"
