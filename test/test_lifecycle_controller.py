@@ -129,9 +129,10 @@ def test_states_drive_the_valve_deactivate_holds_zero_and_reactivate_resets(
 
     # inactive: every sample answered, 0 V only, whatever the reading
     assert [m.ask(a) for a in (3.0, -7.5, 1.0)] == [0.0, 0.0, 0.0]
-    st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "inactive",
-                           timeout=5.0, what="lifecycle_state inactive on /diagnostics")
-    assert st.num("inactive_answers") >= 3
+    st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "inactive"
+                           and s.num("inactive_answers") >= 3, timeout=5.0,
+                           what="lifecycle_state inactive, 3 answers 0 V, on /diagnostics")
+    assert st.level == 0 and st.message == "inactive: valve 0 V (activate to engage)"
 
     # active: the law from a reset state, bit-equal to a fresh PI
     assert m.change("activate") and m.state() == "active"
@@ -298,3 +299,28 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
     first_zero = after.index(0.0)
     assert all(v == 0.0 for v in after[first_zero:]), "a non-zero command after deactivate"
     assert marks["end"] - marks["deactivate"] > first_zero + 10  # samples kept coming
+
+
+def test_the_lifecycle_cli_drives_the_node_and_exits_by_the_outcome(
+        spawn, install_exe, probe, ros_env, controller) -> None:
+    """`pneumatic-suspension lifecycle NODE ...`: what an operator types (no ros2cli here)."""
+    import subprocess
+    import sys
+
+    m = Managed(spawn, install_exe, probe, controller, VALVES["realtime"])
+    assert m.ready() == "unconfigured"
+
+    def cli(*words: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "pneumatic_suspension_ros.cli", "lifecycle",
+                               m.name, *words, "--timeout", str(WAIT)], env=ros_env,
+                              capture_output=True, text=True, timeout=2 * WAIT)
+
+    done = cli("configure")
+    assert (done.returncode, done.stdout) == (0, f"/{m.name}: configure done; state inactive\n")
+    assert cli("get").stdout == "inactive\n"
+    assert sorted(cli("list").stdout.split()) == ["activate", "cleanup", "shutdown"]
+    refused = cli("deactivate")  # not a transition of inactive
+    assert (refused.returncode, refused.stdout) == (
+        1, f"/{m.name}: deactivate refused; state inactive\n")
+    assert cli("engage").returncode == 2  # not a transition: the usage
+    assert m.state() == "inactive"
