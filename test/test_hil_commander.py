@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from hil_support import ERROR, MS, node_cmd, set_stamp
-from hil_support import probe_fixture  # noqa: F401
+from hil_support import controller_fixture, probe_fixture  # noqa: F401
 from nodes_support import describe, paper_config, run_suite
 from pneumatic_suspension_ros.bag import BagReader, BagWriter
 from pneumatic_suspension_ros.model.simulate import run_closed_loop
@@ -46,7 +46,7 @@ def start_intruder(spawn, *args: str):
 
 
 def test_lockstep_plant_obeys_only_its_commander_node_and_equals_the_reference(
-        spawn, install_exe, tmp_path) -> None:
+        spawn, install_exe, tmp_path, controller) -> None:
     # started first: it would be heard first. The plant waits for it on suspension_state,
     # which it reads only once its sprung_accel reader matched the plant's writer and the
     # plant's valve reader acknowledged a command of its writer: the graph listing a
@@ -55,7 +55,7 @@ def test_lockstep_plant_obeys_only_its_commander_node_and_equals_the_reference(
     # sent during the run; repaired only at its writer's 3 s heartbeat). 40 of 40 since.
     intruder = start_intruder(spawn, "--ready-reader", "/suspension_state")
     cfg = paper_config("case3_step_integrated", duration=0.3, mode="lockstep")
-    run = run_suite(spawn, install_exe, tmp_path, cfg, "commander", extra={
+    run = run_suite(spawn, install_exe, tmp_path, cfg, "commander", controller=controller, extra={
         # the intruder subscribes sprung_accel too: wait for the controller as well
         "plant": ["-p", "commander_node:=pi_controller", "-p", "wait_accel_subscribers:=2",
                   "-p", "wait_state_subscribers:=2"]})
@@ -77,7 +77,7 @@ def test_lockstep_plant_obeys_only_its_commander_node_and_equals_the_reference(
 
 
 def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_naming_it(
-        spawn, install_exe, tmp_path, probe) -> None:
+        spawn, install_exe, tmp_path, probe, controller) -> None:
     # the intruder answers from sample 1 on: the controller is heard first (the default
     # rule, commander_node empty) because in lockstep sample 1 goes out only after the
     # commander's answer to sample 0 came in; then every tick is raced by the intruder.
@@ -92,7 +92,7 @@ def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_n
     # /diagnostics reader, discovered with it, hears the plant's last word
     probe.subscribe(JointState, "suspension_state")
     cfg = paper_config("case3_step_integrated", duration=0.5, mode="lockstep")
-    run = run_suite(spawn, install_exe, tmp_path, cfg, "first_heard", extra={
+    run = run_suite(spawn, install_exe, tmp_path, cfg, "first_heard", controller=controller, extra={
         "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=2",
                   "-p", "wait_valve_publishers:=2"]})
     assert spawn.stop(intruder) == 0

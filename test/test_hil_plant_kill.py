@@ -28,7 +28,7 @@ import pytest
 
 from conftest import REPO_ROOT
 from hil_support import ERROR, stamp_ns
-from hil_support import probe_fixture  # noqa: F401
+from hil_support import CONTROLLER_EXES, controller_fixture, probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.bag import BagReader, Decoder
 from pneumatic_suspension_ros.bag.recover import recover_bag
 from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
@@ -47,7 +47,8 @@ SLACK_MS = 50.0
 REPEAT_S = 0.1
 
 
-def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
+def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp",
+         controller: str = "python"):
     env = dict(ros_env)
     if transport == "udp":
         avoid_shared_memory(env)
@@ -60,7 +61,8 @@ def _run(spawn, install_exe, probe, tmp_path, ros_env, transport: str = "udp"):
                      name="recorder", env=env)
     # the controller runs at real-time priority, as on a rig: the bound is the
     # fail-safe's, not the time-sharing scheduler's (which another busy process sets)
-    ctrl = spawn([install_exe("pi_controller"), *common, "-p", f"stale_ticks:={STALE_TICKS}",
+    ctrl = spawn([install_exe(CONTROLLER_EXES[controller]), *common,
+                  "-p", f"stale_ticks:={STALE_TICKS}",
                   "-p", f"failsafe_period:={REPEAT_S}", "-p", "sched_priority:=50"],
                  name="pi_controller", env=env)
     spawn([install_exe("road_profile"), *common], name="road_profile", env=env)
@@ -164,10 +166,11 @@ def _check_bag(bag, zero_ns: int) -> None:
 
 
 @pytest.mark.parametrize("transport", ["udp", "shm"])
-def test_plant_sigkill_controller_zero_volts_and_bag_closes(spawn, install_exe, probe,
+def test_plant_sigkill_controller_zero_volts_and_bag_closes(spawn, install_exe, probe, controller,
                                                             tmp_path, ros_env,
                                                             transport) -> None:
-    recorder, bag, zero_ns = _run(spawn, install_exe, probe, tmp_path, ros_env, transport)
+    recorder, bag, zero_ns = _run(spawn, install_exe, probe, tmp_path, ros_env, transport,
+                                  controller)
     assert spawn.stop(recorder) == 0
     assert (bag / "metadata.yaml").exists()
     _check_bag(bag, zero_ns)
@@ -215,7 +218,7 @@ def test_plant_standin_sigkill_ten_times_zero_volts_within_stale(install_env,
 
 
 @pytest.mark.parametrize("udp_env", [False, True], ids=["default", "builtin_udpv4"])
-def test_controller_participant_has_no_shared_memory_transport(spawn, install_exe, ros_env,
+def test_controller_participant_has_no_shared_memory_transport(spawn, install_exe, ros_env, controller,
                                                                udp_env) -> None:
     """The root cause of the 1 s fail-safe: the controller must not be on shared memory.
 
@@ -227,8 +230,8 @@ def test_controller_participant_has_no_shared_memory_transport(spawn, install_ex
     env = dict(ros_env)
     if udp_env:
         env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
-    ctrl = spawn([install_exe("pi_controller"), "--ros-args", "--params-file", str(CONFIG),
-                  "-p", "mode:=realtime"], name="pi_controller", env=env)
+    ctrl = spawn([install_exe(CONTROLLER_EXES[controller]), "--ros-args", "--params-file",
+                  str(CONFIG), "-p", "mode:=realtime"], name="pi_controller", env=env)
     spawn.wait_for_output(ctrl, "gains:", timeout=30)
     threads = sorted(p.read_text().strip() for p in Path(f"/proc/{ctrl.pid}/task").glob("*/comm"))
     dds = [t for t in threads if t.startswith("dds.")]

@@ -30,7 +30,7 @@ import pytest
 
 from conftest import REPO_ROOT, VENV_BIN
 from hil_support import MS, set_stamp, stamp_ns
-from hil_support import probe_fixture  # noqa: F401
+from hil_support import CONTROLLER_EXES, controller_fixture, probe_fixture  # noqa: F401
 from pneumatic_suspension_ros.model import run_closed_loop
 from pneumatic_suspension_ros.model.config_io import load_suite_config
 from pneumatic_suspension_ros.model.rig import STANDARD_GRAVITY as G
@@ -155,7 +155,8 @@ def _standin_matched(output: str, readers: dict[str, int]) -> bool:
     return all(int(have.get(name, 0)) >= n for name, n in readers.items())
 
 
-def _loop(spawn, install_exe, probe, tmp_path, mode: str, duration: float):
+def _loop(spawn, install_exe, probe, tmp_path, mode: str, duration: float,
+          controller: str = "python"):
     cfg = REPO_ROOT / "config" / "case3_step_integrated.yaml"
     common = ["--ros-args", "--params-file", str(cfg), "-p", f"mode:={mode}",
               "-p", f"duration:={duration}"]
@@ -163,8 +164,8 @@ def _loop(spawn, install_exe, probe, tmp_path, mode: str, duration: float):
     stats = tmp_path / "plant.json"
     standin = spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
     spawn([install_exe("rig_adapter"), *common, *_p(*ADAPTER_PARAMS)], name="rig_adapter")
-    ctrl = spawn([install_exe("pi_controller"), *common, "-r", "valve_voltage:=rig/valve_cmd"],
-                 name="pi_controller")
+    ctrl = spawn([install_exe(CONTROLLER_EXES[controller]), *common,
+                  "-r", "valve_voltage:=rig/valve_cmd"], name="pi_controller")
     metrics = spawn([install_exe("rms_metrics"), *common, *_p("source:=sprung_topics",
                                                               f"summary_path:={summary}")],
                     name="rms_metrics")
@@ -180,9 +181,9 @@ def _loop(spawn, install_exe, probe, tmp_path, mode: str, duration: float):
 
 
 def test_lockstep_through_the_rig_path_reproduces_the_reference(spawn, install_exe, probe,
-                                                                tmp_path) -> None:
+                                                                tmp_path, controller) -> None:
     ctrl, metrics, plant, summary, _, cfg = _loop(spawn, install_exe, probe, tmp_path,
-                                                  "lockstep", 0.5)
+                                                  "lockstep", 0.5, controller)
     assert plant.wait(60) == 0, spawn.output(plant)[-3000:]
     assert metrics.wait(20) == 0, spawn.output(metrics)[-3000:]
     got = json.loads(summary.read_text())
@@ -240,7 +241,7 @@ def test_realtime_rig_path_answers_in_time(spawn, install_exe, probe, tmp_path) 
 
 
 def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
-                   duration: float = 2.0) -> tuple[dict, str]:
+                   duration: float = 2.0, controller: str = "python") -> tuple[dict, str]:
     """scripts/run_suite.sh --rig on the stand-in rig: the rig plant's stats, the suite's output.
 
     rig_default.yaml's law (skyhook) reads actuator_state: run_suite then turns on the
@@ -255,8 +256,8 @@ def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
     adapter.write_text("\n".join(lines) + "\n")
     cfg = REPO_ROOT / "config" / config
     suite = spawn(["bash", REPO_ROOT / "scripts" / "run_suite.sh", "--rig", "--rig-adapter",
-                   adapter, "--params", cfg, "--duration", str(duration), "--out", tmp_path / "runs"],
-                  name="run_suite")
+                   adapter, "--params", cfg, "--duration", str(duration), "--out", tmp_path / "runs",
+                   "--controller", controller], name="run_suite")
     graph = {"/rig/imu": (0, 1), "/rig/valve_cmd": (1, 0), "sprung_accel": (1, 2)}
     if skyhook:
         graph.update({"/rig/ride_height": (0, 1), "/rig/delta_p": (0, 1)})
@@ -291,13 +292,16 @@ def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
 
 @pytest.mark.parametrize("config", ["rig_default.yaml", "rig_accel_only.yaml"])
 def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
-                                                     tmp_path, config) -> None:
+                                                     tmp_path, config, controller) -> None:
     """scripts/run_suite.sh --rig: no plant of its own; the stand-in rig is the plant.
 
     Behaviour: the run completed, recorded, and the controller's commands reached the
     rig's valve input; how many in time is the machine's (the realtime test below)."""
-    st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, config, BEHAVIOUR_S["run_suite"])
+    st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, config, BEHAVIOUR_S["run_suite"],
+                           controller)
     assert st["latency_samples"] >= 1
+    run = next((tmp_path / "runs").iterdir())
+    assert json.loads((run / "controller.json").read_text())["controller"] == controller
     assert st["rejected_voltages"] == 0
 
 
@@ -317,11 +321,11 @@ START_TIMEOUT = 4.0
 IDLE_TIMEOUT = 1.5
 
 
-def _rig_suite(spawn, tmp_path, start_timeout: float = 60.0):
+def _rig_suite(spawn, tmp_path, start_timeout: float = 60.0, controller: str = "python"):
     return spawn(["bash", REPO_ROOT / "scripts" / "run_suite.sh", "--rig", "--duration", "2.0",
                   "--no-record", "--rig-start-timeout", str(start_timeout),
-                  "--rig-idle-timeout", str(IDLE_TIMEOUT), "--out", tmp_path / "runs"],
-                 name="run_suite")
+                  "--rig-idle-timeout", str(IDLE_TIMEOUT), "--out", tmp_path / "runs",
+                  "--controller", controller], name="run_suite")
 
 
 def _ended(spawn, suite, tmp_path, t0: float, limit: float, why: str) -> str:
@@ -351,8 +355,8 @@ def _ended(spawn, suite, tmp_path, t0: float, limit: float, why: str) -> str:
     return out
 
 
-def test_rig_mode_ends_when_the_rig_never_starts(spawn, tmp_path) -> None:
-    suite = _rig_suite(spawn, tmp_path, START_TIMEOUT)
+def test_rig_mode_ends_when_the_rig_never_starts(spawn, tmp_path, controller) -> None:
+    suite = _rig_suite(spawn, tmp_path, START_TIMEOUT, controller)
     t0 = time.monotonic()
     # the nodes' start timeout, plus their start-up on a loaded machine
     _ended(spawn, suite, tmp_path, t0, START_TIMEOUT + 40.0, "no sample arrived")
@@ -373,16 +377,16 @@ def _feed(spawn, samples: int):
     return feeder
 
 
-def test_rig_mode_ends_when_the_rig_stops_publishing(spawn, probe, tmp_path) -> None:
-    suite = _rig_suite(spawn, tmp_path)
+def test_rig_mode_ends_when_the_rig_stops_publishing(spawn, probe, tmp_path, controller) -> None:
+    suite = _rig_suite(spawn, tmp_path, controller=controller)
     _suite_listening(probe)
     _feed(spawn, 300)  # 0.3 s of a 2 s run, then silence (the rig stays up)
     t0 = time.monotonic()
     _ended(spawn, suite, tmp_path, t0, IDLE_TIMEOUT + 30.0, "samples stopped arriving")
 
 
-def test_rig_mode_ends_when_the_rig_disappears(spawn, probe, tmp_path) -> None:
-    suite = _rig_suite(spawn, tmp_path)
+def test_rig_mode_ends_when_the_rig_disappears(spawn, probe, tmp_path, controller) -> None:
+    suite = _rig_suite(spawn, tmp_path, controller=controller)
     _suite_listening(probe)
     feeder = _feed(spawn, 300)
     os.killpg(feeder.pid, signal.SIGKILL)  # no goodbye: its readers and writers just vanish
@@ -438,7 +442,7 @@ def _through_rig_sensors(cfg, rate_time_constant: float | None) -> dict[str, flo
 
 
 def test_lockstep_skyhook_through_ride_height_and_delta_p(spawn, install_exe, probe,
-                                                          tmp_path) -> None:
+                                                          tmp_path, controller) -> None:
     """plant -> stand-in (LVDT in mm, dP in bar) -> adapter -> skyhook controller -> plant.
 
     What is compared, and why: the law reads the travel rate, which a rig
@@ -472,8 +476,8 @@ def test_lockstep_skyhook_through_ride_height_and_delta_p(spawn, install_exe, pr
     standin = spawn([VENV_BIN / "python", STANDIN], name="standin_rig")
     adapter = spawn([install_exe("rig_adapter"), *common, *_p(*ADAPTER_PARAMS, *ACTUATOR_PARAMS)],
                     name="rig_adapter")
-    ctrl = spawn([install_exe("pi_controller"), *common, "-r", "valve_voltage:=rig/valve_cmd"],
-                 name="pi_controller")
+    ctrl = spawn([install_exe(CONTROLLER_EXES[controller]), *common,
+                  "-r", "valve_voltage:=rig/valve_cmd"], name="pi_controller")
     metrics = spawn([install_exe("rms_metrics"), *common, *_p(f"summary_path:={summary}")],
                     name="rms_metrics")
     spawn([install_exe("road_profile"), *common], name="road_profile")
