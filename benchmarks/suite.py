@@ -31,6 +31,17 @@ earlier stops). --cpu-wake-latency on|off is run_suite.sh's option.
                                [--floor-seconds 5] [--out DIR] [--json FILE]
                                [--params FILE] [--fastdds-profile FILE] [--busy]
                                [--cpu-wake-latency auto|on|off]
+                               [--controller python|ecu|both] [--pairs N]
+
+--controller both (the default where ecu_controller is installed) runs the suite with
+each controller (run_suite.sh --controller: the Python pi_controller and the C node
+ecu_controller, docs/ECU.md), lockstep and realtime, --pairs times in alternating
+order (the machine's load drifts: each pair is measured under the same), and prints
+them side by side: the controller's CPU a tick, the lockstep rate and its ratio to the
+floor, the realtime inside-window share and latency p50/p99/p99.9, each run's figure
+and the range over the pairs, and the C controller's targets (<= 20 us of CPU a tick;
+lockstep >= 1.3x the Python controller's rate in the same pair; realtime p99 below
+its). The figures above the table are the first Python run's, as before.
 
 --busy runs the suite (not the floor) with one other busy process on the
 machine (`python -c 'while 1: pass'`, started and killed here): the load
@@ -67,7 +78,7 @@ from benchmarks.common import (
 )
 from benchmarks.floor import measure_floor, summary_lines
 from benchmarks.procfs import NODES, CpuMonitor, node_processes, watch_cpu
-from pneumatic_suspension_ros.launch.graph import subscriber_counts
+from pneumatic_suspension_ros.launch.graph import CONTROLLER_EXES, CONTROLLERS, subscriber_counts
 from pneumatic_suspension_ros.model.config_io import load_suite_config
 from pneumatic_suspension_ros.model.laws import LAWS
 from pneumatic_suspension_ros.nodes.scheduling import (
@@ -104,11 +115,16 @@ def inside_window(rt: dict) -> float:
     return rt["answers_on_time"] / n if n else math.nan
 
 
-def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
+#: the C controller's targets against the Python one (issue: "faster where it counts")
+ECU_CPU_TARGET_US = 20.0
+ECU_LOCKSTEP_RATIO_TARGET = 1.3
+
+
+def run(mode: str, args: argparse.Namespace, out: Path, controller: str = "python") -> dict:
     # always said: run_suite's realtime default is SCHED_FIFO 20 where allowed, and
     # the loop's targets are for normal priority (0)
     extra = ["--sched-priority", str(args.sched_priority),
-             "--cpu-wake-latency", args.cpu_wake_latency]
+             "--cpu-wake-latency", args.cpu_wake_latency, "--controller", controller]
     if args.params:
         extra += ["--params", str(args.params)]
     cmd = run_suite_cmd("2", mode, args.duration, out / mode, record=not args.no_record,
@@ -118,9 +134,12 @@ def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
     log = out / f"{mode}_run_suite.log"
     with log.open("w") as sink:
         proc = subprocess.Popen(cmd, stdout=sink, stderr=subprocess.STDOUT, text=True)
-        monitors = watch_cpu(proc, [n for n in NODES
+        exe = CONTROLLER_EXES[controller]  # the process that runs as pi_controller
+        monitors = watch_cpu(proc, [exe if n == "pi_controller" else n for n in NODES
                                     if not (args.no_record and n == "bag_recorder")],
                              CPU_SAMPLE_S)
+        if exe in monitors and exe != "pi_controller":
+            monitors["pi_controller"] = monitors.pop(exe)
     total = time.monotonic() - t0
     if proc.returncode != 0:
         sys.stderr.write(log.read_text())
@@ -128,6 +147,7 @@ def run(mode: str, args: argparse.Namespace, out: Path) -> dict:
     run_dir = sorted(d for d in (out / mode).iterdir() if d.is_dir())[-1]
     stats, metrics = run_figures(run_dir)
     stats.update(script_wall_s=total, run_dir=str(run_dir), missing=metrics["missing"],
+                 controller=controller,
                  complete=metrics["complete"], recorded=(run_dir / "bag").is_dir())
     stats.update(cpu_figures(monitors, stats, run_dir))
     return stats
@@ -211,9 +231,79 @@ def cpu_rows(ls: dict, floor: dict) -> list[tuple[str, str]]:
     ]
 
 
+def controller_cpu(stats: dict) -> float:
+    """The controller's process CPU a tick over the lockstep loop (µs)."""
+    return stats.get("cpu_us_per_tick", {}).get("pi_controller", math.nan)
+
+
+def _spread(values: list[float], fmt: str) -> str:
+    """Each run's figure and, with several, their range."""
+    each = ", ".join(format(v, fmt) for v in values)
+    finite = [v for v in values if math.isfinite(v)]
+    if len(finite) < 2:
+        return each
+    return f"{each} (range {format(min(finite), fmt)}-{format(max(finite), fmt)})"
+
+
+def comparison_rows(pairs: list[dict[str, tuple[dict, dict]]],
+                    floor: dict) -> list[tuple[str, str]]:
+    """The controllers side by side: per pair (python, ecu) the figures of issue 19."""
+    raw = floor["raw"]["round_trips_per_s"]
+    rows: list[tuple[str, str]] = []
+    names = [c for c in CONTROLLERS if all(c in p for p in pairs)]
+    for c in names:
+        ls = [p[c][0] for p in pairs]
+        rt = [p[c][1] for p in pairs]
+        rows += [
+            (f"{c}: controller CPU a tick (lockstep)",
+             _spread([controller_cpu(s) for s in ls], ".0f") + " us"),
+            (f"{c}: lockstep tick rate (/ raw floor)",
+             _spread([s["tick_rate_hz"] for s in ls], ".0f") + " ticks/s ("
+             + _spread([_ratio(s["tick_rate_hz"], raw) for s in ls], ".3f") + ")"),
+            (f"{c}: realtime inside the window",
+             _spread([100 * inside_window(s) for s in rt], ".2f") + " %"),
+            (f"{c}: realtime p50 / p99 / p99.9",
+             " / ".join(_spread([s[f"latency_{q}_ms"] for s in rt], ".3f")
+                        for q in ("p50", "p99", "p999")) + " ms"),
+        ]
+    if len(names) == 2:
+        rows.append(("ecu / python lockstep rate (same pair)",
+                     _spread([_ratio(p["ecu"][0]["tick_rate_hz"], p["python"][0]["tick_rate_hz"])
+                              for p in pairs], ".2f")))
+    return rows
+
+
+def ecu_targets(pairs: list[dict[str, tuple[dict, dict]]]) -> list[tuple[str, bool]]:
+    """The C controller's targets, judged on every pair (met only if met in each)."""
+    both = [p for p in pairs if "ecu" in p and "python" in p]
+    if not both:
+        return []
+    return [
+        (f"ecu_controller CPU a tick <= {ECU_CPU_TARGET_US:g} us",
+         all(controller_cpu(p["ecu"][0]) <= ECU_CPU_TARGET_US for p in both)),
+        (f"lockstep >= {ECU_LOCKSTEP_RATIO_TARGET:g}x the Python controller's rate (same pair)",
+         all(_ratio(p["ecu"][0]["tick_rate_hz"], p["python"][0]["tick_rate_hz"])
+             >= ECU_LOCKSTEP_RATIO_TARGET for p in both)),
+        ("realtime p99 below the Python controller's (same pair)",
+         all(p["ecu"][1]["latency_p99_ms"] < p["python"][1]["latency_p99_ms"] for p in both)),
+    ]
+
+
 def wake_held(setting: str) -> bool:
     """Whether the suite's loop nodes hold the PM QoS request (as they decide it)."""
     return wake_latency_wanted(setting) and os.access(CPU_DMA_LATENCY, os.W_OK)
+
+
+def _controllers(choice: str | None) -> list[str]:
+    """The controllers to run: both by default where ecu_controller is installed."""
+    if choice in CONTROLLERS:
+        return [choice]
+    lib = (Path(__file__).resolve().parent.parent / "install" / "pneumatic_suspension_ros"
+           / "lib" / "pneumatic_suspension_ros")
+    if choice == "both" or (lib / CONTROLLER_EXES["ecu"]).is_file():
+        return list(CONTROLLERS)
+    print(f"bench_suite: no {lib / CONTROLLER_EXES['ecu']}: the Python controller only")
+    return ["python"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -235,7 +325,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cpu-wake-latency", choices=SETTINGS, default="auto",
                    help="plant's and pi_controller's cpu_wake_latency (auto: where "
                         f"{CPU_DMA_LATENCY} is writable)")
+    p.add_argument("--controller", choices=(*CONTROLLERS, "both"), default=None,
+                   help="which controller runs as pi_controller (default: both where "
+                        "ecu_controller is installed, else python)")
+    p.add_argument("--pairs", type=int, default=1,
+                   help="runs of each controller, in alternating order (1)")
     args = p.parse_args(argv)
+    if args.pairs < 1:
+        p.error(f"--pairs {args.pairs}: must be >= 1")
+    controllers = _controllers(args.controller)
     for opt, path in (("--params", args.params), ("--fastdds-profile", args.fastdds_profile)):
         if path is not None and not path.is_file():
             p.error(f"{opt} {str(path)!r}: no such file")
@@ -256,8 +354,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.busy:
             time.sleep(1.0)  # on the CPU before the suite starts
         load = os.getloadavg()[0]
-        ls = run("lockstep", args, out)
-        rt = run("realtime", args, out)
+        pairs: list[dict[str, tuple[dict, dict]]] = []
+        for i in range(args.pairs):
+            pair: dict[str, tuple[dict, dict]] = {}
+            for c in (controllers if i % 2 == 0 else controllers[::-1]):
+                pair[c] = (run("lockstep", args, out / f"{c}{i}", c),
+                           run("realtime", args, out / f"{c}{i}", c))
+            pairs.append(pair)
+        ls, rt = pairs[0][controllers[0]]
     ratios = floor_ratios(ls, rt, floor)
     ratios["lockstep_cpu_bound_raw"] = cpu_bound_ratio(ls, floor)
     bare = floors[False]["raw"]["round_trips_per_s"]
@@ -326,7 +430,15 @@ def main(argv: list[str] | None = None) -> int:
                 text += f" (reached {ratios['lockstep_rate_raw']:.2f}; the CPU a tick " \
                     f"allows {bound:.2f} with every CPU busy)"
         print(f"    {verdict}  {text}")
+    if len(controllers) > 1 or args.pairs > 1:
+        print(f"  controllers side by side ({args.pairs} pair(s), alternating order; load "
+              f"average now {os.getloadavg()[0]:.2f}):")
+        print("\n".join("  " + line for line in aligned(comparison_rows(pairs, floor))))
+        for text, met in ecu_targets(pairs):
+            print(f"    {'met    ' if met else 'NOT met'}  {text}")
     write_json(args.json, {"lockstep": ls, "realtime": rt, "load": load, "floor": floor,
+                           "pairs": [{c: {"lockstep": a, "realtime": b}
+                                      for c, (a, b) in pair.items()} for pair in pairs],
                            "floors": {"off": floors[False], "on": floors.get(True)},
                            "held": held, "ratios": ratios})
     return 0

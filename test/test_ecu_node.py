@@ -268,3 +268,30 @@ def test_a_failing_c_compiler_fails_the_build(tmp_path):
     with pytest.raises(build.BuildError, match="(?s)the C build failed .*cc: internal error"):
         build.build(tmp_path / "ecu_controller", env={"PATH": str(tmp_path), "CC": str(cc)})
     assert not (tmp_path / "ecu_controller").exists()
+
+
+# -- benchmarks.suite: both controllers side by side -----------------------------------------
+
+def _stats(cpu: float, rate: float, p99: float) -> tuple[dict, dict]:
+    ls = {"cpu_us_per_tick": {"pi_controller": cpu}, "tick_rate_hz": rate}
+    rt = {"answers_on_time": 999, "answers_late": 1, "answers_missing": 0,
+          "latency_p50_ms": p99 / 2, "latency_p99_ms": p99, "latency_p999_ms": p99 * 2}
+    return ls, rt
+
+
+def test_bench_suite_prints_both_controllers_and_judges_the_ecu_targets():
+    from benchmarks.suite import comparison_rows, ecu_targets
+
+    floor = {"raw": {"round_trips_per_s": 1000.0}}
+    pairs = [{"python": _stats(200.0, 300.0, 0.5), "ecu": _stats(15.0, 420.0, 0.4)},
+             {"ecu": _stats(18.0, 500.0, 0.3), "python": _stats(250.0, 350.0, 0.45)}]
+    rows = dict(comparison_rows(pairs, floor))
+    assert rows["ecu: controller CPU a tick (lockstep)"] == "15, 18 (range 15-18) us"
+    assert rows["python: lockstep tick rate (/ raw floor)"].startswith("300, 350")
+    assert rows["ecu / python lockstep rate (same pair)"] == "1.40, 1.43 (range 1.40-1.43)"
+    assert rows["ecu: realtime inside the window"].startswith("99.90, 99.90")
+    assert [met for _, met in ecu_targets(pairs)] == [True, True, True]
+    pairs[1]["ecu"][0]["tick_rate_hz"] = 400.0  # 1.14x in that pair: not met
+    pairs[0]["ecu"][0]["cpu_us_per_tick"]["pi_controller"] = 25.0
+    assert [met for _, met in ecu_targets(pairs)] == [False, False, True]
+    assert ecu_targets([{"python": _stats(1.0, 1.0, 1.0)}]) == []
