@@ -41,6 +41,7 @@ from ecu_lib import (
     build,
     run_tool,
 )
+from pneumatic_suspension_ros.loop.managed import ValveStates
 from pneumatic_suspension_ros.loop.watchdog import Action
 from pneumatic_suspension_ros.model import designs, simulate
 from pneumatic_suspension_ros.model.config_io import load_suite_config
@@ -735,12 +736,16 @@ def test_the_python_twin_is_pi_controllers_own_code(monkeypatch: pytest.MonkeyPa
     class StandIn:
         _answer, _watch, _enter_failsafe = cls._answer, cls._watch, cls._enter_failsafe
         _send_zero, _resume, on_shutdown = cls._send_zero, cls._resume, cls.on_shutdown
+        _publish_zero, _on_fault = cls._publish_zero, cls._on_fault
 
     node: Any = StandIn()
+    valve = ValveStates(setup.dt_ns, setup.dt_ns * 100)  # engaged, as run_suite leaves it
+    valve.configure()
+    valve.activate()
     core = PyController(setup)  # the gate, watchdog and law as pi_controller builds them
     rec = _Recorder()
     node.__dict__.update(
-        law=core.law, pairing=core.pairing, realtime=True, gate=core.gate,
+        valve=valve, law=core.law, pairing=core.pairing, realtime=True, gate=core.gate,
         watchdog=core.watchdog, failsafe=False, failsafe_sent_ms=math.nan,
         actuator_rejected=0, held=0, saturated=0, answered=0, zero_commands=0,
         dt_ns=setup.dt_ns, stale_ns=setup.stale_ticks * setup.dt_ns, run_end=rec,
