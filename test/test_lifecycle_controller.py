@@ -9,7 +9,8 @@ PIDController), 0 V within one tick of deactivate and nothing else after it,
 a refused configure naming the value, an error while active ending in 0 V and
 unconfigured. Realtime, with the valve on its own topic and remapped as the
 rig mode runs it (valve_voltage:=/rig/valve_cmd). The controller is a
-fixture: a C controller with the same contract is one more CONTROLLERS line.
+fixture: python (pi_controller, rclpy.lifecycle) and ecu (ecu_controller, the C
+node on rcl_lifecycle) obey the same contract and pass the same tests.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import time
 
 import pytest
 
-from hil_support import MS, QOS_SAMPLES, node_cmd, prime_answers, set_stamp, stamp_ns
+from hil_support import (CONTROLLER_EXES, MS, QOS_SAMPLES, node_cmd, prime_answers, set_stamp,
+                          stamp_ns)
 from hil_support import probe_fixture  # noqa: F401
 from test_hil_rig import _run_suite_rig
 from pneumatic_suspension_ros.model import ControllerParams, PIDController
@@ -34,8 +36,8 @@ from pneumatic_suspension_ros.nodes.lifecycle_client import LifecycleClient  # n
 pytestmark = pytest.mark.timeout(180)
 
 KP, TI, DT = 2.0, 0.5, 1e-3
-#: executable -> node name of every controller that obeys the lifecycle contract
-CONTROLLERS = {"pi_controller": "pi_controller"}
+#: the node name every controller runs as (launch.graph.CONTROLLER_EXES: its executables)
+NODE = "pi_controller"
 #: the valve's topic: the simulated loop's, and the rig mode's remap (launch.graph.rig_graph)
 VALVES = {"realtime": ((), "valve_voltage"),
           "rig": (("-r", "valve_voltage:=/rig/valve_cmd"), "/rig/valve_cmd")}
@@ -43,9 +45,10 @@ VALVES = {"realtime": ((), "valve_voltage"),
 WAIT = 30.0
 
 
-@pytest.fixture(params=sorted(CONTROLLERS))
-def controller(request) -> tuple[str, str]:
-    return request.param, CONTROLLERS[request.param]
+@pytest.fixture(params=sorted(CONTROLLER_EXES))
+def controller(request) -> str:
+    """python (pi_controller) or ecu (ecu_controller): run_suite's --controller."""
+    return request.param
 
 
 @pytest.fixture(params=sorted(VALVES))
@@ -61,7 +64,7 @@ class Managed:
     """One managed controller process, the probe's rig side of it and its lifecycle client."""
 
     def __init__(self, spawn, install_exe, probe, controller, valve, *params: str) -> None:
-        exe, name = controller
+        exe, name = CONTROLLER_EXES[controller], NODE
         remaps, self.valve_topic = valve
         self.probe = probe
         self.spawn = spawn
@@ -129,9 +132,10 @@ def test_states_drive_the_valve_deactivate_holds_zero_and_reactivate_resets(
 
     # inactive: every sample answered, 0 V only, whatever the reading
     assert [m.ask(a) for a in (3.0, -7.5, 1.0)] == [0.0, 0.0, 0.0]
-    st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "inactive",
-                           timeout=5.0, what="lifecycle_state inactive on /diagnostics")
-    assert st.num("inactive_answers") >= 3
+    # (a report sent before those answers may still arrive after them: wait for one after)
+    probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "inactive"
+                      and s.num("inactive_answers") >= 3, timeout=5.0,
+                      what="lifecycle_state inactive, 3 inactive_answers on /diagnostics")
 
     # active: the law from a reset state, bit-equal to a fresh PI
     assert m.change("activate") and m.state() == "active"
@@ -262,13 +266,13 @@ def test_an_error_while_active_sends_zero_and_ends_unconfigured(
 
 
 def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
-        spawn, install_exe, probe, tmp_path) -> None:
+        spawn, install_exe, probe, tmp_path, controller) -> None:
     """run_suite.sh --rig --engage manual on the stand-in rig: the operator's procedure.
 
     The controller is configured and checked by run_suite, answers the rig's samples
     with 0 V until activated by hand, drives the valve once active, and after a
     deactivate sends 0 V only; run_suite ends the run as usual."""
-    client = LifecycleClient(probe.node, "pi_controller", probe.executor, timeout=WAIT)
+    client = LifecycleClient(probe.node, NODE, probe.executor, timeout=WAIT)
     valve = probe.subscribe(JointState, "/rig/valve_cmd")
     marks: dict[str, int] = {}
 
@@ -290,7 +294,7 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
     # slowly a busy machine runs the stand-in
     _, out = _run_suite_rig(spawn, install_exe, probe, tmp_path, "rig_accel_only.yaml",
                             duration=3.0, engage="manual", during=operator,
-                            suite_args=("--rig-idle-timeout", "30"))
+                            suite_args=("--rig-idle-timeout", "30", "--controller", controller))
     assert "pi_controller: configured, left inactive (valve 0 V)" in out
     assert all(r.msg.effort[0] == 0.0 for r in valve[:marks["inactive"]])
     after = [r.msg.effort[0] for r in valve[marks["deactivate"]:marks["end"]]]

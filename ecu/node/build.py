@@ -33,10 +33,11 @@ HERE = Path(__file__).resolve().parent
 ECU = HERE.parent
 #: what the node links, beyond the compiler's own libraries
 ROS_LIBS = (
-    "rcl", "rcl_yaml_param_parser", "rcutils", "rmw", "rosidl_runtime_c",
+    "rcl", "rcl_lifecycle", "rcl_yaml_param_parser", "rcutils", "rmw", "rosidl_runtime_c",
     "sensor_msgs__rosidl_typesupport_c", "sensor_msgs__rosidl_generator_c",
     "diagnostic_msgs__rosidl_typesupport_c", "diagnostic_msgs__rosidl_generator_c",
     "rcl_interfaces__rosidl_typesupport_c", "rcl_interfaces__rosidl_generator_c",
+    "lifecycle_msgs__rosidl_typesupport_c", "lifecycle_msgs__rosidl_generator_c",
     "std_msgs__rosidl_generator_c", "geometry_msgs__rosidl_generator_c",
     "builtin_interfaces__rosidl_generator_c",
 )

@@ -55,6 +55,7 @@
 #include <sensor_msgs/msg/joint_state.h>
 
 #include "ecu_node.h"
+#include "lifecycle.h"
 
 #define EXE "ecu_controller"
 #define DEFAULT_NODE "pi_controller"
@@ -435,6 +436,12 @@ typedef struct {
     int64_t diag_t0, diag_next;
     uint64_t diag_count0;
     char name[256];
+    /* managed (lifecycle.h): the machine, what the valve may be told, an error while active */
+    ecu_lifecycle lc;
+    ecu_valve_states valve;
+    int release;               /* cleanup/error processing: the loop closes the inputs */
+    char fault[160];
+    uint64_t lc_zero_commands; /* 0 V commands of the lifecycle (deactivate, error, shutdown) */
 } ecu_node;
 
 /* Steady wall time in realtime (what a valve holds a command for), else sim time: the
@@ -480,20 +487,47 @@ static void put_s(kv *v, size_t *n, const char *key, const char *s) {
 }
 
 /* the status pi_controller._status reports, with the same keys in the same order */
+static void send_status(ecu_node *n, uint8_t level, const char *text, const kv *v, size_t k);
+
+/* lifecycle_state, activations, inactive_answers, held_zero_commands (pi_controller's) */
+static size_t put_lifecycle(const ecu_node *n, kv *v, size_t k) {
+    put_s(v, &k, "lifecycle_state", ecu_valve_state_name(&n->valve));
+    put_i(v, &k, "activations", (long long)n->valve.activations);
+    put_i(v, &k, "inactive_answers", (long long)n->valve.zero_answers);
+    put_i(v, &k, "held_zero_commands", (long long)n->valve.held_zeros);
+    return k;
+}
+
+/* unconfigured (or finalized): no law, no valve commands; the state and the counts */
+static void publish_unconfigured(ecu_node *n) {
+    kv v[8];
+    size_t k = 0;
+    psr_ecu_counters c;
+    char text[160];
+    psr_ecu_get_counters(&n->st, &c);
+    k = put_lifecycle(n, v, k);
+    put_i(v, &k, "answered", (long long)c.answered);
+    snprintf(text, sizeof text, "%s: no valve commands (configure, then activate)",
+             ecu_valve_state_name(&n->valve));
+    send_status(n, diagnostic_msgs__msg__DiagnosticStatus__OK, text, v, k);
+}
+
 static void publish_diagnostics(ecu_node *n) {
-    diagnostic_msgs__msg__DiagnosticArray msg;
-    diagnostic_msgs__msg__DiagnosticStatus *ds;
     psr_ecu_counters c;
     psr_ecu_law_status law;
     psr_ecu_gains g;
-    kv v[48];
+    kv v[56];
     size_t k = 0, i;
-    int64_t age = 0, stamp, t = mono_ns();
+    int64_t age = 0, t = mono_ns();
     int has_age;
     uint8_t level;
     char text[160] = "";
     uint64_t new_rejected, new_saturated, accepted;
     if (!n->have_diag) {
+        return;
+    }
+    if (!ecu_valve_configured(&n->valve)) {
+        publish_unconfigured(n);
         return;
     }
     psr_ecu_get_counters(&n->st, &c);
@@ -512,6 +546,10 @@ static void publish_diagnostics(ecu_node *n) {
     } else if (accepted == 0) {
         level = diagnostic_msgs__msg__DiagnosticStatus__WARN;
         snprintf(text, sizeof text, "waiting for sprung_accel");
+    } else if (!ecu_valve_drives(&n->valve)) {
+        level = diagnostic_msgs__msg__DiagnosticStatus__OK;
+        snprintf(text, sizeof text, "%s: valve 0 V (activate to engage)",
+                 ecu_valve_state_name(&n->valve));
     } else {
         if (new_rejected) {
             snprintf(text, sizeof text, "%llu sample(s) rejected", (unsigned long long)new_rejected);
@@ -569,8 +607,16 @@ static void publish_diagnostics(ecu_node *n) {
     put_f(v, &k, "Td", g.Td);
     put_f(v, &k, "u_min", g.u_min);
     put_f(v, &k, "u_max", g.u_max);
-    put_f(v, &k, "last_voltage", (double)law.output);
+    put_f(v, &k, "last_voltage", ecu_valve_drives(&n->valve) ? (double)law.output : 0.0);
+    k = put_lifecycle(n, v, k);
+    send_status(n, level, text, v, k);
+}
 
+static void send_status(ecu_node *n, uint8_t level, const char *text, const kv *v, size_t k) {
+    diagnostic_msgs__msg__DiagnosticArray msg;
+    diagnostic_msgs__msg__DiagnosticStatus *ds;
+    int64_t stamp;
+    size_t i;
     diagnostic_msgs__msg__DiagnosticArray__init(&msg);
     stamp = n->realtime ? wall_ns() : n->sim_now_ns;
     msg.header.stamp.sec = (int32_t)(stamp / 1000000000LL);
@@ -606,6 +652,9 @@ static void maybe_diagnostics(ecu_node *n) {
 
 static void publish_valve(ecu_node *n, int64_t stamp_ns, double u) {
     rcl_serialized_message_t m = rmw_get_zero_initialized_serialized_message();
+    if (!n->have_pub) {  /* unconfigured: no valve writer */
+        return;
+    }
     ecu_valve_encode(&n->enc, stamp_ns, u);
     m.buffer = n->enc.buf;
     m.buffer_length = n->enc.size;
@@ -664,6 +713,8 @@ static void zero_command(ecu_node *n, const psr_ecu_command *cmd, int64_t now) {
     publish_diagnostics(n);  /* the ERROR now, not at the next 1 Hz report */
 }
 
+static void on_fault(ecu_node *n, double u);
+
 /* one reading: sprung_accel sample t (with its actuator_state if the law needs it) */
 static void answer(ecu_node *n, int64_t t, double a, int has, const double reading[3]) {
     psr_ecu_sample s;
@@ -671,6 +722,10 @@ static void answer(ecu_node *n, int64_t t, double a, int has, const double readi
     int was_failsafe = psr_ecu_failsafe(&n->st);
     /* lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock */
     int64_t now = n->realtime ? mono_ns() : t;
+    double u;
+    if (!ecu_valve_configured(&n->valve)) {  /* in flight across a cleanup: no answer */
+        return;
+    }
     if (!n->end.seen) {
         n->end.first_ns = now;
         n->end.seen = 1;
@@ -694,10 +749,16 @@ static void answer(ecu_node *n, int64_t t, double a, int has, const double readi
     if (!cmd.answer) {
         return;  /* never answered twice, never out of order */
     }
+    u = (double)cmd.u;
+    if (ecu_valve_drives(&n->valve) && !isfinite(u)) {
+        on_fault(n, u);  /* the valve must not follow it */
+        return;
+    }
+    u = ecu_valve_answer(&n->valve, cmd.stamp_ns, u, now);  /* 0 V unless active */
     if (n->await_readers) {
         wait_for_valve_readers(n);
     }
-    publish_valve(n, cmd.stamp_ns, (double)cmd.u);
+    publish_valve(n, cmd.stamp_ns, u);
 }
 
 static void answer_pairs(ecu_node *n, const ecu_pair *pairs, size_t count) {
@@ -789,6 +850,188 @@ static void watch(ecu_node *n) {
     now = now_ns(n);
     psr_ecu_poll(&n->st, now, &cmd);
     zero_command(n, &cmd, now);
+}
+
+/* -- managed (docs/NODES.md "Lifecycle"; the rules: managed.c, the machine: lifecycle.c) -- */
+
+static rmw_qos_profile_t samples_qos(size_t depth);
+static void log_gains(const ecu_node *n, const char *what);
+
+static void publish_zero(ecu_node *n, ecu_zero z) {
+    if (z.zero && n->have_pub) {
+        publish_valve(n, z.stamp_ns, 0.0);
+        n->lc_zero_commands++;
+    }
+}
+
+/* inactive without samples: the held 0 V every failsafe_period */
+static void hold_zero(ecu_node *n) {
+    if (n->have_pub) {
+        publish_zero(n, ecu_valve_poll(&n->valve, now_ns(n)));
+    }
+}
+
+/* the law's parameters as they are now (set while unconfigured): psr_ecu's */
+static void law_params(const ecu_node *n, psr_ecu_params *p) {
+    psr_ecu_params_default(p);
+    p->gains = n->set.gains;
+    p->dt = n->set.dt;
+    p->max_abs_accel = n->set.max_abs_accel;
+    p->stale_ticks = n->set.stale_ticks;
+    p->failsafe_period = n->set.failsafe_period;
+    p->judged = n->judged;
+}
+
+static ecu_lc_return lc_configure(void *user) {
+    ecu_node *n = user;
+    psr_ecu_params p;
+    psr_ecu_error err;
+    rcl_publisher_options_t po = rcl_publisher_get_default_options();
+    char msg[300];
+    law_params(n, &p);
+    if (psr_ecu_check_gains(&p.gains, &err) != PSR_ECU_OK) {
+        ecu_gains_message(&err, &p.gains, msg, sizeof msg);
+        LOG_ERROR("configure refused: %s", msg);
+        return ECU_LC_FAILURE;
+    }
+    if (psr_ecu_init(&n->st, &p, &err) != PSR_ECU_OK) {
+        LOG_ERROR("configure refused: %s: %s refused by psr_ecu", psr_ecu_status_param(err.status),
+                  psr_ecu_status_range(err.status));
+        return ECU_LC_FAILURE;
+    }
+    n->pairing = psr_ecu_law_needs_actuator_state(n->set.gains.law);
+    ecu_pairing_init(&n->pairs, strcmp(n->set.actuator_pairing, "exact") == 0
+                     || (strcmp(n->set.actuator_pairing, "auto") == 0 && !n->realtime),
+                     n->dt_ns, n->set.actuator_max_age_ticks);
+    n->pub = rcl_get_zero_initialized_publisher();
+    po.qos = samples_qos(SAMPLES_DEPTH);
+    if (rcl_publisher_init(&n->pub, &n->node, ROSIDL_GET_MSG_TYPE_SUPPORT(sensor_msgs, msg, JointState),
+                           "valve_voltage", &po) != RCL_RET_OK) {
+        LOG_ERROR("configure refused: cannot create the valve_voltage publisher: %s",
+                  rcl_get_error_string().str);
+        rcl_reset_error();
+        return ECU_LC_FAILURE;
+    }
+    n->have_pub = 1;
+    n->await_readers = n->realtime ? 0 : n->set.wait_valve_subscribers;
+    if (n->await_readers < 0) {
+        n->await_readers = n->integrated ? 1 : 0;
+    }
+    n->release = 0;
+    ecu_valve_configure(&n->valve);
+    LOG_INFO("input guard: |a| <= %g m/s^2, stale after %lld ticks%s", n->set.max_abs_accel,
+             (long long)n->set.stale_ticks,
+             n->judged ? "" : " (not judged: a lockstep plant that is not integrated does not "
+                              "wait for this controller)");
+    if (!n->integrated) {
+        LOG_INFO("configuration %s: the plant ignores valve_voltage", n->set.configuration);
+    }
+    log_gains(n, "configured, inactive (valve 0 V): gains");
+    return ECU_LC_SUCCESS;
+}
+
+static ecu_lc_return lc_activate(void *user) {
+    ecu_node *n = user;
+    psr_ecu_law_reset(&n->st);  /* engage from a reset state: integrators, filters */
+    ecu_valve_activate(&n->valve);
+    LOG_INFO("active: the law drives the valve (from a reset state)");
+    publish_diagnostics(n);
+    return ECU_LC_SUCCESS;
+}
+
+static ecu_lc_return lc_deactivate(void *user) {
+    ecu_node *n = user;
+    publish_zero(n, ecu_valve_deactivate(&n->valve, now_ns(n)));  /* before the reply */
+    psr_ecu_law_reset(&n->st);
+    if (n->fault[0]) {
+        return ECU_LC_ERROR;  /* an error while active leaves through here */
+    }
+    LOG_INFO("inactive: valve 0 V, held until activated");
+    publish_diagnostics(n);
+    return ECU_LC_SUCCESS;
+}
+
+/* the publisher now (its 0 V acknowledged first); the inputs once the loop is out */
+static void unconfigure(ecu_node *n) {
+    if (n->have_pub) {
+        if (rcl_publisher_wait_for_all_acked(&n->pub, RCL_S_TO_NS(1)) != RCL_RET_OK) {
+            rcl_reset_error();
+        }
+        CHECKED(rcl_publisher_fini(&n->pub, &n->node));
+        n->have_pub = 0;
+    }
+    n->release = 1;
+}
+
+static ecu_lc_return lc_cleanup(void *user) {
+    ecu_node *n = user;
+    ecu_valve_cleanup(&n->valve);
+    unconfigure(n);
+    LOG_INFO("unconfigured: valve publisher and inputs released");
+    return ECU_LC_SUCCESS;
+}
+
+static ecu_lc_return lc_error(void *user) {
+    ecu_node *n = user;
+    publish_zero(n, ecu_valve_error(&n->valve, now_ns(n)));
+    LOG_ERROR("error processing (%s): valve 0 V; unconfigured, configure to start again",
+              n->fault[0] ? n->fault : "a transition failed");
+    n->fault[0] = '\0';
+    unconfigure(n);
+    publish_diagnostics(n);
+    return ECU_LC_SUCCESS;
+}
+
+static ecu_lc_return lc_shutdown(void *user) {
+    ecu_node *n = user;
+    publish_zero(n, ecu_valve_shutdown(&n->valve, now_ns(n)));
+    n->done = 1;
+    return ECU_LC_SUCCESS;
+}
+
+/* an error while active (a non-finite law output): 0 V, deactivate -> error processing */
+static void on_fault(ecu_node *n, double u) {
+    snprintf(n->fault, sizeof n->fault, "ArithmeticError: the law's output is %s V",
+             isnan(u) ? "nan" : (u > 0 ? "inf" : "-inf"));
+    LOG_ERROR("error while active: %s", n->fault);
+    (void)ecu_lifecycle_change(&n->lc, "deactivate");
+}
+
+static int init_lifecycle(ecu_node *n) {
+    ecu_lc_callbacks cb;
+    memset(&cb, 0, sizeof cb);
+    cb.on_configure = lc_configure;
+    cb.on_activate = lc_activate;
+    cb.on_deactivate = lc_deactivate;
+    cb.on_cleanup = lc_cleanup;
+    cb.on_error = lc_error;
+    cb.on_shutdown = lc_shutdown;
+    cb.user = n;
+    ecu_valve_init(&n->valve, n->dt_ns, (int64_t)llround(n->set.failsafe_period * 1e9));
+    return ecu_lifecycle_init(&n->lc, &n->node, &n->alloc, &cb);
+}
+
+/* autostart: configure, then activate, as a lifecycle manager would; 0, or -1 (logged) */
+static int autostart(ecu_node *n) {
+    const char *failed = !ecu_lifecycle_change(&n->lc, "configure") ? "configure"
+        : !ecu_lifecycle_change(&n->lc, "activate") ? "activate" : NULL;
+    if (failed == NULL) {
+        return 0;
+    }
+    LOG_ERROR("autostart: %s failed (state %s)", failed, ecu_lifecycle_state_label(&n->lc));
+    return -1;
+}
+
+static void close_inputs(ecu_node *n) {
+    if (n->have_accel) {
+        CHECKED(rcl_subscription_fini(&n->accel_sub, &n->node));
+        n->have_accel = 0;
+    }
+    if (n->have_act) {
+        CHECKED(rcl_subscription_fini(&n->act_sub, &n->node));
+        n->have_act = 0;
+    }
+    n->release = 0;
 }
 
 /* -- parameters -------------------------------------------------------------------- */
@@ -897,6 +1140,44 @@ static int load_settings(ecu_node *n, char *msg, size_t size) {
 
 static void log_gains(const ecu_node *n, const char *what);
 
+/* Unconfigured: a controller.* value is checked on its own (its range; the law's name)
+   and kept; the combination (u_min below u_max) is configure's to judge. */
+static void set_unconfigured(ecu_node *n, const char *name,
+                             const rcl_interfaces__msg__ParameterValue *v, char *reason,
+                             size_t size) {
+    psr_ecu_gains g = n->set.gains;
+    psr_ecu_error err;
+    double x;
+    if (strcmp(name, "controller.law") == 0) {
+        if (v->type != rcl_interfaces__msg__ParameterType__PARAMETER_STRING
+            || psr_ecu_law_parse(v->string_value.data, &g.law) != PSR_ECU_OK) {
+            snprintf(reason, size, "controller.law: %s is not one of pi, pi_ride_height, skyhook",
+                     v->type == rcl_interfaces__msg__ParameterType__PARAMETER_STRING
+                     ? v->string_value.data : "a non-string");
+            return;
+        }
+        n->set.gains = g;
+        return;
+    }
+    if (v->type == rcl_interfaces__msg__ParameterType__PARAMETER_DOUBLE) {
+        x = v->double_value;
+    } else if (v->type == rcl_interfaces__msg__ParameterType__PARAMETER_INTEGER) {
+        x = (double)v->integer_value;
+    } else {
+        snprintf(reason, size, "Wrong parameter type, parameter {%s} is of type {double}", name);
+        return;
+    }
+    ecu_gains_set_field(&g, name + 11, x);
+    if (psr_ecu_check_gains(&g, &err) != PSR_ECU_OK && err.reason != PSR_ECU_REASON_NOT_BELOW
+        && strcmp(psr_ecu_status_param(err.status), name) == 0) {
+        char msg[300];
+        ecu_gains_message(&err, &g, msg, sizeof msg);
+        snprintf(reason, size, "Parameter %s out of range: %s", name, msg);
+        return;
+    }
+    n->set.gains = g;
+}
+
 /* one parameter of a set_parameters request: "" when applied, else the reason */
 static void set_one(ecu_node *n, const rcl_interfaces__msg__Parameter *p, char *reason,
                     size_t size) {
@@ -913,6 +1194,10 @@ static void set_one(ecu_node *n, const rcl_interfaces__msg__Parameter *p, char *
     }
     if (strncmp(name, "controller.", 11) != 0) {
         snprintf(reason, size, "Trying to set a read-only parameter: %s.", name);
+        return;
+    }
+    if (!ecu_valve_configured(&n->valve)) {  /* unconfigured: configure validates them all */
+        set_unconfigured(n, name, v, reason, size);
         return;
     }
     if (strcmp(name, "controller.law") == 0) {
@@ -994,6 +1279,9 @@ static void serve_get(ecu_node *n) {
             } else if (v.kind == ECU_V_INT) {
                 out->type = rcl_interfaces__msg__ParameterType__PARAMETER_INTEGER;
                 out->integer_value = v.i;
+            } else if (v.kind == ECU_V_BOOL) {
+                out->type = rcl_interfaces__msg__ParameterType__PARAMETER_BOOL;
+                out->bool_value = v.b != 0;
             } else {
                 out->type = rcl_interfaces__msg__ParameterType__PARAMETER_STRING;
                 rosidl_runtime_c__String__assign(&out->string_value, v.s);
@@ -1074,7 +1362,7 @@ static int wait_for_publishers(ecu_node *n) {
             goto out;
         }
     }
-    while (!g_stop) {
+    while (!g_stop && !n->done && ecu_valve_configured(&n->valve)) {
         char missing[600] = "";
         for (k = 0; k < nt; k++) {
             size_t count = 0;
@@ -1097,6 +1385,7 @@ static int wait_for_publishers(ecu_node *n) {
         }
         maybe_diagnostics(n);  /* /diagnostics and the parameters keep being served */
         serve_parameters(n);
+        ecu_lifecycle_serve(&n->lc);  /* activate comes while the plant is not up yet */
         sleep_ns(20000000);
     }
 out:
@@ -1148,21 +1437,29 @@ static void log_gains(const ecu_node *n, const char *what) {
              n->pairing ? " (with actuator_state)" : "");
 }
 
+/* Until stopped, or (configured) the inputs must be opened, or (cleanup, error) closed. */
 static void spin(ecu_node *n) {
     rcl_wait_set_t ws = rcl_get_zero_initialized_wait_set();
-    size_t nsubs = (size_t)(n->have_accel + n->have_act);
-    size_t nsrv = (size_t)(n->have_set + n->have_get);
+    size_t nsubs = 2u;
+    size_t nsrv = (size_t)(n->have_set + n->have_get) + ECU_LC_SERVICES;
     if (rcl_wait_set_init(&ws, nsubs, 0, 0, 0, nsrv, 0, &n->context, n->alloc) != RCL_RET_OK) {
         LOG_ERROR("wait set: %s", rcl_get_error_string().str);
         rcl_reset_error();
         n->exit_code = EXIT_ERROR;
         return;
     }
-    while (!g_stop && !n->done) {
-        int64_t timeout = MAX_POLL_NS, deadline;
+    while (!g_stop && !n->done && !n->release
+           && !(ecu_valve_configured(&n->valve) && !n->have_accel)) {
+        int64_t timeout = MAX_POLL_NS, deadline, hold;
         rcl_ret_t ret;
         char why[200];
-        if (n->realtime && psr_ecu_next_deadline_ns(&n->st, &deadline)) {
+        int due = n->realtime && ecu_valve_configured(&n->valve)
+            && psr_ecu_next_deadline_ns(&n->st, &deadline);
+        if (n->realtime && ecu_valve_next_deadline_ns(&n->valve, &hold)) {
+            deadline = due && deadline < hold ? deadline : hold;  /* the inactive hold too */
+            due = 1;
+        }
+        if (due) {
             /* wake at the watchdog's deadline: a trip is on time */
             int64_t left = deadline - mono_ns();
             timeout = left < 0 ? 0 : (left < MAX_POLL_NS ? left : MAX_POLL_NS);
@@ -1180,6 +1477,7 @@ static void spin(ecu_node *n) {
         if (n->have_get) {
             CHECKED(rcl_wait_set_add_service(&ws, &n->get_srv, NULL));
         }
+        ecu_lifecycle_add_to_wait_set(&n->lc, &ws);
         ret = rcl_wait(&ws, timeout);
         if (ret != RCL_RET_OK && ret != RCL_RET_TIMEOUT) {
             LOG_ERROR("wait: %s", rcl_get_error_string().str);
@@ -1197,8 +1495,11 @@ static void spin(ecu_node *n) {
         if (n->have_act && n->pairs.exact) {
             drain_actuator(n);
         }
-        /* after every wake-up: the watchdog first, then the rig mode's end conditions */
-        watch(n);
+        /* after every wake-up: the watchdog first, the inactive hold, the rig mode's end */
+        if (ecu_valve_configured(&n->valve)) {
+            watch(n);
+            hold_zero(n);
+        }
         if (n->end.start_timeout_ns || n->end.idle_timeout_ns) {
             int64_t t = mono_ns();
             if (run_end_check(&n->end, t, why, sizeof why)) {
@@ -1208,6 +1509,7 @@ static void spin(ecu_node *n) {
         }
         maybe_diagnostics(n);
         serve_parameters(n);  /* after the answers: a request never delays one */
+        ecu_lifecycle_serve(&n->lc);
     }
     CHECKED(rcl_wait_set_fini(&ws));
 }
@@ -1216,7 +1518,14 @@ static void on_shutdown(ecu_node *n) {
     psr_ecu_counters c;
     rcl_ret_t acked;
     char tail[256] = "";
-    int64_t stamp = psr_ecu_shutdown(&n->st, now_ns(n));
+    int64_t stamp;
+    if (!n->have_pub) {
+        psr_ecu_get_counters(&n->st, &c);
+        LOG_INFO("%s: no valve publisher, nothing to send; answered %llu samples",
+                 ecu_lifecycle_state_label(&n->lc), (unsigned long long)c.answered);
+        return;
+    }
+    stamp = psr_ecu_shutdown(&n->st, now_ns(n));
     publish_valve(n, stamp, 0.0);
     acked = rcl_publisher_wait_for_all_acked(&n->pub, RCL_S_TO_NS(1));
     rcl_reset_error();
@@ -1241,8 +1550,8 @@ static void on_shutdown(ecu_node *n) {
              (unsigned long long)c.verdicts[PSR_ECU_DUPLICATE],
              (unsigned long long)c.verdicts[PSR_ECU_OUT_OF_ORDER], (unsigned long long)c.held,
              (unsigned long long)(n->judged ? c.trips : 0), (unsigned long long)c.saturated,
-             (unsigned long long)(c.answered + c.zero_commands),
-             (unsigned long long)c.zero_commands, tail);
+             (unsigned long long)(c.answered + c.zero_commands + n->lc_zero_commands),
+             (unsigned long long)(c.zero_commands + n->lc_zero_commands), tail);
 }
 
 static void usage(FILE *to) {
@@ -1273,11 +1582,42 @@ static void fini(ecu_node *n) {
     if (n->have_diag) {
         CHECKED(rcl_publisher_fini(&n->diag_pub, &n->node));
     }
+    ecu_lifecycle_fini(&n->lc);
     CHECKED(rcl_node_fini(&n->node));
     CHECKED(rmw_serialized_message_fini(&n->buf));
     CHECKED(rcl_shutdown(&n->context));
     CHECKED(rcl_context_fini(&n->context));
     rcl_reset_error();
+}
+
+/* Whenever configured: open the inputs (lockstep: once their publishers are up), spin;
+   a cleanup or error processing closes them and the loop waits for configure again. */
+static void run(ecu_node *n, int *wake_fd) {
+    int pinned = 0;
+    while (!g_stop && !n->done) {
+        if (ecu_valve_configured(&n->valve) && !n->have_accel) {
+            if (open_inputs(n) != 0) {
+                if (g_stop || n->done) {
+                    break;
+                }
+                if (ecu_valve_configured(&n->valve)) {  /* a subscription refused */
+                    n->exit_code = EXIT_ERROR;
+                    break;
+                }
+                close_inputs(n);  /* cleaned up while waiting for the publishers */
+                continue;
+            }
+            if (!pinned) {
+                pin_controller(n->set.cpu_affinity);
+                *wake_fd = hold_cpu_wake_latency(n->set.cpu_wake_latency);
+                pinned = 1;
+            }
+        }
+        spin(n);
+        if (n->release) {
+            close_inputs(n);
+        }
+    }
 }
 
 int main(int argc, char **argv) {
@@ -1337,17 +1677,11 @@ int main(int argc, char **argv) {
         fini(n);
         return EXIT_ERROR;
     }
-    psr_ecu_params_default(&p);
-    p.gains = n->set.gains;
-    p.dt = n->set.dt;
-    p.max_abs_accel = n->set.max_abs_accel;
-    p.stale_ticks = n->set.stale_ticks;
-    p.failsafe_period = n->set.failsafe_period;
     n->realtime = strcmp(n->set.mode, "realtime") == 0;
     n->integrated = strcmp(n->set.configuration, "integrated") == 0;
     /* lockstep judges staleness in sim time, and only an integrated plant waits for us */
     n->judged = n->realtime || n->integrated;
-    p.judged = n->judged;
+    law_params(n, &p);  /* values given at start are validated at start (exit 1) */
     if (psr_ecu_init(&n->st, &p, &err) != PSR_ECU_OK) {
         error_line("%s: %s refused by psr_ecu", psr_ecu_status_param(err.status),
                    psr_ecu_status_range(err.status));
@@ -1357,23 +1691,12 @@ int main(int argc, char **argv) {
     n->dt_ns = (int64_t)llround(n->set.dt * 1e9);
     n->stale_ns = n->set.stale_ticks * n->dt_ns;
     n->n_steps = (int64_t)llround(n->set.duration / n->set.dt);
-    n->pairing = psr_ecu_law_needs_actuator_state(n->set.gains.law);
-    ecu_pairing_init(&n->pairs, strcmp(n->set.actuator_pairing, "exact") == 0
-                     || (strcmp(n->set.actuator_pairing, "auto") == 0 && !n->realtime),
-                     n->dt_ns, n->set.actuator_max_age_ticks);
     n->failsafe_sent_ms = NAN;
     n->end.start_ns = mono_ns();
     n->end.duration_ns = (int64_t)llround(n->set.duration * 1e9);
     if (n->realtime) {
         n->end.start_timeout_ns = (int64_t)(n->set.start_timeout * 1e9);
         n->end.idle_timeout_ns = (int64_t)(n->set.idle_timeout * 1e9);
-    }
-    n->await_readers = n->set.wait_valve_subscribers;
-    if (n->await_readers < 0) {
-        n->await_readers = n->integrated ? 1 : 0;
-    }
-    if (n->realtime) {
-        n->await_readers = 0;
     }
     ecu_valve_encoder_init(&n->enc);
     n->buf = rmw_get_zero_initialized_serialized_message();
@@ -1383,17 +1706,8 @@ int main(int argc, char **argv) {
         return EXIT_ERROR;
     }
 
-    n->pub = rcl_get_zero_initialized_publisher();
-    po.qos = samples_qos(SAMPLES_DEPTH);
-    if (rcl_publisher_init(&n->pub, &n->node, ROSIDL_GET_MSG_TYPE_SUPPORT(sensor_msgs, msg, JointState),
-                           "valve_voltage", &po) != RCL_RET_OK) {
-        error_line("cannot create the valve_voltage publisher: %s", rcl_get_error_string().str);
-        fini(n);
-        return EXIT_ERROR;
-    }
-    n->have_pub = 1;
+    /* the valve_voltage publisher is configure's (lc_configure): none while unconfigured */
     n->diag_pub = rcl_get_zero_initialized_publisher();
-    po = rcl_publisher_get_default_options();
     po.qos = samples_qos(10);  /* QOS_STATUS */
     if (rcl_publisher_init(&n->diag_pub, &n->node,
                            ROSIDL_GET_MSG_TYPE_SUPPORT(diagnostic_msgs, msg, DiagnosticArray),
@@ -1405,6 +1719,11 @@ int main(int argc, char **argv) {
     n->have_diag = 1;
     if (open_services(n) != 0) {
         error_line("cannot create the parameter services: %s", rcl_get_error_string().str);
+        fini(n);
+        return EXIT_ERROR;
+    }
+    if (init_lifecycle(n) != 0) {
+        error_line("cannot create the lifecycle services: %s", rcl_get_error_string().str);
         fini(n);
         return EXIT_ERROR;
     }
@@ -1420,22 +1739,16 @@ int main(int argc, char **argv) {
     LOG_INFO("ecu_controller: native rcl node (C, psr_ecu in %s), node %s",
              sizeof(psr_real) == sizeof(double) ? "double" : "float",
              rcl_node_get_fully_qualified_name(&n->node));
-    LOG_INFO("input guard: |a| <= %g m/s^2, stale after %lld ticks%s", n->set.max_abs_accel,
-             (long long)n->set.stale_ticks,
-             n->judged ? "" : " (not judged: a lockstep plant that is not integrated does not "
-                              "wait for this controller)");
-    if (!n->integrated) {
-        LOG_INFO("configuration %s: the plant ignores valve_voltage", n->set.configuration);
-    }
     LOG_INFO("%s", note);
-    log_gains(n, "gains");
     set_realtime_priority(n->set.sched_priority);
-
-    if (open_inputs(n) == 0) {
-        pin_controller(n->set.cpu_affinity);
-        wake_fd = hold_cpu_wake_latency(n->set.cpu_wake_latency);
-        spin(n);
+    if (!n->set.autostart) {
+        LOG_INFO("unconfigured: waiting for a lifecycle client (pneumatic-suspension lifecycle "
+                 "%s configure)", n->name);
+    } else if (autostart(n) != 0) {
+        n->exit_code = EXIT_ERROR;
+        n->done = 1;
     }
+    run(n, &wake_fd);
     on_shutdown(n);
     if (wake_fd >= 0) {
         close(wake_fd);

@@ -98,6 +98,7 @@ typedef struct {
     char actuator_pairing[8];
     int64_t actuator_max_age_ticks;
     double start_timeout, idle_timeout;
+    int autostart;  /* configure and activate at start (lifecycle.h) */
     /* controller.* */
     psr_ecu_gains gains;
 } ecu_settings;

@@ -12,7 +12,7 @@
 
 #include "ecu_node.h"
 
-typedef enum { K_DOUBLE, K_INT, K_CHOICE } kind;
+typedef enum { K_DOUBLE, K_INT, K_CHOICE, K_BOOL } kind;
 
 typedef struct {
     const char *name;
@@ -56,6 +56,7 @@ static const spec NODE[] = {
     {"actuator_max_age_ticks", K_INT, OFF(actuator_max_age_ticks), 0, 1000, 0, "ticks", NULL, 0},
     {"start_timeout", K_DOUBLE, OFF(start_timeout), 0.0, 1e6, 0, "s", NULL, 0},
     {"idle_timeout", K_DOUBLE, OFF(idle_timeout), 0.0, 1e6, 0, "s", NULL, 0},
+    {"autostart", K_BOOL, OFF(autostart), 0, 1, 0, "", NULL, 0},
 };
 
 #define N_RUN (sizeof RUN / sizeof RUN[0])
@@ -99,6 +100,7 @@ void ecu_settings_default(ecu_settings *s) {
     s->actuator_max_age_ticks = 10;
     s->start_timeout = 0.0;
     s->idle_timeout = 0.0;
+    s->autostart = 1;
     psr_ecu_gains_default(&s->gains);
 }
 
@@ -239,6 +241,14 @@ static int check_spec(const spec *sp, const ecu_value *v, ecu_settings *s, char 
     switch (sp->k) {
     case K_CHOICE:
         return check_choice("", sp->name, v, sp->choices, base + sp->off, 16, msg, size);
+    case K_BOOL:
+        if (v->kind != ECU_V_BOOL) {
+            ecu_repr(v, r, sizeof r);
+            snprintf(msg, size, "%s: %s is not true/false", sp->name, r);
+            return -1;
+        }
+        memcpy(base + sp->off, &v->b, sizeof v->b);
+        return 0;
     case K_INT:
         if (v->kind != ECU_V_INT) {
             ecu_repr(v, r, sizeof r);
@@ -442,6 +452,10 @@ int ecu_settings_get(const ecu_settings *s, const char *name, ecu_value *out) {
     case K_CHOICE:
         out->kind = ECU_V_STRING;
         out->s = base + sp->off;
+        break;
+    case K_BOOL:
+        out->kind = ECU_V_BOOL;
+        memcpy(&out->b, base + sp->off, sizeof out->b);
         break;
     case K_INT:
         out->kind = ECU_V_INT;
