@@ -294,7 +294,7 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
     # slowly a busy machine runs the stand-in
     _, out = _run_suite_rig(spawn, install_exe, probe, tmp_path, "rig_accel_only.yaml",
                             duration=3.0, engage="manual", during=operator,
-                            suite_args=("--rig-idle-timeout", "30", "--controller", controller))
+                            suite_args=("--rig-idle-timeout", "30"), controller=controller)
     assert "pi_controller: configured, left inactive (valve 0 V)" in out
     assert all(r.msg.effort[0] == 0.0 for r in valve[:marks["inactive"]])
     after = [r.msg.effort[0] for r in valve[marks["deactivate"]:marks["end"]]]
