@@ -275,6 +275,7 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
     client = LifecycleClient(probe.node, NODE, probe.executor, timeout=WAIT)
     valve = probe.subscribe(JointState, "/rig/valve_cmd")
     marks: dict[str, int] = {}
+    replied: dict[str, float] = {}
 
     def operator() -> None:
         probe.spin_until(lambda: len(valve) >= 100, WAIT, "100 commands of the inactive controller")
@@ -286,7 +287,9 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
                          10.0, "a command of the law")
         probe.spin(0.2)
         marks["deactivate"] = len(valve)
-        assert client.change_state("deactivate") and client.get_state() == "inactive"
+        assert client.change_state("deactivate")
+        replied["deactivate"] = time.monotonic()
+        assert client.get_state() == "inactive"
         probe.spin(0.3)
         marks["end"] = len(valve)
 
@@ -297,11 +300,17 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
                             suite_args=("--rig-idle-timeout", "30"), controller=controller)
     assert "pi_controller: configured, left inactive (valve 0 V)" in out
     assert all(r.msg.effort[0] == 0.0 for r in valve[:marks["inactive"]])
-    after = [r.msg.effort[0] for r in valve[marks["deactivate"]:marks["end"]]]
-    assert 0.0 in after
-    first_zero = after.index(0.0)
-    assert all(v == 0.0 for v in after[first_zero:]), "a non-zero command after deactivate"
-    assert marks["end"] - marks["deactivate"] > first_zero + 10  # samples kept coming
+    # One writer: commands arrive in the order sent. The stand-in rig on a busy machine
+    # leaves gaps past stale_ticks, so fail-safe 0 V commands come between law answers
+    # (hundreds a run at load 10-15): the deactivate's 0 V is not simply the first zero.
+    # The law's last answer must have been sent before the reply (received within 50 ms
+    # of it, half the hold period), and only 0 V after it while samples kept coming.
+    after = valve[marks["deactivate"]:marks["end"]]
+    law = [i for i, r in enumerate(after) if r.msg.effort[0] != 0.0]
+    last = law[-1] if law else -1
+    if law:
+        assert after[last].t - replied["deactivate"] < 0.05, "a law answer after deactivate"
+    assert len(after) - last > 10, "too few commands after deactivate"  # samples kept coming
 
 
 def test_the_lifecycle_cli_drives_the_node_and_exits_by_the_outcome(
