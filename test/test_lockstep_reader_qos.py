@@ -57,3 +57,52 @@ def test_the_lockstep_depth_never_drops_below_the_realtime_one():
         QOS_SAMPLES.reliability, QOS_SAMPLES.durability, QOS_SAMPLES.history)
     with pytest.raises(ValueError, match="-1"):
         lockstep_reader_qos(-1)
+
+
+class _Lockstep:
+    """The parts of a SuspensionNode that open_sample_inputs reads, recording the order."""
+
+    def __init__(self, mode: str, publishers_appear: bool) -> None:
+        self.run_params = type("Run", (), {"mode": mode})()
+        self.n_steps = N_STEPS
+        self.calls: list[str] = []
+        self._appear = publishers_appear
+
+    def resolve_topic_name(self, topic: str) -> str:
+        return "/" + topic
+
+    def _wait_for_publishers(self, topics, timeout) -> bool:
+        self.calls.append("wait " + ",".join(topics))
+        return self._appear
+
+    def create_subscription(self, msg_type, topic, callback, qos, raw=False) -> str:
+        self.calls.append("subscribe " + topic)
+        return topic
+
+
+def _open(node: _Lockstep) -> list | None:
+    from pneumatic_suspension_ros.nodes.suspension_node import SuspensionNode
+
+    inputs = [(Imu, "sprung_accel", None), (Imu, "actuator_state", None)]
+    return SuspensionNode.open_sample_inputs(node, inputs)  # type: ignore[arg-type]
+
+
+def test_a_lockstep_input_is_subscribed_only_after_its_publisher_was_seen() -> None:
+    """The order itself, without DDS: a node that subscribed first and waited after
+    would pass any process test whose probe had not yet discovered its reader."""
+    node = _Lockstep("lockstep", publishers_appear=True)
+    assert _open(node) == ["sprung_accel", "actuator_state"]
+    assert node.calls == ["wait /sprung_accel,/actuator_state",
+                          "subscribe sprung_accel", "subscribe actuator_state"]
+
+
+def test_a_lockstep_input_whose_publisher_never_came_is_not_subscribed() -> None:
+    node = _Lockstep("lockstep", publishers_appear=False)
+    assert _open(node) is None
+    assert node.calls == ["wait /sprung_accel,/actuator_state"]
+
+
+def test_a_realtime_input_is_subscribed_at_once() -> None:
+    node = _Lockstep("realtime", publishers_appear=False)
+    assert _open(node) == ["sprung_accel", "actuator_state"]
+    assert node.calls == ["subscribe sprung_accel", "subscribe actuator_state"]

@@ -123,7 +123,7 @@ def test_plant_divergence_is_an_error_with_exit_1(spawn, install_exe, tmp_path):
 ])
 def test_lockstep_inputs_are_subscribed_only_once_their_publisher_exists(
         spawn, install_exe, probe, exe, config, topic, msg_type):
-    """A reader created after its writer was discovered cannot miss the first samples.
+    """Each node, waiting for its input's publisher, subscribes once one exists.
 
     Why: a writer that matched our reader before our reader matched it sent
     samples that were dropped; a passive plant lost sample 0 that way on CI
@@ -132,8 +132,8 @@ def test_lockstep_inputs_are_subscribed_only_once_their_publisher_exists(
     node = spawn([install_exe(exe), "--ros-args", "--params-file",
                   str(CONFIG_DIR / f"{config}.yaml")], name=exe)
     spawn.wait_for_output(node, f"lockstep: waiting for a publisher on /{topic}", 30.0)
-    probe.spin(1.0)
-    assert probe.node.count_subscribers(topic) == 0, "subscribed before the publisher existed"
+    # not subscribed before: test_lockstep_reader_qos checks the order itself (a probe
+    # that saw no reader yet proves nothing: discovery may simply not have come)
     probe.publisher(msg_type, topic)
     probe.spin_until(lambda: probe.node.count_subscribers(topic) >= 1, 20.0,
                      f"{exe} subscribing {topic} once a publisher exists")
