@@ -1,7 +1,8 @@
 """ecu_controller, the native rcl controller node (ecu/node), back to back with the Python side.
 
-Lockstep runs with ecu_controller as pi_controller equal the offline core to
-1e-9 (as the Python controller's do, test_nodes_lockstep.py), for d = 0 and 1,
+Lockstep runs with ecu_controller as pi_controller equal the offline core bit
+for bit (as the Python controller's do, test_nodes_lockstep.py: the C law in
+double is the Python law's arithmetic in its order, test_ecu_law.py), for d = 0 and 1,
 the paper PI and the skyhook rig law (actuator_state paired by stamp); a bad
 parameter is refused in one line with pi_controller's own message; its
 /diagnostics carry pi_controller's keys in pi_controller's order; run_suite.sh
@@ -73,7 +74,7 @@ def test_lockstep_with_ecu_controller_equals_the_offline_core(spawn, install_exe
     assert doc["complete"] and doc["missing"] == 0 and doc["rejected"] == 0, describe(run)
     ref = run_closed_loop(cfg, record=False).metrics
     for key in METRICS:
-        assert doc["metrics"][key] == pytest.approx(ref[key], rel=1e-9, abs=1e-300), key
+        assert doc["metrics"][key] == ref[key], key  # bit for bit
     assert doc["metrics"]["valve_voltage_rms"] > 0.0
     st = run.stats
     assert st["samples"] == cfg.n_steps + 1 and st["delay_ticks"] == delay
@@ -95,7 +96,7 @@ def test_lockstep_skyhook_with_paired_actuator_state_equals_the_offline_core(
                          "road_profile": 0}, describe(run)
     ref = run_closed_loop(cfg, record=False).metrics
     for key in METRICS:
-        assert run.metrics["metrics"][key] == pytest.approx(ref[key], rel=1e-9, abs=1e-300), key
+        assert run.metrics["metrics"][key] == ref[key], key  # bit for bit
     log = run.logs["pi_controller"]
     assert "law skyhook" in log and "with actuator_state" in log
     assert "unpaired sprung_accel 0, actuator_state 0" in log, log[-2000:]
