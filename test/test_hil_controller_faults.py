@@ -150,13 +150,13 @@ def wind_up_then_fall_silent(rig: Rig, probe) -> tuple[int, float, float]:
 
     Waits up to 5 s for the 0 V fail-safe command stamped after the last sample.
     """
-    last_k = 0
+    last_k, u, before = 0, 0.0, 0
     for k in range(300):                     # a running loop: the integrator winds up
-        rig.ask(k, -2.0)
+        before = len(rig.answers)  # the probe may take the 0 V with the last answer
+        u = rig.ask(k, -2.0)
         last_k = k
-    t_last = time.monotonic()
-    before = len(rig.answers)
-    assert rig.answers[-1].msg.effort[0] > 2.0 * KP  # P part alone would be 4 V
+    t_last = next(r.t for r in rig.answers[before:] if stamp_ns(r.msg.header.stamp) == last_k * MS)
+    assert u > 2.0 * KP  # the answer to the last sample: P part alone would be 4 V
 
     def failsafe():
         for r in rig.answers[before:]:
