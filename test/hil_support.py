@@ -145,6 +145,12 @@ class Probe:
         self._takers.append((sub, on_msg))
         return box
 
+    def unsubscribe(self, topic: str) -> None:
+        """Destroy the probe's reader of `topic` (and stop taking from it)."""
+        sub = self.subscriptions.pop(topic)
+        self._takers = [(s, f) for s, f in self._takers if s is not sub]
+        self.node.destroy_subscription(sub)
+
     def _on_diag(self, msg: DiagnosticArray) -> None:
         now = time.monotonic()
         for st in msg.status:

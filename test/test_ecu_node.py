@@ -193,7 +193,7 @@ def _diagnostic_keys(spawn, install_exe, probe, exe: str, law: list[str]) -> dic
                            10.0, what=f"{exe}'s report of {k0 + 20} answers")
     ctrl.send_signal(2)
     assert ctrl.wait(15) == 0, spawn.output(ctrl)[-2000:]
-    probe.node.destroy_subscription(probe.subscriptions.pop("valve_voltage"))
+    probe.unsubscribe("valve_voltage")
     probe.inbox.pop("valve_voltage")
     probe.node.destroy_publisher(pub)
     probe.diagnostics.clear()

@@ -29,6 +29,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -260,6 +261,50 @@ static void configure_transport(char *note, size_t size) {
 
 /* -- scheduling (nodes/scheduling.py) ---------------------------------------------- */
 
+/* what this process asked for and got (scheduling.GOT): reported at the end of every
+   /diagnostics status in scheduling.GOT's order, so a run at normal priority says so, and why */
+#define SCHED_TEXT 160
+static struct {
+    char asked[SCHED_TEXT], got[SCHED_TEXT], why[SCHED_TEXT], affinity[SCHED_TEXT],
+        wake[SCHED_TEXT];
+} sched_report;
+
+/* CAP_SYS_NICE in /proc/self/status CapEff (linux/capability.h: bit 23) */
+static int has_cap_sys_nice(void) {
+    char line[256];
+    int has = 0;
+    FILE *f = fopen("/proc/self/status", "r");
+    if (f == NULL) {
+        return 0;
+    }
+    while (fgets(line, sizeof line, f) != NULL) {
+        if (strncmp(line, "CapEff:", 7) == 0) {
+            unsigned long long caps = strtoull(line + 7, NULL, 16);
+            has = (int)((caps >> 23) & 1ULL);
+            break;
+        }
+    }
+    fclose(f);
+    return has;
+}
+
+/* why SCHED_FIFO at priority will be refused, or "" (scheduling.fifo_permission) */
+static const char *fifo_permission(int64_t priority, char *buf, size_t size) {
+    struct rlimit rl;
+    long long limit = 0;
+    if (getrlimit(RLIMIT_RTPRIO, &rl) == 0) {
+        limit = rl.rlim_cur == RLIM_INFINITY ? 99 : (long long)rl.rlim_cur;
+    }
+    if (has_cap_sys_nice() || limit >= priority) {
+        buf[0] = '\0';
+    } else {
+        snprintf(buf, size, "RLIMIT_RTPRIO %lld < %lld and no CAP_SYS_NICE", limit,
+                 (long long)priority);
+    }
+    return buf;
+}
+
+
 static int thread_named(const char *tid, const char *prefix) {
     char path[320], comm[32] = "";
     FILE *f;
@@ -312,22 +357,36 @@ static int each_thread(int fifo, int cpu) {
 
 static void set_realtime_priority(int64_t priority) {
     int refused;
+    char why[96];
     if (priority <= 0) {
+        snprintf(sched_report.asked, SCHED_TEXT, "normal");
+        snprintf(sched_report.got, SCHED_TEXT, "normal");
+        fifo_permission(1, why, sizeof why);  /* would any FIFO priority be granted here? */
+        snprintf(sched_report.why, SCHED_TEXT, "sched_priority 0%s%s",
+                 why[0] ? "; SCHED_FIFO not permitted: " : "", why);
         return;
     }
+    snprintf(sched_report.asked, SCHED_TEXT, "SCHED_FIFO %lld", (long long)priority);
     refused = each_thread((int)priority, -1);
     if (refused) {
-        LOG_WARN("sched_priority %lld: SCHED_FIFO refused ([Errno %d] %s); running at normal "
-                 "priority", (long long)priority, refused, strerror(refused));
+        if (fifo_permission(priority, why, sizeof why)[0] == '\0') {
+            snprintf(why, sizeof why, "[Errno %d] %s", refused, strerror(refused));
+        }
+        LOG_WARN("sched_priority %lld: SCHED_FIFO refused (%s); running at normal "
+                 "priority (docs/INSTALL.md, 'Realtime priority')", (long long)priority, why);
+        snprintf(sched_report.got, SCHED_TEXT, "normal");
+        snprintf(sched_report.why, SCHED_TEXT, "%s", why);
         return;
     }
     LOG_INFO("running SCHED_FIFO at priority %lld", (long long)priority);
+    snprintf(sched_report.got, SCHED_TEXT, "SCHED_FIFO %lld", (long long)priority);
 }
 
 /* the controller's CPU: the second allowed one, only when asked (on) */
 static void pin_controller(const char *setting) {
     cpu_set_t allowed;
     int cpus[CPU_SETSIZE], n = 0, i, cpu, refused;
+    snprintf(sched_report.affinity, SCHED_TEXT, "%s: not pinned", setting);
     if (strcmp(setting, "on") != 0 || sched_getaffinity(0, sizeof allowed, &allowed) != 0) {
         return;
     }
@@ -344,9 +403,12 @@ static void pin_controller(const char *setting) {
     if (refused) {
         LOG_WARN("cpu_affinity %s: pinning controller to CPU %d refused ([Errno %d] %s); "
                  "running unpinned", setting, cpu, refused, strerror(refused));
+        snprintf(sched_report.affinity, SCHED_TEXT, "%s: CPU %d refused ([Errno %d] %s)",
+                 setting, cpu, refused, strerror(refused));
         return;
     }
     LOG_INFO("cpu_affinity %s: controller pinned to CPU %d", setting, cpu);
+    snprintf(sched_report.affinity, SCHED_TEXT, "%s: CPU %d", setting, cpu);
 }
 
 /* the 0 us PM QoS request, held while running (scheduling.hold_cpu_wake_latency) */
@@ -355,11 +417,13 @@ static int hold_cpu_wake_latency(const char *setting) {
     int32_t zero = 0;
     int fd;
     if (strcmp(setting, "off") == 0) {
+        snprintf(sched_report.wake, SCHED_TEXT, "%s: not asked", setting);
         return -1;
     }
     fd = open(path, O_WRONLY | O_CLOEXEC);
     if (fd < 0) {
         int e = errno;
+        snprintf(sched_report.wake, SCHED_TEXT, "%s: %s refused (%s)", setting, path, strerror(e));
         if (strcmp(setting, "on") == 0) {
             LOG_WARN("cpu_wake_latency %s: %s refused (%s); idle CPUs may sleep deep, which "
                      "delays each message's wake-up (docs/NODES.md)", setting, path, strerror(e));
@@ -370,12 +434,16 @@ static int hold_cpu_wake_latency(const char *setting) {
         return -1;
     }
     if (write(fd, &zero, sizeof zero) != (ssize_t)sizeof zero) {
+        int e = errno;
         LOG_WARN("cpu_wake_latency %s: writing %s failed (%s); no request held", setting, path,
-                 strerror(errno));
+                 strerror(e));
+        snprintf(sched_report.wake, SCHED_TEXT, "%s: writing %s failed (%s)", setting, path,
+                 strerror(e));
         close(fd);
         return -1;
     }
     LOG_INFO("cpu_wake_latency %s: holding a 0 us PM QoS request on %s", setting, path);
+    snprintf(sched_report.wake, SCHED_TEXT, "%s: 0 us held", setting);
     return fd;
 }
 
@@ -461,7 +529,7 @@ static uint64_t rejected_total(const psr_ecu_counters *c) {
 /* one key=value of a report; the value as diagnostics._fmt writes it */
 typedef struct {
     char key[40];
-    char value[40];
+    char value[SCHED_TEXT];
 } kv;
 
 static void put_f(kv *v, size_t *n, const char *key, double x) {
@@ -484,6 +552,26 @@ static void put_s(kv *v, size_t *n, const char *key, const char *s) {
     snprintf(v[*n].key, sizeof v[*n].key, "%s", key);
     snprintf(v[*n].value, sizeof v[*n].value, "%s", s);
     (*n)++;
+}
+
+/* the process's scheduling, as every Python node ends its report with (scheduling_values):
+   only what was decided so far, in that order */
+static void put_scheduling(kv *v, size_t *k) {
+    if (sched_report.asked[0]) {
+        put_s(v, k, "sched_asked", sched_report.asked);
+    }
+    if (sched_report.got[0]) {
+        put_s(v, k, "sched_got", sched_report.got);
+    }
+    if (sched_report.why[0]) {
+        put_s(v, k, "sched_why", sched_report.why);
+    }
+    if (sched_report.affinity[0]) {
+        put_s(v, k, "cpu_affinity", sched_report.affinity);
+    }
+    if (sched_report.wake[0]) {
+        put_s(v, k, "cpu_wake_latency", sched_report.wake);
+    }
 }
 
 /* the status pi_controller._status reports, with the same keys in the same order */
@@ -616,7 +704,8 @@ static void send_status(ecu_node *n, uint8_t level, const char *text, const kv *
     diagnostic_msgs__msg__DiagnosticArray msg;
     diagnostic_msgs__msg__DiagnosticStatus *ds;
     int64_t stamp;
-    size_t i;
+    size_t i, n_sched = 0;
+    kv sched[5];
     diagnostic_msgs__msg__DiagnosticArray__init(&msg);
     stamp = n->realtime ? wall_ns() : n->sim_now_ns;
     msg.header.stamp.sec = (int32_t)(stamp / 1000000000LL);
@@ -631,10 +720,12 @@ static void send_status(ecu_node *n, uint8_t level, const char *text, const kv *
     }
     rosidl_runtime_c__String__assign(&ds->message, text);
     rosidl_runtime_c__String__assign(&ds->hardware_id, "quarter_car");
-    diagnostic_msgs__msg__KeyValue__Sequence__init(&ds->values, k);
-    for (i = 0; i < k; i++) {
-        rosidl_runtime_c__String__assign(&ds->values.data[i].key, v[i].key);
-        rosidl_runtime_c__String__assign(&ds->values.data[i].value, v[i].value);
+    put_scheduling(sched, &n_sched);
+    diagnostic_msgs__msg__KeyValue__Sequence__init(&ds->values, k + n_sched);
+    for (i = 0; i < k + n_sched; i++) {
+        const kv *e = i < k ? &v[i] : &sched[i - k];
+        rosidl_runtime_c__String__assign(&ds->values.data[i].key, e->key);
+        rosidl_runtime_c__String__assign(&ds->values.data[i].value, e->value);
     }
     if (rcl_publish(&n->diag_pub, &msg, NULL) != RCL_RET_OK) {
         rcl_reset_error();
