@@ -242,7 +242,7 @@ def test_realtime_rig_path_answers_in_time(spawn, install_exe, probe, tmp_path) 
 
 
 def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
-                   duration: float = 2.0, engage: str = "auto",
+                   duration: float = 2.0, *, engage: str = "auto",
                    during: Callable[[], None] | None = None,
                    suite_args: tuple[str, ...] = (),
                    controller: str = "python") -> tuple[dict, str]:
@@ -312,7 +312,7 @@ def test_run_suite_rig_mode_closes_the_loop_on_a_rig(spawn, install_exe, probe,
     Behaviour: the run completed, recorded, and the controller's commands reached the
     rig's valve input; how many in time is the machine's (the realtime test below)."""
     st, _ = _run_suite_rig(spawn, install_exe, probe, tmp_path, config, BEHAVIOUR_S["run_suite"],
-                           controller)
+                           controller=controller)
     assert st["latency_samples"] >= 1
     run = next((tmp_path / "runs").iterdir())
     assert json.loads((run / "controller.json").read_text())["controller"] == controller
