@@ -275,7 +275,6 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
     client = LifecycleClient(probe.node, NODE, probe.executor, timeout=WAIT)
     valve = probe.subscribe(JointState, "/rig/valve_cmd")
     marks: dict[str, int] = {}
-    replied: dict[str, float] = {}
 
     def operator() -> None:
         probe.spin_until(lambda: len(valve) >= 100, WAIT, "100 commands of the inactive controller")
@@ -287,10 +286,8 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
                          10.0, "a command of the law")
         probe.spin(0.2)
         marks["deactivate"] = len(valve)
-        assert client.change_state("deactivate")
-        replied["deactivate"] = time.monotonic()
-        assert client.get_state() == "inactive"
-        probe.spin(0.3)
+        assert client.change_state("deactivate") and client.get_state() == "inactive"
+        probe.spin(1.0)
         marks["end"] = len(valve)
 
     # the run's end stays the rig's (its final sample), not the idle timeout's, however
@@ -300,16 +297,17 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
                             suite_args=("--rig-idle-timeout", "30"), controller=controller)
     assert "pi_controller: configured, left inactive (valve 0 V)" in out
     assert all(r.msg.effort[0] == 0.0 for r in valve[:marks["inactive"]])
-    # One writer: commands arrive in the order sent. The stand-in rig on a busy machine
-    # leaves gaps past stale_ticks, so fail-safe 0 V commands come between law answers
-    # (hundreds a run at load 10-15): the deactivate's 0 V is not simply the first zero.
-    # The law's last answer must have been sent before the reply (received within 50 ms
-    # of it, half the hold period), and only 0 V after it while samples kept coming.
-    after = valve[marks["deactivate"]:marks["end"]]
+    # One writer: commands arrive in the order sent, but not in order with the service's
+    # reply, and a busy probe takes a backlog of them late (a law answer sent before the
+    # deactivate was taken 0.36 s after its reply at load 10). The stand-in rig on a busy
+    # machine leaves gaps past stale_ticks, so fail-safe 0 V commands come between law
+    # answers (hundreds a run): the deactivate's 0 V is not simply the first zero. So:
+    # the law's last answer was taken within the second after the reply, and everything
+    # after it, to the run's end, is 0 V, while samples kept coming.
+    after = valve[marks["deactivate"]:]
     law = [i for i, r in enumerate(after) if r.msg.effort[0] != 0.0]
     last = law[-1] if law else -1
-    if law:
-        assert after[last].t - replied["deactivate"] < 0.05, "a law answer after deactivate"
+    assert last < marks["end"] - marks["deactivate"], "a law answer long after deactivate"
     assert len(after) - last > 10, "too few commands after deactivate"  # samples kept coming
 
 

@@ -65,9 +65,9 @@ const char *ecu_lifecycle_state_label(const ecu_lifecycle *lc) {
     return lc->ready && lc->sm.current_state != NULL ? lc->sm.current_state->label : "finalized";
 }
 
-static rcl_service_t *service(ecu_lifecycle *lc, int k) {
-    rcl_lifecycle_com_interface_t *c = &lc->sm.com_interface;
-    rcl_service_t *all[ECU_LC_SERVICES] = {
+static const rcl_service_t *service(const ecu_lifecycle *lc, int k) {
+    const rcl_lifecycle_com_interface_t *c = &lc->sm.com_interface;
+    const rcl_service_t *const all[ECU_LC_SERVICES] = {
         &c->srv_change_state, &c->srv_get_state, &c->srv_get_available_states,
         &c->srv_get_available_transitions, &c->srv_get_transition_graph};
     return all[k];
