@@ -244,7 +244,7 @@ def test_realtime_rig_path_answers_in_time(spawn, install_exe, probe, tmp_path) 
 
 
 def _run_suite_rig(spawn, install_exe, probe, tmp_path, config: str,
-                   duration: float = 2.0, engage: str = "auto",
+                   duration: float = 2.0, *, engage: str = "auto",
                    during: Callable[[], None] | None = None,
                    suite_args: tuple[str, ...] = (),
                    controller: str = "python") -> tuple[dict, str]:
