@@ -28,7 +28,7 @@ skipping them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 import contextlib
 import functools
 import io
@@ -98,6 +98,23 @@ def import_rclpy() -> Any:
                         pytrace=False)
         pytest.skip(f'rclpy does not import: {exc}', allow_module_level=True)
     return rclpy
+
+
+@pytest.fixture
+def ros_context() -> Iterator[Any]:
+    """An rclpy context of its own, on a reserved ROS_DOMAIN_ID, for a node built in process
+    (destroy the node before the test ends: the context is shut down after it)."""
+    rclpy = import_rclpy()
+    from rclpy.signals import SignalHandlerOptions
+
+    domain, fd = acquire_domain_id()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield context
+    finally:
+        context.try_shutdown()
+        os.close(fd)
 
 
 @functools.lru_cache(maxsize=1)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -11,7 +10,6 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from conftest import import_rclpy
 from pneumatic_suspension_ros.bag import BagReader, BagWriter, QosProfile
 
 HERE = Path(__file__).resolve().parent
@@ -144,22 +142,16 @@ class Sent:
 
 
 @pytest.mark.parametrize("rate", [1.0, 2.0, 0.5])
-def test_playback_schedule_is_log_time_over_rate(bag, rate):
+def test_playback_schedule_is_log_time_over_rate(bag, rate, ros_context):
     """In process on a fake clock: message k leaves at start + (t_k - t_0) / rate, exactly,
     and /clock carries the bag time of the moment it is sent, every 1 / clock_frequency."""
     from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
 
-    from pneumatic_suspension_ros.domain_ids import reserve_domain_id
     from pneumatic_suspension_ros.nodes.bag_player import BagPlayer
 
-    rclpy = import_rclpy()
-    domain, fd = reserve_domain_id()
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        node = BagPlayer(str(bag), context=context, parameter_overrides=[
+        node = BagPlayer(str(bag), context=ros_context, parameter_overrides=[
             Parameter("rate", value=rate), Parameter("clock", value=True),
             Parameter("clock_frequency", value=50.0)])
         fake, sent, clocks = FakeTime(), [], []
@@ -170,8 +162,6 @@ def test_playback_schedule_is_log_time_over_rate(bag, rate):
     finally:
         if node is not None:
             node.destroy_node()
-        context.try_shutdown()
-        os.close(fd)
     recorded = list(BagReader(bag).messages())
     assert [data for _, data in sent] == [m.data for m in recorded]
     start = 100.0

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import ast
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -22,7 +21,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import import_rclpy
 from hil_support import probe_fixture  # noqa: F401
 from nodes_support import NODES, paper_config, write_params
 
@@ -252,22 +250,16 @@ def test_recorder_takes_its_section_of_a_suite_file(spawn, install_exe, tmp_path
     assert meta["custom_data"] == {"label": "from_file"}
 
 
-def test_bag_parameters_are_described_with_their_ranges(tmp_path):
+def test_bag_parameters_are_described_with_their_ranges(tmp_path, ros_context):
     """In process: the descriptors `ros2 param describe` shows come from the schema."""
-    rclpy = import_rclpy()
     from rcl_interfaces.msg import ParameterType
     from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
 
-    from pneumatic_suspension_ros.domain_ids import reserve_domain_id
     from pneumatic_suspension_ros.nodes.bag_recorder import BagRecorder
 
-    domain, fd = reserve_domain_id()
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        node = BagRecorder(context=context, parameter_overrides=[
+        node = BagRecorder(context=ros_context, parameter_overrides=[
             Parameter("output", value=str(tmp_path / "bag"))])
         poll, chunk, topics, comp = node.describe_parameters(
             ["poll_period", "chunk_size", "topics", "compression"])
@@ -283,5 +275,3 @@ def test_bag_parameters_are_described_with_their_ranges(tmp_path):
         if node is not None:
             node.close_bag()
             node.destroy_node()
-        context.try_shutdown()
-        os.close(fd)
