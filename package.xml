@@ -22,6 +22,22 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+
+  <!-- The native controller ecu_controller (ecu/node, C on rcl; setup.py compiles it). -->
+  <build_depend>rcl</build_depend>
+  <build_depend>rcl_lifecycle</build_depend>
+  <build_depend>rcl_yaml_param_parser</build_depend>
+  <build_depend>rcutils</build_depend>
+  <build_depend>rmw</build_depend>
+  <build_depend>rosidl_runtime_c</build_depend>
+  <build_depend>sensor_msgs</build_depend>
+  <build_depend>diagnostic_msgs</build_depend>
+  <build_depend>rcl_interfaces</build_depend>
+  <build_depend>lifecycle_msgs</build_depend>
+  <exec_depend>rcl</exec_depend>
+  <exec_depend>rcl_lifecycle</exec_depend>
+  <exec_depend>rcl_yaml_param_parser</exec_depend>
 
   <!-- Python libraries (rosdep keys). -->
   <exec_depend>python3-numpy</exec_depend>

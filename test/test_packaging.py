@@ -62,6 +62,8 @@ PYTHON_LIBRARIES = {
 }
 # ROS packages that are neither *_msgs nor *_interfaces.
 ROS_PYTHON_PACKAGES = {'rclpy', 'ament_index_python'}
+# ROS C libraries ecu_controller links (package.xml build and exec depends)
+ROS_C_PACKAGES = {'rcl', 'rcl_lifecycle', 'rcl_yaml_param_parser'}
 
 # docs/ARCHITECTURE.md: model/ is plain Python (numpy, scipy, yaml only).
 MODEL_ALLOWED_THIRD_PARTY = {'numpy', 'scipy', 'yaml'}
@@ -70,7 +72,8 @@ MODEL_ALLOWED_THIRD_PARTY = {'numpy', 'scipy', 'yaml'}
 # ----------------------------------------------------------------- helpers
 
 def is_ros_package(name: str) -> bool:
-    return name in ROS_PYTHON_PACKAGES or name.endswith(('_msgs', '_interfaces', '_srvs'))
+    return name in ROS_PYTHON_PACKAGES | ROS_C_PACKAGES or name.endswith(
+        ('_msgs', '_interfaces', '_srvs'))
 
 
 def ros_requirement(name: str) -> str:
