@@ -129,14 +129,20 @@ def last_json_line(text: str, start: str = "{") -> dict[str, Any] | None:
 
 def ping_pong(group: ProcessGroup, module: str, args: Sequence[object], tag: str,
               echo_args: Sequence[object], ping_args: Sequence[object],
-              wait_s: float) -> tuple[dict[str, Any], str]:
+              wait_s: float, echo: tuple[Sequence[str], dict[str, str]] | None = None
+              ) -> tuple[dict[str, Any], str]:
     """Start an echo and a ping of `module`; the ping's figures and what the echo said.
 
-    The echo is stopped (SIGINT) once the ping has printed, so it can print
-    its own figures; RuntimeError, with both logs' tails, when the ping failed.
+    `echo`: another program (its command and environment) answers instead of
+    `module`'s echo role. The echo is stopped (SIGINT) once the ping has
+    printed, so it can print its own figures; RuntimeError, with both logs'
+    tails, when the ping failed.
     """
-    echo = start_helper(group, module, [*args, "--role", "echo", *echo_args],
-                        name=f"{tag}_echo")
+    if echo is None:
+        echo_proc = start_helper(group, module, [*args, "--role", "echo", *echo_args],
+                                 name=f"{tag}_echo")
+    else:
+        echo_proc = group.start(echo[0], name=f"{tag}_echo", env=echo[1], cwd=ROOT)
     ping = start_helper(group, module, [*args, "--role", "ping", *ping_args],
                         name=f"{tag}_ping")
     try:
@@ -146,9 +152,9 @@ def ping_pong(group: ProcessGroup, module: str, args: Sequence[object], tag: str
     figures = last_json_line(ping.output())
     if ping.returncode != 0 or figures is None:
         raise RuntimeError(f"{module}: {tag} ping failed (exit {ping.returncode}):\n"
-                           f"{ping.output()[-2000:]}\n-- echo:\n{echo.output()[-2000:]}")
-    group.stop(echo)
-    return figures, echo.output()
+                           f"{ping.output()[-2000:]}\n-- echo:\n{echo_proc.output()[-2000:]}")
+    group.stop(echo_proc)
+    return figures, echo_proc.output()
 
 
 # -- figures --------------------------------------------------------------------------

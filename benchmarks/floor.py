@@ -15,6 +15,12 @@ Three variants, each in fresh processes, for --seconds (5) after a warm-up:
           installs for its fail-safe: docs/HIL.md). The suite's loop crosses
           plant <-> controller on that transport, so this is its own floor;
           raw is what shared memory would give.
+  c       udp, with the echo in C on rcl (benchmarks/c_echo.c, compiled here
+          by ecu/node/build.py's compiler and rcl, as ecu_controller is): no
+          Python at all on the answering side, so its CPU a message is the
+          least any rcl node (ecu_controller too) pays a tick on this
+          middleware and transport. Only with --variant c or all (it needs a C
+          compiler); `both` stays raw, object, udp.
 The ping sends the suite's loop pair by default (sensor_msgs/Imu out,
 sensor_msgs/JointState back; --message float64 for std_msgs/Float64 both ways),
 on QOS_SAMPLES of nodes/common.py (RELIABLE, KEEP_LAST 1000, VOLATILE), with
@@ -47,6 +53,7 @@ import json
 import math
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -72,9 +79,15 @@ from pneumatic_suspension_ros.domain_ids import reserve_domain_id
 from pneumatic_suspension_ros.launch.procs import ProcessGroup
 from pneumatic_suspension_ros.nodes.scheduling import hold_cpu_wake_latency
 
-VARIANTS = ("raw", "object", "udp")
+VARIANTS = ("raw", "object", "udp", "c")
+#: what --variant both measures (c needs a C compiler: asked for by name, or all)
+DEFAULT_VARIANTS = ("raw", "object", "udp")
 #: the variants that publish pre-serialized bytes and take raw
-RAW_VARIANTS = ("raw", "udp")
+RAW_VARIANTS = ("raw", "udp", "c")
+#: the variants whose echo is on the controller's UDP-only participant
+UDP_VARIANTS = ("udp", "c")
+#: the C echo's source (built into the bench's work folder, on the node's rcl)
+C_ECHO_SOURCE = Path(__file__).resolve().parent / "c_echo.c"
 #: --message: (ping type, pong type) as "package/msg/Name"
 MESSAGES = {
     "loop": ("sensor_msgs/msg/Imu", "sensor_msgs/msg/JointState"),
@@ -170,7 +183,7 @@ def _open(role: str, variant: str, message: str, prefix: str) -> tuple[Any, ...]
     ping_t, pong_t = (_msg_class(n) for n in MESSAGES[message])
     out_t, in_t = (ping_t, pong_t) if role == "ping" else (pong_t, ping_t)
     out_topic, in_topic = pair_topics(role, prefix)
-    if variant == "udp" and role == "echo":  # the controller's participant (before init)
+    if variant in UDP_VARIANTS and role == "echo":  # the controller's participant (before init)
         from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
         avoid_shared_memory()
     context = rclpy.Context()
@@ -301,16 +314,58 @@ def measure_variant(variant: str, seconds: float, env: dict[str, str], work: Pat
         raise ValueError(f"message {message!r}: one of {', '.join(MESSAGES)}")
     if not (seconds > 0 and math.isfinite(seconds)):
         raise ValueError(f"seconds {seconds!r}: need a positive number")
+    if variant == "c" and message != "loop":
+        raise ValueError(f"message {message!r}: the C echo answers the loop pair only")
     prefix = f"floor_{variant}_{os.getpid()}"
     args = ["--variant", variant, "--message", message, "--prefix", prefix]
     lifetime = seconds + warmup_s + 2 * START_TIMEOUT_S
+    echo = (c_echo_cmd(work, prefix, lifetime), _udp_environ(env)) if variant == "c" else None
     # both in their own sessions, stopped SIGINT -> TERM -> KILL (launch.procs)
     with ProcessGroup(work, env, PAIR_DEADLINES) as group:
         figures, echo_said = ping_pong(
             group, "floor", args, variant, ["--lifetime", lifetime],
-            ["--seconds", seconds, "--warmup", warmup_s], lifetime)
+            ["--seconds", seconds, "--warmup", warmup_s], lifetime, echo=echo)
     figures.update(cpu_per_round_trip(figures, echo_said))
     return figures
+
+
+def build_c_echo(work: Path) -> Path:
+    """benchmarks/c_echo.c compiled on ecu_controller's rcl; RuntimeError naming why not."""
+    sys.path.insert(0, str(C_ECHO_SOURCE.parent.parent / "ecu" / "node"))
+    try:
+        import build as ecu_build  # ecu/node/build.py: standard library only
+    finally:
+        sys.path.pop(0)
+    cc = ecu_build.find_compiler()
+    if cc is None:
+        raise RuntimeError(f"bench_floor: variant c: {ecu_build.NO_COMPILER}")
+    out = work / "c_echo"
+    cmd = ecu_build.command(cc, ecu_build.find_ros(), out, srcs=[C_ECHO_SOURCE])
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"bench_floor: variant c: {Path(cc).name} failed on {C_ECHO_SOURCE}:"
+                           f"\n{done.stderr.strip()}")
+    return out
+
+
+def c_echo_cmd(work: Path, prefix: str, lifetime: float) -> list[str]:
+    """The C echo's command line: its topics, the suite's pong as CDR hex, its lifetime."""
+    from rclpy.serialization import serialize_message
+
+    out_topic, in_topic = pair_topics("echo", prefix)
+    pong = _example(_msg_class(MESSAGES["loop"][1]))
+    return [str(build_c_echo(work)), in_topic, out_topic, serialize_message(pong).hex(),
+            f"{lifetime:g}"]
+
+
+def _udp_environ(env: dict[str, str]) -> dict[str, str]:
+    """`env` with the controller's UDP-only participant: what avoid_shared_memory does
+    inside a Python echo before rclpy.init, done for the C one before it starts."""
+    from pneumatic_suspension_ros.nodes.dds_transport import avoid_shared_memory
+
+    out = dict(env)
+    avoid_shared_memory(out)
+    return out
 
 
 def cpu_per_round_trip(ping: dict[str, Any], echo_output: str) -> dict[str, float]:
@@ -339,7 +394,7 @@ class _Refusals:
     warning = info
 
 
-def measure_floor(seconds: float = 5.0, variants: tuple[str, ...] = VARIANTS,
+def measure_floor(seconds: float = 5.0, variants: tuple[str, ...] = DEFAULT_VARIANTS,
                   message: str = "loop", env: dict[str, str] | None = None,
                   wake: bool = False) -> dict[str, Any]:
     """Round trips/s and RTT percentiles of each variant, with what they were measured on.
@@ -411,7 +466,8 @@ def main(argv: list[str] | None = None) -> int:
     p = parser(__doc__)
     p.add_argument("--seconds", type=positive(), default=5.0,
                    help="measured seconds per variant (5)")
-    p.add_argument("--variant", choices=(*VARIANTS, "both"), default="both")
+    p.add_argument("--variant", choices=(*VARIANTS, "both", "all"), default="both",
+                   help="both: raw, object and udp; all: those and c (the C echo)")
     p.add_argument("--message", choices=tuple(MESSAGES), default="loop",
                    help="loop: Imu -> JointState (the suite's pair); float64: Float64 both ways")
     add_json_option(p)
@@ -427,7 +483,7 @@ def main(argv: list[str] | None = None) -> int:
         return run_echo(args.variant, args.message, args.prefix, args.lifetime)
     if args.role == "ping":
         return run_ping(args.variant, args.message, args.prefix, args.seconds, args.warmup)
-    variants = VARIANTS if args.variant == "both" else (args.variant,)
+    variants = {"both": DEFAULT_VARIANTS, "all": VARIANTS}.get(args.variant, (args.variant,))
     try:
         floor = measure_floor(args.seconds, variants, args.message,
                               wake=args.cpu_wake_latency == "on")

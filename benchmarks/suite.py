@@ -76,7 +76,7 @@ from benchmarks.common import (
     run_suite_cmd,
     write_json,
 )
-from benchmarks.floor import measure_floor, summary_lines
+from benchmarks.floor import DEFAULT_VARIANTS, measure_floor, summary_lines
 from benchmarks.procfs import NODES, CpuMonitor, node_processes, watch_cpu
 from pneumatic_suspension_ros.launch.graph import CONTROLLER_EXES, CONTROLLERS, subscriber_counts
 from pneumatic_suspension_ros.model.config_io import load_suite_config
@@ -273,13 +273,21 @@ def comparison_rows(pairs: list[dict[str, tuple[dict, dict]]],
     return rows
 
 
-def ecu_targets(pairs: list[dict[str, tuple[dict, dict]]]) -> list[tuple[str, bool]]:
-    """The C controller's targets, judged on every pair (met only if met in each)."""
+def ecu_targets(pairs: list[dict[str, tuple[dict, dict]]], floor: dict | None = None
+                ) -> list[tuple[str, bool]]:
+    """The C controller's targets, judged on every pair (met only if met in each).
+
+    With the floor's C echo measured (`floor["c"]`), the CPU target's line says
+    what a bare rcl echo costs a message here: the least any rcl node pays a tick.
+    """
     both = [p for p in pairs if "ecu" in p and "python" in p]
     if not both:
         return []
+    echo_us = (floor or {}).get("c", {}).get("echo_cpu_us", math.nan)
+    echo = (f" (a bare C rcl echo here: {echo_us:.1f} us a message)"
+            if math.isfinite(echo_us) else "")
     return [
-        (f"ecu_controller CPU a tick <= {ECU_CPU_TARGET_US:g} us",
+        (f"ecu_controller CPU a tick <= {ECU_CPU_TARGET_US:g} us{echo}",
          all(controller_cpu(p["ecu"][0]) <= ECU_CPU_TARGET_US for p in both)),
         (f"lockstep >= {ECU_LOCKSTEP_RATIO_TARGET:g}x the Python controller's rate (same pair)",
          all(_ratio(p["ecu"][0]["tick_rate_hz"], p["python"][0]["tick_rate_hz"])
@@ -345,7 +353,9 @@ def main(argv: list[str] | None = None) -> int:
     floors: dict[bool, dict] = {}
     try:
         for wake in sorted({held, False}):
-            floors[wake] = measure_floor(args.floor_seconds, wake=wake)
+            # with the C controller, the C echo too: what an rcl node pays a message
+            floors[wake] = measure_floor(args.floor_seconds, wake=wake, variants=(
+                *DEFAULT_VARIANTS, *(("c",) if "ecu" in controllers else ())))
             print("\n".join(summary_lines(floors[wake])), flush=True)
     except RuntimeError as exc:
         raise SystemExit(str(exc)) from exc
@@ -434,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  controllers side by side ({args.pairs} pair(s), alternating order; load "
               f"average now {os.getloadavg()[0]:.2f}):")
         print("\n".join("  " + line for line in aligned(comparison_rows(pairs, floor))))
-        for text, met in ecu_targets(pairs):
+        for text, met in ecu_targets(pairs, floor):
             print(f"    {'met    ' if met else 'NOT met'}  {text}")
     write_json(args.json, {"lockstep": ls, "realtime": rt, "load": load, "floor": floor,
                            "pairs": [{c: {"lockstep": a, "realtime": b}

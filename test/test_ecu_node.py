@@ -296,3 +296,22 @@ def test_bench_suite_prints_both_controllers_and_judges_the_ecu_targets():
     pairs[0]["ecu"][0]["cpu_us_per_tick"]["pi_controller"] = 25.0
     assert [met for _, met in ecu_targets(pairs)] == [False, False, True]
     assert ecu_targets([{"python": _stats(1.0, 1.0, 1.0)}]) == []
+    texts = [text for text, _ in ecu_targets(pairs, {"c": {"echo_cpu_us": 73.64}})]
+    assert texts[0] == "ecu_controller CPU a tick <= 20 us (a bare C rcl echo here: 73.6 us a message)"
+
+
+def test_floor_c_echo_answers_every_ping_on_rcl():
+    """benchmarks/c_echo.c builds with the node's flags on its rcl and answers each ping.
+
+    Its CPU a message is the floor the ecu_controller's CPU target is set beside;
+    a C echo that lost pings or answered none would make that figure meaningless.
+    """
+    from benchmarks.floor import measure_floor, summary_lines
+
+    floor = measure_floor(0.5, variants=("c",))
+    c = floor["c"]
+    assert c["round_trips"] > 0 and c["timeouts"] == 0 and c["mismatched"] == 0, c
+    assert math.isfinite(c["echo_cpu_us"]) and c["echo_cpu_us"] > 0, c
+    assert any(line.startswith("  c ") for line in summary_lines(floor))
+    with pytest.raises(ValueError, match="'float64': the C echo answers the loop pair only"):
+        measure_floor(0.5, variants=("c",), message="float64")

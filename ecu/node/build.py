@@ -129,13 +129,14 @@ def sources() -> list[Path]:
     return sorted((ECU / "src").glob("*.c")) + sorted(HERE.glob("*.c"))
 
 
-def command(cc: str, ros: RosPrefix, out: Path, real: str = "double") -> list[str]:
-    """The one compile-and-link command."""
+def command(cc: str, ros: RosPrefix, out: Path, real: str = "double",
+            srcs: list[Path] | None = None) -> list[str]:
+    """The one compile-and-link command (of the node, or of `srcs` on the same rcl)."""
     args = [cc, *CFLAGS, f"-I{ECU / 'include'}", f"-I{ECU / 'src'}", f"-I{HERE}"]
     if real != "double":
         args.append(f"-DPSR_ECU_REAL={real}")
     args += [f"-I{d}" for d in ros.include_dirs]
-    args += [str(s) for s in sources()]
+    args += [str(s) for s in (sources() if srcs is None else srcs)]
     args += ["-o", str(out)]
     args += [f"-L{d}" for d in ros.lib_dirs]
     args += [f"-Wl,-rpath,{d}" for d in ros.rpath_dirs]
