@@ -236,6 +236,21 @@ def controller_cpu(stats: dict) -> float:
     return stats.get("cpu_us_per_tick", {}).get("pi_controller", math.nan)
 
 
+def serial_ratio_bound(pair: dict[str, tuple[dict, dict]]) -> float:
+    """The ecu / python lockstep rate the pair's CPU a tick allows at best.
+
+    Why: a lockstep tick is the plant's step, then the controller's answer,
+    one after the other (the plant waits for it), so a tick takes at least
+    plant CPU + controller CPU; the C controller can shorten only its own
+    part. (plant + python) / (plant + ecu) is therefore the most its speed
+    can give, however the processes are scheduled.
+    """
+    def tick_us(stats: dict) -> float:
+        return stats.get("cpu_us_per_tick", {}).get("plant", math.nan) + controller_cpu(stats)
+
+    return _ratio(tick_us(pair["python"][0]), tick_us(pair["ecu"][0]))
+
+
 def _spread(values: list[float], fmt: str) -> str:
     """Each run's figure and, with several, their range."""
     each = ", ".join(format(v, fmt) for v in values)
@@ -283,13 +298,17 @@ def ecu_targets(pairs: list[dict[str, tuple[dict, dict]]], floor: dict | None = 
     both = [p for p in pairs if "ecu" in p and "python" in p]
     if not both:
         return []
+    bounds = [serial_ratio_bound(p) for p in both]
+    bound_text = _spread(bounds, ".2f") + "x" if any(math.isfinite(b) for b in bounds) else ""
     echo_us = (floor or {}).get("c", {}).get("echo_cpu_us", math.nan)
     echo = (f" (a bare C rcl echo here: {echo_us:.1f} us a message)"
             if math.isfinite(echo_us) else "")
     return [
         (f"ecu_controller CPU a tick <= {ECU_CPU_TARGET_US:g} us{echo}",
          all(controller_cpu(p["ecu"][0]) <= ECU_CPU_TARGET_US for p in both)),
-        (f"lockstep >= {ECU_LOCKSTEP_RATIO_TARGET:g}x the Python controller's rate (same pair)",
+        (f"lockstep >= {ECU_LOCKSTEP_RATIO_TARGET:g}x the Python controller's rate (same pair"
+         + (f"; plant + controller CPU a tick allows at most {bound_text})"
+            if bound_text else ")"),
          all(_ratio(p["ecu"][0]["tick_rate_hz"], p["python"][0]["tick_rate_hz"])
              >= ECU_LOCKSTEP_RATIO_TARGET for p in both)),
         ("realtime p99 below the Python controller's (same pair)",

@@ -298,6 +298,14 @@ def test_bench_suite_prints_both_controllers_and_judges_the_ecu_targets():
     assert ecu_targets([{"python": _stats(1.0, 1.0, 1.0)}]) == []
     texts = [text for text, _ in ecu_targets(pairs, {"c": {"echo_cpu_us": 73.64}})]
     assert texts[0] == "ecu_controller CPU a tick <= 20 us (a bare C rcl echo here: 73.6 us a message)"
+    assert texts[1] == "lockstep >= 1.3x the Python controller's rate (same pair)"
+    for pair, plant in zip(pairs, (300.0, 350.0)):
+        for stats, _ in pair.values():
+            stats["cpu_us_per_tick"]["plant"] = plant
+    # (300 + 200) / (300 + 25) and (350 + 250) / (350 + 18): the serial tick's best case
+    assert ecu_targets(pairs)[1][0] == ("lockstep >= 1.3x the Python controller's rate (same "
+                                        "pair; plant + controller CPU a tick allows at most "
+                                        "1.54, 1.63 (range 1.54-1.63)x)")
 
 
 def test_floor_c_echo_answers_every_ping_on_rcl():
