@@ -5,10 +5,9 @@ sample; this module compiles it (any compiler, double or float), loads it with
 ctypes, and gives both sides one interface:
 
   EcuController(lib, params)   the C library: step / poll / shutdown / set_gains
-  PyController(params)         the Python core combined per sample exactly as
-                               nodes/pi_controller.py combines it (_answer, _watch,
-                               _enter_failsafe, _send_zero, _resume, on_shutdown):
-                               model.safety.SampleGate, loop.watchdog, model.laws
+  PyController(params)         loop.controller_step.ControllerStep, the very class
+                               nodes/pi_controller.py runs per sample (the gate,
+                               the watchdog and the law), in the same interface
 
 Both return Command tuples, so a test asserts `c == py` on whole answers.
 """
@@ -16,21 +15,16 @@ Both return Command tuples, so a test asserts `c == py` on whole answers.
 from __future__ import annotations
 
 import ctypes
-import math
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from pneumatic_suspension_ros.loop.watchdog import Action, Feed, StalenessWatchdog
-from pneumatic_suspension_ros.model.laws import SensorReading, make_law
+from pneumatic_suspension_ros.loop.controller_step import ControllerStep, Outcome
+from pneumatic_suspension_ros.loop.watchdog import Action
+from pneumatic_suspension_ros.model.laws import make_law
 from pneumatic_suspension_ros.model.params import CONTROL_LAWS, ControllerParams
-from pneumatic_suspension_ros.model.safety import (
-    GateLimits,
-    SampleGate,
-    Verdict,
-    failsafe_stamp_ns,
-)
+from pneumatic_suspension_ros.model.safety import Verdict
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 ECU_DIR = REPO_ROOT / "ecu"
@@ -306,108 +300,43 @@ class EcuController:
 
 
 class PyController:
-    """The Python core as pi_controller runs it per sample, on an injected clock.
+    """The Python core the C is held to: pi_controller's own per-sample class.
 
-    Each method mirrors the node method named in its docstring line by line
-    (the node's publish becomes a field of the Command); the staleness clock
-    is the caller's now_ns for the gate, the watchdog and the 0 V stamps.
+    loop.controller_step.ControllerStep built from a Setup as pi_controller's
+    configure builds it, its Outcome turned into a Command; nothing of the
+    node's logic is repeated here. The staleness clock is the caller's now_ns.
     """
 
     def __init__(self, setup: Setup) -> None:
         self.dt_ns = setup.dt_ns
-        self.law = make_law(setup.controller, setup.dt)
-        self.pairing = self.law.needs_actuator_state
-        stale_ns = setup.stale_ticks * self.dt_ns
-        self.gate = SampleGate(GateLimits.symmetric(setup.max_abs_accel),
-                               stale_after_ns=stale_ns if setup.judged else None)
-        self.watchdog = StalenessWatchdog(
-            stale_ns, max(int(setup.failsafe_period * 1e9), 1), self.dt_ns) \
-            if setup.judged else None
-        self.failsafe = False
-        self.answered = self.held = self.saturated = self.zero_commands = 0
-        self.actuator_rejected = 0
-        self._zero: tuple[int, Action] | None = None
+        self.core = ControllerStep(
+            make_law(setup.controller, setup.dt), self.dt_ns,
+            max_abs_accel=setup.max_abs_accel, stale_ns=setup.stale_ticks * self.dt_ns,
+            repeat_ns=max(int(setup.failsafe_period * 1e9), 1), judged=setup.judged)
+        self.law, self.pairing = self.core.law, self.core.pairing
+        self.gate, self.watchdog, self.counts = self.core.gate, self.core.watchdog, \
+            self.core.counts
 
     def step(self, t: int, a: float, actuator: tuple[float, float, float] | None,
              now: int) -> Command:
-        """_answer."""
-        self._zero = None
-        if actuator is None or not self.pairing:
-            bad_actuator = self.pairing
-        elif not all(math.isfinite(v) for v in actuator):
-            bad_actuator = True
-            self.actuator_rejected += 1
-        else:
-            bad_actuator = False
-        verdict = self.gate.offer(math.nan if bad_actuator else a, t, now)
-        if verdict is Verdict.DUPLICATE or verdict is Verdict.OUT_OF_ORDER:
-            return self._command(verdict, None, False)
-        resumed = False
-        if verdict.accepted:
-            wd = self.watchdog
-            resumed = (wd.feed(t, now) is Feed.RESUMED) if wd is not None \
-                else verdict is Verdict.RESUMED
-            if resumed:
-                self._resume()
-            reading = SensorReading(a) if not self.pairing else SensorReading(a, *actuator)
-            u = self.law.update(reading)
-            if self.law.saturated:
-                self.saturated += 1
-            saturated = self.law.saturated
-        else:
-            self._watch(now)
-            self.held += 1
-            u = self.law.output
-            saturated = False
-        self.answered += 1
-        return self._command(verdict, (t, u), resumed, saturated)
+        """pi_controller's _answer while active (the node pairs actuator_state only for a
+        law that reads it)."""
+        return self._command(self.core.offer(t, a, actuator if self.pairing else None, now))
 
     def poll(self, now: int) -> Command:
         """_watch, on a wake-up without a sample."""
-        self._zero = None
-        self._watch(now)
-        return self._command(None, None, False)
+        return self._command(self.core.poll(now))
 
-    def _command(self, verdict: Verdict | None, answer: tuple[int, float] | None,
-                 resumed: bool, saturated: bool = False) -> Command:
-        zero_stamp, action = self._zero if self._zero is not None else (0, Action.NONE)
-        t, u = answer if answer is not None else (0, 0.0)
-        return Command(self._zero is not None, zero_stamp, action, answer is not None, t, u,
-                       verdict, resumed, saturated)
-
-    def _watch(self, now: int) -> None:
-        """_watch."""
-        if self.watchdog is None:
-            return
-        action = self.watchdog.poll(now)
-        if action is Action.TRIP:
-            self._enter_failsafe(now)
-        elif action is Action.REPEAT:
-            self._zero = (self._send_zero(now), action)
-
-    def _enter_failsafe(self, now: int) -> None:
-        """_enter_failsafe."""
-        self.failsafe = True
-        self.law.reset()
-        self._zero = (self._send_zero(now), Action.TRIP)
-
-    def _send_zero(self, now: int) -> int:
-        """_send_zero: the 0 V command's stamp."""
-        wd = self.watchdog
-        elapsed = max((wd.age_ns(now) or 0) if wd is not None else 0, 0)
-        self.zero_commands += 1
-        return failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns)
-
-    def _resume(self) -> None:
-        """_resume."""
-        self.law.reset()
-        if self.failsafe:
-            self.failsafe = False
+    @staticmethod
+    def _command(out: Outcome) -> Command:
+        return Command(out.zero, out.zero_stamp_ns if out.zero else 0,
+                       out.action if out.zero else Action.NONE, out.answer,
+                       out.stamp_ns if out.answer else 0, out.u if out.answer else 0.0,
+                       out.verdict, out.resumed, out.saturated)
 
     def shutdown(self, now: int) -> int:
-        """on_shutdown."""
-        self.failsafe = True
-        return self._send_zero(now)
+        """on_shutdown: the final 0 V's stamp."""
+        return self.core.shutdown(now)
 
     def set_gains(self, **changes: Any) -> str | None:
         """_on_set_parameters: None, or the refusal's message."""
@@ -417,28 +346,32 @@ class PyController:
             return str(exc)
         return None
 
+    @property
+    def failsafe(self) -> bool:
+        return self.core.failsafe
+
     def next_deadline_ns(self) -> int | None:
-        return None if self.watchdog is None else self.watchdog.next_deadline_ns()
+        return self.core.next_deadline_ns()
 
     def last_stamp_ns(self) -> int | None:
-        """_enter_failsafe's log line: the watchdog's last fed stamp."""
-        return None if self.watchdog is None else self.watchdog.last_stamp_ns
+        """_failsafe_zero's log line: the watchdog's last fed stamp."""
+        return self.core.last_stamp_ns()
 
     def input_age_ns(self, now: int) -> int | None:
         """_status's input_age."""
-        return (self.watchdog if self.watchdog is not None else self.gate).age_ns(now)
+        return self.core.input_age_ns(now)
 
     def counters(self) -> dict[str, Any]:
         """What psr_ecu_counters holds, from the Python objects."""
-        g, wd = self.gate, self.watchdog
-        return {"answered": self.answered, "held": self.held, "saturated": self.saturated,
-                "zero_commands": self.zero_commands,
+        g, wd, n = self.gate, self.watchdog, self.counts
+        return {"answered": n.answered, "held": n.held, "saturated": n.saturated,
+                "zero_commands": n.failsafe_zeros,
                 "verdicts": tuple(g.counts[v] for v in VERDICTS),
                 "gate_stale_events": g.stale_events,
                 "trips": 0 if wd is None else wd.trips,
                 "repeats": 0 if wd is None else wd.repeats,
                 "ignored": 0 if wd is None else wd.ignored,
-                "actuator_rejected": self.actuator_rejected}
+                "actuator_rejected": n.actuator_rejected}
 
     def law_status(self) -> dict[str, Any]:
         """psr_ecu_law_status from the Python law's attributes (each law keeps its own)."""

@@ -723,34 +723,34 @@ class _Recorder:
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPT_GAINS))
-def test_the_python_twin_is_pi_controllers_own_code(monkeypatch: pytest.MonkeyPatch,
-                                                    name: str) -> None:
-    """PyController (the reference the C is held to) against nodes/pi_controller.py's own
-    _answer, _watch, _enter_failsafe, _send_zero, _resume and on_shutdown, run on a
-    stand-in node (no rclpy) with the script's clock: the same commands, the same counts."""
+def test_pi_controller_publishes_what_the_twin_decides(monkeypatch: pytest.MonkeyPatch,
+                                                       name: str) -> None:
+    """PyController is the ControllerStep that pi_controller runs; this holds the node's
+    wiring around it (_answer, _watch, _failsafe_zero, _publish_zero, on_shutdown), run on
+    a stand-in node (no rclpy) with the script's clock: the same (stamp, volts) published,
+    0 V before the answer, and the same counts."""
     from pneumatic_suspension_ros.nodes import pi_controller as node_module
     cls = node_module.PiControllerNode
     setup = Setup(SCRIPT_GAINS[name])
     events = _script(setup, seed=5)
 
     class StandIn:
-        _answer, _watch, _enter_failsafe = cls._answer, cls._watch, cls._enter_failsafe
-        _send_zero, _resume, on_shutdown = cls._send_zero, cls._resume, cls.on_shutdown
-        _publish_zero, _on_fault = cls._publish_zero, cls._on_fault
+        _answer, _watch, _failsafe_zero = cls._answer, cls._watch, cls._failsafe_zero
+        _publish_zero, _recovered, on_shutdown = cls._publish_zero, cls._recovered, \
+            cls.on_shutdown
+        _on_fault = cls._on_fault
 
     node: Any = StandIn()
     valve = ValveStates(setup.dt_ns, setup.dt_ns * 100)  # engaged, as run_suite leaves it
     valve.configure()
     valve.activate()
-    core = PyController(setup)  # the gate, watchdog and law as pi_controller builds them
+    core = PyController(setup).core  # the gate, watchdog and law as pi_controller builds them
     rec = _Recorder()
     node.__dict__.update(
-        valve=valve, law=core.law, pairing=core.pairing, realtime=True, gate=core.gate,
-        watchdog=core.watchdog, failsafe=False, failsafe_sent_ms=math.nan,
-        actuator_rejected=0, held=0, saturated=0, answered=0, zero_commands=0,
-        dt_ns=setup.dt_ns, stale_ns=setup.stale_ticks * setup.dt_ns, run_end=rec,
-        encoder=rec, pub=rec, diagnostics=rec, _await_readers=0,
-        unpaired={"sprung_accel": 0, "actuator_state": 0},
+        valve=valve, core=core, counts=core.counts, pairing=core.pairing, realtime=True,
+        failsafe_sent_ms=math.nan, zero_commands=0, dt_ns=setup.dt_ns,
+        stale_ns=setup.stale_ticks * setup.dt_ns, run_end=rec, encoder=rec, pub=rec,
+        diagnostics=rec, _await_readers=0, unpaired={"sprung_accel": 0, "actuator_state": 0},
         pairs=type("Pairs", (), {"exact": True, "age_counts": [0] * 4})())
     clock = [0]
     node.get_logger = lambda: rec
@@ -770,7 +770,7 @@ def test_the_python_twin_is_pi_controllers_own_code(monkeypatch: pytest.MonkeyPa
             c = twin.poll(e[1])
         elif e[0] == "g":
             try:
-                node.law.set_gains(**e[1])
+                node.core.law.set_gains(**e[1])
             except ParameterError:
                 pass
             twin.set_gains(**e[1])
@@ -782,6 +782,6 @@ def test_the_python_twin_is_pi_controllers_own_code(monkeypatch: pytest.MonkeyPa
             continue
         expected += [(c.zero_stamp_ns, 0.0)] * c.zero + [(c.stamp_ns, c.u)] * c.answer
     assert rec.sent == expected
-    assert (node.answered, node.held, node.saturated, node.zero_commands, node.failsafe) == \
-        (twin.answered, twin.held, twin.saturated, twin.zero_commands, twin.failsafe)
-    assert len(expected) > 300 and twin.zero_commands >= 5  # trips, repeats, the final 0 V
+    assert node.counts == twin.counts and node.core.failsafe == twin.failsafe
+    assert node.zero_commands == twin.counts.failsafe_zeros
+    assert len(expected) > 300 and twin.counts.failsafe_zeros >= 5  # trips, repeats, final 0 V

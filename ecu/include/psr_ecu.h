@@ -8,7 +8,7 @@
  *   laws        pneumatic_suspension_ros/model/laws.py, model/controller.py
  *   gate        model/safety.py SampleGate (+ failsafe_stamp_ns)
  *   watchdog    loop/watchdog.py StalenessWatchdog
- *   per sample  nodes/pi_controller.py _answer / _watch / _enter_failsafe
+ *   per sample  loop/controller_step.py ControllerStep (what pi_controller runs)
  * The arithmetic is written in the Python order; build with
  * -ffp-contract=off so that no multiply-add is fused.
  *

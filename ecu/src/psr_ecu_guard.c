@@ -2,8 +2,8 @@
  * What pi_controller does with each sample and each wake-up, without ROS:
  * model.safety.SampleGate (values and stamp order), loop.watchdog's
  * StalenessWatchdog (when to go to 0 V, how often to repeat it, when control
- * resumes) and the node's _answer / _watch / _enter_failsafe / _send_zero
- * around the law. Per-tick code: no library call (isfinite is a macro).
+ * resumes) and loop/controller_step.py's ControllerStep around the law (what
+ * pi_controller runs per sample and per wake-up). Per-tick code: no library call (isfinite is a macro).
  */
 #include <math.h>
 

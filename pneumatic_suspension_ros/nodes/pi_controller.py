@@ -11,14 +11,15 @@ older, and without one it is a bad reading (held output; stale_ticks of them
 trip the fail-safe). docs/CONTROL.md has the rule and why. Gains and limits are parameters that may change
 while running; the law validates them (law.set_gains).
 
-Fail-safe (docs/HIL.md), judged by model.safety.SampleGate: a non-finite or
-impossible sample is answered with the held output and never reaches the
-integrator; a repeated or older stamp is not answered; no good sample for
-`stale_ticks` ticks means 0 V, a reset integrator and an ERROR until fresh
-data returns; SIGINT/SIGTERM send a last 0 V command. The staleness decisions
-are loop.watchdog's; the loop wakes at the watchdog's deadline, and the node
-talks UDP only (nodes/dds_transport.py: a shared-memory publish to a dead
-reader blocked the fail-safe for 1 s).
+Fail-safe (docs/HIL.md), decided per sample by loop.controller_step (the
+gate, the watchdog and the law; the C library is held to the same class): a
+non-finite or impossible sample is answered with the held output and never
+reaches the integrator; a repeated or older stamp is not answered; no good
+sample for `stale_ticks` ticks means 0 V, a reset integrator and an ERROR
+until fresh data returns; SIGINT/SIGTERM send a last 0 V command. The node
+publishes and logs what it decides; the loop wakes at the watchdog's
+deadline, and the node talks UDP only (nodes/dds_transport.py: a
+shared-memory publish to a dead reader blocked the fail-safe for 1 s).
 
 Managed (docs/NODES.md "Lifecycle"): a lifecycle node whose states decide
 what the valve is told (loop/managed.ValveStates): the law only when
@@ -40,7 +41,6 @@ do not decode are refused, counted (undecodable_*) and logged once.
 
 from __future__ import annotations
 
-import math
 import re
 import time
 
@@ -53,12 +53,13 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..wire import JointStateEncoder, decode_imu
 from ..wire_state import decode_joint_state_heads
-from ..model.laws import SensorReading, make_law
+from ..model.laws import make_law
 from ..model.params import ControllerParams, ParameterError, param_fields
+from ..loop.controller_step import ControllerStep, Outcome, StepCounts
 from ..loop.managed import INACTIVE, ValveStates, ZeroCommand
 from ..loop.pairing import ActuatorPairing
-from ..loop.watchdog import Action, Feed, StalenessWatchdog
-from ..model.safety import GateLimits, SampleGate, StreamState, Verdict, failsafe_stamp_ns
+from ..loop.watchdog import Action
+from ..model.safety import StreamState, Verdict
 from .diagnostics import ERROR, OK, WARN, Diagnostics
 from .hot_loop import GcQuiet, HotLoop
 from .lifecycle import FAILURE, SUCCESS, autostart, autostart_param, init_lifecycle
@@ -79,7 +80,7 @@ from .rig_end import end_params, make_run_end
 
 #: lockstep: how long the first answer waits for the plant's valve reader
 _FIRST_ANSWER_WAIT = 5.0
-#: the fail-safe's log line (_enter_failsafe): sent ms, last good stamp ns, detected ms,
+#: the fail-safe's log line (_failsafe_zero): sent ms, last good stamp ns, detected ms,
 #: the 0 V's own stamp ns ('' from a controller that did not log it yet); read by
 #: benchmarks/failsafe.py and test/test_hil_plant_kill.py
 FAILSAFE_LOG_RE = re.compile(r"fail-safe: 0 V sent ([0-9.]+) ms after the last good sample "
@@ -132,29 +133,27 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         # an integrated plant waits for this controller (otherwise it may run ahead of it)
         self.judged = self.realtime or self.run_params.configuration == "integrated"
         self.stale_ns = self.param("stale_ticks") * self.dt_ns
-        self.valve = ValveStates(self.dt_ns, max(int(self.param("failsafe_period") * 1e9), 1))
-        self.law = None  # made by configure, from the parameters as they are then
+        self.repeat_ns = max(int(self.param("failsafe_period") * 1e9), 1)
+        self.valve = ValveStates(self.dt_ns, self.repeat_ns)
+        # the gate, the watchdog and the law: made by configure, from the parameters as
+        # they are then; the counters are the node's, kept over configurations
+        self.core: ControllerStep | None = None
+        self.counts = StepCounts()
         self.pairing = False
-        self.gate: SampleGate | None = None
-        self.watchdog: StalenessWatchdog | None = None
         self.pub = None
         self._subs: list | None = None   # the 1 kHz inputs, opened by run() once configured
         self._release = False             # cleanup/error: run() closes the inputs
         self._fault: str | None = None    # an error while active, for on_deactivate
         self._actuator_sub = None  # realtime: drained before each answer (_take_actuator)
-        self.actuator_rejected = 0
         self.undecodable = {"sprung_accel": 0, "actuator_state": 0}
-        self.answered = 0
         self.zero_commands = 0  # fail-safe, lifecycle and final 0 V commands (not answers)
-        self.held = 0
-        self.saturated = 0
-        self.failsafe = False  # output forced to 0 V: the input is stale
         self.failsafe_sent_ms = float("nan")  # last trip: last good sample -> 0 V published
         self._reported = {"rejected": 0, "saturated": 0}
         self.run_end = make_run_end(self)
         self.encoder = JointStateEncoder("", "servo_valve")  # valve_voltage, pre-serialized
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.answered)
+        self.diagnostics = Diagnostics(self, self._status,
+                                       counter=lambda: self.counts.answered)
         init_lifecycle(self, self._on_shutdown_transition)
         if _TRANSPORT_NOTE:
             self.get_logger().info(_TRANSPORT_NOTE)
@@ -174,21 +173,15 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         except (ParameterError, ValueError) as exc:
             self.get_logger().error(f"configure refused: {exc}")
             return FAILURE
-        self.law = law
+        self.core = ControllerStep(law, self.dt_ns, max_abs_accel=self.param("max_abs_accel"),
+                                   stale_ns=self.stale_ns, repeat_ns=self.repeat_ns,
+                                   judged=self.judged, counts=self.counts)
         self.pairing = law.needs_actuator_state
         # sprung_accel (sec, nanosec, accel) with actuator_state (travel, rate, force)
         self.pairs: ActuatorPairing[tuple[int, int, float], tuple[float, float, float]] = \
             ActuatorPairing(self._exact_pairing(), self.dt_ns,
                             self.param("actuator_max_age_ticks"))
         self.unpaired = self.pairs.unpaired
-        # the gate judges values and stamp order (any stamp after a gap: a restarted
-        # source); the 0 V decisions are the watchdog's, on the same timeout
-        self.gate = SampleGate(GateLimits.symmetric(self.param("max_abs_accel")),
-                               stale_after_ns=self.stale_ns if self.judged else None)
-        self.watchdog = StalenessWatchdog(
-            self.stale_ns, max(int(self.param("failsafe_period") * 1e9), 1),
-            self.dt_ns) if self.judged else None
-        self.failsafe = False
         self.pub = self.create_publisher(JointState, "valve_voltage", QOS_SAMPLES)
         need = self.param("wait_valve_subscribers")
         if need < 0:
@@ -209,8 +202,8 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Engage: the law from a reset state (integrators, filters, bias tracker)."""
-        assert self.law is not None
-        self.law.reset()
+        assert self.core is not None
+        self.core.law.reset()
         self.valve.activate()
         self.get_logger().info("active: the law drives the valve (from a reset state)")
         self.diagnostics.publish()
@@ -219,8 +212,8 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Disengage: 0 V now, held; an error while active leaves through here (ERROR)."""
         self._publish_zero(self.valve.deactivate(self._now_ns()))
-        assert self.law is not None
-        self.law.reset()
+        assert self.core is not None
+        self.core.law.reset()
         if self._fault is not None:
             return TransitionCallbackReturn.ERROR
         self.get_logger().info("inactive: valve 0 V, held until activated")
@@ -258,7 +251,7 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
             self.pub.wait_for_all_acked(Duration(seconds=1.0))  # the 0 V reaches the valve
             self.destroy_publisher(self.pub)
             self.pub = None
-        self.law = None
+        self.core = None
         self._release = True
 
     def _on_fault(self, exc: Exception) -> None:
@@ -273,7 +266,8 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         return rule == "exact" or (rule == "auto" and not self.realtime)
 
     def _log_gains(self, what: str) -> None:
-        p = self.law.params
+        assert self.core is not None
+        p = self.core.law.params
         extra = (f", height_gain={p.height_gain:g} V/m, height_Ti={p.height_Ti:g} s"
                  if p.law != "pi" else "")
         self.get_logger().info(f"{what}: law {p.law}, kp={p.kp:g} V/(m/s^2), Ti={p.Ti:g} s, "
@@ -327,7 +321,7 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
             self._undecodable("actuator_state", exc)
             return
         if travel is None or rate is None or force is None:  # not the plant's layout
-            self.actuator_rejected += 1
+            self.counts.actuator_rejected += 1
             return
         t = sec * 1_000_000_000 + nanosec
         for _, (s, ns, acc), reading in self.pairs.reading(t, (travel, rate, force)):
@@ -339,7 +333,8 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
 
         A law that needs actuator_state and got none (realtime: none recent
         enough, loop.pairing) has no reading: judged as non-finite, like a
-        non-finite actuator_state.
+        non-finite actuator_state. What to send is loop.controller_step's
+        decision; inactive, the law is not run (activate resets it anyway).
         """
         valve = self.valve
         if not valve.configured:  # in flight across a cleanup: unconfigured answers nothing
@@ -347,45 +342,20 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         # lockstep: a sample is judged at its own stamp, on the sim-time axis of /clock
         now = time.monotonic_ns() if self.realtime else t
         self.run_end.sample(now)
-        if actuator is None:
-            bad_actuator = self.pairing  # counted by the pairing as unpaired
-        elif not all(math.isfinite(v) for v in actuator):
-            bad_actuator = True  # the reading is bad as a whole: judged as non-finite
-            self.actuator_rejected += 1
-        else:
-            bad_actuator = False
-        verdict = self.gate.offer(math.nan if bad_actuator else a, t, now)
-        if verdict is Verdict.DUPLICATE or verdict is Verdict.OUT_OF_ORDER:
-            return  # never answered twice, never out of order
-        if verdict.accepted:
-            wd = self.watchdog
-            resumed = (wd.feed(t, now) is Feed.RESUMED) if wd is not None \
-                else verdict is Verdict.RESUMED
-            if resumed:
-                self._resume()
-            if valve.drives:  # inactive: the law is not run (activate resets it anyway)
-                reading = SensorReading(a) if actuator is None else SensorReading(a, *actuator)
-                try:
-                    u = self.law.update(reading)
-                    if not math.isfinite(u):
-                        raise ArithmeticError(f"the law's output is {u!r} V")
-                except Exception as exc:  # noqa: BLE001  any: the valve must not follow it
-                    self._on_fault(exc)
-                    return
-                if self.law.saturated:
-                    self.saturated += 1
-            else:
-                u = None
-        else:  # a bad value: answered with the held output, never used; feeds nothing
-            self._watch()
-            self.held += 1
-            u = self.law.output
-        u = valve.answer(t, u, now)  # 0 V unless active
+        out = self.core.offer(t, a, actuator, now, valve.drives)
+        if out.zero:
+            self._failsafe_zero(out, now)
+        if out.recovered:
+            self._recovered()
+        if not out.answer:
+            if out.fault is not None:
+                self._on_fault(out.fault)
+            return  # never answered twice, never out of order; a fault: not at all
+        u = valve.answer(t, out.u, now)  # 0 V unless active
         data = self.encoder.encode(sec, nanosec, u)  # the sample's own stamp
         if self._await_readers:
             self._wait_for_valve_readers()
         self.pub.publish(data)
-        self.answered += 1
 
     def _wait_for_valve_readers(self) -> None:
         """Lockstep: hold the first answer until our writer has matched its readers.
@@ -407,14 +377,13 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
     # -- fail-safe -------------------------------------------------------------
     def _watch(self) -> None:
         """Go to 0 V when the input went stale, and keep saying so (the watchdog decides)."""
-        if self.watchdog is None:
+        core = self.core
+        if core is None or core.watchdog is None:
             return
         now = self._now_ns()
-        action = self.watchdog.poll(now)
-        if action is Action.TRIP:
-            self._enter_failsafe(now)
-        elif action is Action.REPEAT:
-            self._send_zero(now)
+        out = core.poll(now)
+        if out.zero:
+            self._failsafe_zero(out, now)
 
     def _between(self) -> None:
         """After every wake-up: the watchdog, the inactive hold, the rig mode's end."""
@@ -432,7 +401,8 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
 
     def _poll_timeout(self) -> float:
         """Sleep until the watchdog's next deadline (at most _MAX_POLL): trips on time."""
-        wd = self.watchdog
+        core = self.core
+        wd = None if core is None else core.watchdog
         deadline = None if wd is None or not self.realtime else wd.next_deadline_ns()
         hold = self.valve.next_deadline_ns() if self.realtime else None
         if hold is not None:
@@ -441,11 +411,13 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
             return _MAX_POLL
         return min(_MAX_POLL, max(deadline - time.monotonic_ns(), 0) * 1e-9)
 
-    def _enter_failsafe(self, now: int) -> None:
-        self.failsafe = True
-        self.law.reset()
-        zero_stamp = self._send_zero(now)  # first: logging and diagnostics may take their time
-        wd = self.watchdog
+    def _failsafe_zero(self, out: Outcome, now: int) -> None:
+        """The core's 0 V: sent first (logging and diagnostics may take their time); a trip
+        (the fail-safe begins: the core reset the law) is logged with the very command."""
+        self._publish_zero(ZeroCommand(out.zero_stamp_ns, "fail-safe"))
+        if out.action is not Action.TRIP:
+            return
+        wd = self.core.watchdog
         assert wd is not None
         age = wd.age_ns(now) or 0
         sent = wd.age_ns(self._now_ns()) or 0
@@ -456,16 +428,8 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         self.get_logger().info(
             f"fail-safe: 0 V sent {sent * 1e-6:.3f} ms after the last good sample "
             f"(stamp {wd.last_stamp_ns} ns, detected at {age * 1e-6:.3f} ms); the 0 V is "
-            f"stamped {zero_stamp} ns")
+            f"stamped {out.zero_stamp_ns} ns")
         self.diagnostics.publish()  # the ERROR now, not at the next 1 Hz report
-
-    def _send_zero(self, now: int) -> int:
-        """Send 0 V; its stamp, so a log line can name the very command (tests, benchmarks)."""
-        wd = self.watchdog
-        elapsed = max((wd.age_ns(now) or 0) if wd is not None else 0, 0)
-        stamp = failsafe_stamp_ns(self.gate.last_stamp_ns, elapsed, self.dt_ns)
-        self._publish_zero(ZeroCommand(stamp, "fail-safe"))
-        return stamp
 
     def _publish_zero(self, zero: ZeroCommand) -> None:
         assert self.pub is not None
@@ -473,14 +437,11 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         self.pub.publish(self.encoder.encode(sec, nanosec, 0.0))
         self.zero_commands += 1
 
-    def _resume(self) -> None:
-        """First good sample after a gap (or ever): start again from a reset integrator."""
-        self.law.reset()
-        if self.failsafe:  # (a gap shorter than our poll is only counted: stale_events)
-            self.failsafe = False
-            self.get_logger().info("sprung_accel back: control resumes from a reset integrator",
-                                   throttle_duration_sec=1.0)
-            self.diagnostics.publish()
+    def _recovered(self) -> None:
+        """The first good sample after a trip: the core resumed from a reset integrator."""
+        self.get_logger().info("sprung_accel back: control resumes from a reset integrator",
+                               throttle_duration_sec=1.0)
+        self.diagnostics.publish()
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changes = {}
@@ -490,10 +451,10 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
                 if isinstance(value, int) and not isinstance(value, bool):
                     value = float(value)
                 changes[p.name[len("controller."):]] = value
-        if not changes or self.law is None:  # unconfigured: configure validates them
+        if not changes or self.core is None:  # unconfigured: configure validates them
             return SetParametersResult(successful=True)
         try:
-            self.law.set_gains(**changes)  # the integrals are kept: a bumpless gain change
+            self.core.law.set_gains(**changes)  # the integrals are kept: a bumpless gain change
         except (ParameterError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self._log_gains("gains changed")
@@ -504,15 +465,17 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         managed: dict[str, object] = {
             "lifecycle_state": v.state, "activations": v.activations,
             "inactive_answers": v.zero_answers, "held_zero_commands": v.held_zeros}
-        if self.law is None:
+        counts, core = self.counts, self.core
+        if core is None:
             return OK, f"{v.state}: no valve commands (configure, then activate)", {
-                **managed, "answered": self.answered}
-        p, g, wd = self.law.params, self.gate, self.watchdog
-        age = (wd if wd is not None else g).age_ns(self._now_ns())
+                **managed, "answered": counts.answered}
+        law, g, wd = core.law, core.gate, core.watchdog
+        p = law.params
+        age = core.input_age_ns(self._now_ns())
         new_rejected = g.rejected - self._reported["rejected"]
-        new_saturated = self.saturated - self._reported["saturated"]
-        self._reported = {"rejected": g.rejected, "saturated": self.saturated}
-        if self.failsafe:
+        new_saturated = counts.saturated - self._reported["saturated"]
+        self._reported = {"rejected": g.rejected, "saturated": counts.saturated}
+        if core.failsafe:
             level, text = ERROR, (f"sprung_accel stale for {(age or 0) * 1e-6:.0f} ms: "
                                   "valve 0 V until fresh data")
         elif g.state is StreamState.WAITING:
@@ -527,18 +490,18 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
                 problems.append(f"output saturated on {new_saturated} sample(s)")
             level, text = (WARN if problems else OK), ("; ".join(problems) or "running")
         values: dict[str, object] = {
-            "answered": self.answered, "held_answers": self.held,
+            "answered": counts.answered, "held_answers": counts.held,
             "rejected_samples": g.rejected, **g.summary(),
             "stale_events": 0 if wd is None else wd.trips,
             "failsafe_sent_ms": self.failsafe_sent_ms,
             "input_age_ms": -1.0 if age is None else age * 1e-6,
-            "stale_timeout_ms": self.stale_ns * 1e-6, "failsafe": self.failsafe,
-            "saturated_samples": self.saturated, "saturated_last_period": new_saturated,
-            "saturated_now": self.law.saturated, "law": p.law,
+            "stale_timeout_ms": self.stale_ns * 1e-6, "failsafe": core.failsafe,
+            "saturated_samples": counts.saturated, "saturated_last_period": new_saturated,
+            "saturated_now": law.saturated, "law": p.law,
             "undecodable_sprung_accel": self.undecodable["sprung_accel"],
             **({"unpaired_sprung_accel": self.unpaired["sprung_accel"],
                 "unpaired_actuator_state": self.unpaired["actuator_state"],
-                "rejected_actuator_state": self.actuator_rejected,
+                "rejected_actuator_state": counts.actuator_rejected,
                 "undecodable_actuator_state": self.undecodable["actuator_state"],
                 "pairing": "exact" if self.pairs.exact else "newest",
                 **{f"actuator_age_{i}_ticks": n
@@ -546,7 +509,7 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
                if self.pairing else {}),
             "kp": p.kp, "Ti": p.Ti, "Td": p.Td,
             "u_min": p.u_min, "u_max": p.u_max,
-            "last_voltage": self.law.output if v.drives else 0.0, **managed,
+            "last_voltage": law.output if v.drives else 0.0, **managed,
         }
         return level, text, values
 
@@ -636,22 +599,23 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
 
     def on_shutdown(self) -> None:
         """Leave the valve at 0 V: a last command, acknowledged before the process goes."""
-        self.failsafe = True
-        if self.pub is None:
+        counts, core = self.counts, self.core
+        if self.pub is None or core is None:
             self.get_logger().info(f"{self.valve.state}: no valve publisher, nothing to send; "
-                                   f"answered {self.answered} samples")
+                                   f"answered {counts.answered} samples")
             return
-        self._send_zero(self._now_ns())
+        self._publish_zero(ZeroCommand(core.shutdown(self._now_ns()), "fail-safe"))
         acked = self.pub.wait_for_all_acked(Duration(seconds=1.0))
-        g = self.gate
+        g, wd = core.gate, core.watchdog
         self.get_logger().info(
             f"final command 0 V sent{'' if acked else ' (not acknowledged within 1 s)'}; "
-            f"summary: answered {self.answered} samples, rejected {g.rejected} "
+            f"summary: answered {counts.answered} samples, rejected {g.rejected} "
             f"(non-finite {g.counts[Verdict.NON_FINITE]}, out of range "
             f"{g.counts[Verdict.OUT_OF_RANGE]}, duplicate {g.counts[Verdict.DUPLICATE]}, "
-            f"out of order {g.counts[Verdict.OUT_OF_ORDER]}), held {self.held}, stale "
-            f"{0 if self.watchdog is None else self.watchdog.trips} time(s), saturated {self.saturated}; published "
-            f"{self.answered + self.zero_commands} valve commands ({self.zero_commands} of "
+            f"out of order {g.counts[Verdict.OUT_OF_ORDER]}), held {counts.held}, stale "
+            f"{0 if wd is None else wd.trips} time(s), saturated {counts.saturated}; "
+            f"published {counts.answered + self.zero_commands} valve commands "
+            f"({self.zero_commands} of "
             "them 0 V fail-safe/final)"
             + (f"; unpaired sprung_accel {self.unpaired['sprung_accel']}, actuator_state "
                f"{self.unpaired['actuator_state']}; actuator_state paired ("
