@@ -130,6 +130,8 @@ class Library:
                 ("psr_ecu_set_gains", ctypes.c_int, [ctypes.c_void_p, P(Gains), P(Error)]),
                 ("psr_ecu_step", None, [ctypes.c_void_p, P(self.Sample), ctypes.c_int64,
                                         P(self.Command)]),
+                ("psr_ecu_judge", None, [ctypes.c_void_p, P(self.Sample), ctypes.c_int64,
+                                         P(self.Command)]),
                 ("psr_ecu_poll", None, [ctypes.c_void_p, ctypes.c_int64, P(self.Command)]),
                 ("psr_ecu_next_deadline_ns", ctypes.c_int,
                  [ctypes.c_void_p, P(ctypes.c_int64)]),
@@ -236,8 +238,8 @@ class EcuController:
                        VERDICTS[c.verdict] if c.verdict < len(VERDICTS) else None,
                        bool(c.resumed), bool(c.saturated))
 
-    def step(self, stamp_ns: int, accel: float, actuator: tuple[float, float, float] | None,
-             now_ns: int) -> Command:
+    def _fill(self, stamp_ns: int, accel: float,
+              actuator: tuple[float, float, float] | None) -> Any:
         s = self._sample
         s.stamp_ns, s.sprung_accel = stamp_ns, accel
         if actuator is None:
@@ -246,8 +248,24 @@ class EcuController:
         else:
             s.has_actuator = 1
             s.suspension_travel, s.travel_rate, s.actuator_force = actuator
-        self.dll.psr_ecu_step(self.state, ctypes.byref(s), now_ns, ctypes.byref(self._cmd))
+        return ctypes.byref(s)
+
+    def step(self, stamp_ns: int, accel: float, actuator: tuple[float, float, float] | None,
+             now_ns: int) -> Command:
+        self.dll.psr_ecu_step(self.state, self._fill(stamp_ns, accel, actuator), now_ns,
+                              ctypes.byref(self._cmd))
         return self._command()
+
+    def judge(self, stamp_ns: int, accel: float, actuator: tuple[float, float, float] | None,
+              now_ns: int) -> Command:
+        """psr_ecu_judge: the gate and the watchdog, the law not run (not engaged)."""
+        self.dll.psr_ecu_judge(self.state, self._fill(stamp_ns, accel, actuator), now_ns,
+                               ctypes.byref(self._cmd))
+        return self._command()
+
+    def reset_law(self) -> None:
+        """What activate and deactivate do to the law (psr_ecu_law_reset)."""
+        self.dll.psr_ecu_law_reset(self.state)
 
     def poll(self, now_ns: int) -> Command:
         self.dll.psr_ecu_poll(self.state, now_ns, ctypes.byref(self._cmd))
@@ -322,6 +340,16 @@ class PyController:
         """pi_controller's _answer while active (the node pairs actuator_state only for a
         law that reads it)."""
         return self._command(self.core.offer(t, a, actuator if self.pairing else None, now))
+
+    def judge(self, t: int, a: float, actuator: tuple[float, float, float] | None,
+              now: int) -> Command:
+        """_answer while inactive: judged and fed, the law not run."""
+        return self._command(self.core.offer(t, a, actuator if self.pairing else None, now,
+                                             drives=False))
+
+    def reset_law(self) -> None:
+        """on_activate, on_deactivate: the law from a reset state."""
+        self.law.reset()
 
     def poll(self, now: int) -> Command:
         """_watch, on a wake-up without a sample."""

@@ -425,11 +425,17 @@ def _script(setup: Setup, seed: int, aim: bool = True) -> _Planned:
 
 
 def _apply(ctl: EcuController | PyController, e: tuple) -> list[Any]:
-    """One script event; everything the controller says and holds after it."""
-    if e[0] == "s":
-        out = [ctl.step(e[1], e[2], e[3], e[4]),
+    """One script event; everything the controller says and holds after it.
+
+    ('j', ...) is a sample while not engaged (judge), ('r',) activate's or
+    deactivate's law reset."""
+    if e[0] in "sj":
+        offer = ctl.step if e[0] == "s" else ctl.judge
+        out = [offer(e[1], e[2], e[3], e[4]),
                (ctl.counters(), ctl.next_deadline_ns(), ctl.input_age_ns(e[4]),
                 ctl.last_stamp_ns(), ctl.failsafe)]
+    elif e[0] == "r":
+        out = [ctl.reset_law()]
     elif e[0] == "p":
         out = [ctl.poll(e[1]), (ctl.next_deadline_ns(), ctl.failsafe)]
     elif e[0] == "g":
@@ -445,6 +451,17 @@ def _run_script(ctl: EcuController | PyController, events: list[tuple]) -> list[
 
 def _comparable(c_state: dict, py_state: dict) -> dict:
     return {k: c_state[k] for k in py_state}
+
+
+def _c_double_equals(libs: dict, setup: Setup, events: list[tuple], expected: list[Any]) -> None:
+    """gcc and clang double say and hold after every event what the Python twin did."""
+    for cc in COMPILERS:
+        got = _run_script(EcuController(libs[cc, "double"], setup), events)
+        assert len(got) == len(expected)
+        for i, (g, e) in enumerate(zip(got, expected)):
+            if isinstance(e, dict):
+                g = _comparable(g, e)
+            assert g == e, f"{cc}: output {i} of the script differs"
 
 
 SETUPS = {
@@ -470,13 +487,7 @@ def test_scripted_faults_equal_in_double(libs: dict, name: str, setup_name: str)
         assert {c.action for c in py_commands} == set(Action)
         assert any(c.resumed for c in py_commands[1:])
     assert any(c.saturated for c in py_commands)
-    for cc in COMPILERS:
-        got = _run_script(EcuController(libs[cc, "double"], setup), events)
-        assert len(got) == len(expected)
-        for i, (g, e) in enumerate(zip(got, expected)):
-            if isinstance(e, dict):
-                g = _comparable(g, e)
-            assert g == e, f"{cc}: output {i} of the script differs"
+    _c_double_equals(libs, setup, events, expected)
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPT_GAINS))
@@ -494,6 +505,49 @@ def test_scripted_faults_in_float_decide_the_same(libs: dict, name: str) -> None
         worst = max(worst, max(abs(g.u - e.u) for g, e in zip(got, expected)))
     assert worst < 1e-4, f"float answers differ by up to {worst:.3g} V"
     print(f"{name}: float scripted answers within {worst:.3e} V of double")
+
+
+def _engaged_and_not(events: list[tuple], every: int = 97) -> list[tuple]:
+    """The script as a managed node lives it: inactive from the start (configure), then
+    active and inactive in turn every `every` samples; an inactive sample is judged only
+    ('j') and each transition resets the law ('r'), as activate and deactivate do."""
+    out: list[tuple] = []
+    active, n = False, 0
+    for e in events:
+        if e[0] == "s":
+            n += 1
+            if n % every == 0:
+                active = not active
+                out.append(("r",))
+            e = ("s" if active else "j", *e[1:])
+        out.append(e)
+    return out
+
+
+@pytest.mark.parametrize("setup_name", sorted(SETUPS))
+@pytest.mark.parametrize("name", sorted(SCRIPT_GAINS))
+def test_inactive_then_active_equals_in_double(libs: dict, name: str, setup_name: str) -> None:
+    """psr_ecu_judge against pi_controller's inactive answer (ControllerStep.offer with
+    drives=False) over the fault script cut into inactive and active stretches: every
+    command, counter and law state equal, and no inactive sample reaches the law (an
+    activate starts from a law that saw none: the skyhook's bias estimate included)."""
+    setup = Setup(SCRIPT_GAINS[name], **SETUPS[setup_name])
+    events = _engaged_and_not(list(_script(setup, seed=3, aim=False)))
+    assert {e[0] for e in events} >= {"s", "j", "r"}
+    py = PyController(setup)
+    fresh = py.law_status()
+    expected, judged = [], []
+    for e in events:
+        out = _apply(py, e)
+        expected += out
+        if e[0] == "j":
+            judged.append(out[0])
+            if len(judged) < 97:  # the first inactive stretch: faults, trips, never the law
+                assert out[-1] == fresh, f"event {e}"
+    assert len(judged) > 150 and not any(c.saturated for c in judged)
+    if setup.judged:
+        assert any(c.zero for c in judged) and any(c.resumed for c in judged)
+    _c_double_equals(libs, setup, events, expected)
 
 
 def test_a_refused_init_names_the_parameter(libs: dict) -> None:

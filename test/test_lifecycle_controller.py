@@ -16,6 +16,7 @@ node on rcl_lifecycle) obey the same contract and pass the same tests.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import pytest
 
@@ -24,6 +25,7 @@ from hil_support import (CONTROLLER_EXES, MS, QOS_SAMPLES, node_cmd, prime_answe
 from hil_support import probe_fixture  # noqa: F401
 from test_hil_rig import _run_suite_rig
 from pneumatic_suspension_ros.model import ControllerParams, PIDController
+from pneumatic_suspension_ros.model.laws import SensorReading, make_law
 
 from lifecycle_msgs.msg import TransitionEvent  # noqa: E402  (after hil_support's importorskip)
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
@@ -108,9 +110,10 @@ class Managed:
         self.k = prime_answers(self.probe, lambda k: self.send(0.0), self.answers,
                                timeout=WAIT)
 
-    def ask(self, accel: float) -> float:
+    def ask(self, accel: float, send: Callable[[float], int] | None = None) -> float:
+        """The answer to a sample with `accel` (sent by `send`, default self.send)."""
         before = len(self.answers)
-        k = self.send(accel)
+        k = (send or self.send)(accel)
         found = self.probe.spin_until(
             lambda: next((r for r in self.answers[before:]
                           if stamp_ns(r.msg.header.stamp) == k * MS), None),
@@ -190,6 +193,39 @@ def test_states_drive_the_valve_deactivate_holds_zero_and_reactivate_resets(
                      "cleaningup", "unconfigured"]
     assert m.change("shutdown")
     assert m.proc.wait(timeout=WAIT) == 0
+
+
+def test_activate_starts_from_a_law_that_heard_no_inactive_sample(
+        spawn, install_exe, probe, controller) -> None:
+    """Inactive, the samples are judged and watched but never reach the law: the skyhook's
+    accelerometer-bias estimate, which a reset keeps (it is the sensor's), starts from the
+    first active sample. After activate the answers equal a fresh law fed only the active
+    samples, bit for bit (pi_controller: ControllerStep.offer(drives=False); ecu_controller:
+    psr_ecu_judge). Inactive samples at 4-6 m/s^2 would leave a bias that moves them."""
+    gains = {"law": "skyhook", "sky_damping": 5000.0, "force_gain": 0.001}
+    m = Managed(spawn, install_exe, probe, controller, VALVES["realtime"],
+                *(f"controller.{k}:={v}" for k, v in gains.items()), "actuator_pairing:=exact")
+    reading = (0.002, 0.05, 30.0)  # the same actuator_state with every sample
+    actuator = probe.publisher(JointState, "actuator_state", QOS_SAMPLES)
+    state = JointState(name=["suspension_travel", "travel_rate", "actuator_force"],
+                       position=[reading[0]], velocity=[reading[1]], effort=[reading[2]])
+
+    def send(accel: float) -> int:
+        set_stamp(state, m.k * MS)
+        actuator.publish(state)
+        return m.send(accel)
+
+    assert m.ready() == "unconfigured" and m.change("configure")
+    probe.wait_for_subscribers(actuator, timeout=WAIT)
+    probe.wait_for_subscribers(m.pub, timeout=WAIT)
+    probe.wait_for_matched_publishers(m.valve_topic, timeout=WAIT)
+    m.k = prime_answers(probe, lambda k: send(4.0), m.answers, timeout=WAIT)
+    assert [m.ask(a, send) for a in (4.0, 6.0, 5.0)] == [0.0, 0.0, 0.0]
+    assert m.change("activate")
+    ref = make_law(ControllerParams(kp=KP, Ti=TI, u_min=-10.0, u_max=10.0, **gains), DT)
+    for a in (1.0, 0.5, -2.0, 3.0):
+        assert m.ask(a, send) == ref.update(SensorReading(a, *reading))
+    assert ref.accel_bias != 4.0 and m.change("shutdown")
 
 
 def _set_double(probe, node: str, values: dict[str, float]) -> list[bool]:

@@ -209,7 +209,7 @@ typedef enum {
 } psr_ecu_action;
 
 /**
- * What the caller must publish after step or poll, in this order:
+ * What the caller must publish after step, judge or poll, in this order:
  * 1. if zero: a 0 V command stamped zero_stamp_ns (a fail-safe trip or
  *    repeat; its stamp is past the last sample's, so a consumer that keeps
  *    the newest command by stamp takes it);
@@ -310,6 +310,18 @@ psr_ecu_status psr_ecu_set_gains(psr_ecu_state *st, const psr_ecu_gains *g, psr_
  */
 void psr_ecu_step(psr_ecu_state *st, const psr_ecu_sample *s, int64_t now_ns,
                   psr_ecu_command *cmd);
+
+/**
+ * As psr_ecu_step, but the law is not run: the sample is judged, feeds the
+ * watchdog (a resume still resets the law and ends the fail-safe; a bad value
+ * still polls) and is answered with the law's held output, which the caller
+ * replaces by 0 V. For a node that is not engaged (lifecycle inactive): the
+ * fail-safe keeps watching, and activate (psr_ecu_law_reset) starts from a law
+ * that saw no sample, the skyhook's bias estimate included -- as pi_controller
+ * (loop/controller_step.py offer(drives=False)). cmd->saturated is 0.
+ */
+void psr_ecu_judge(psr_ecu_state *st, const psr_ecu_sample *s, int64_t now_ns,
+                   psr_ecu_command *cmd);
 
 /** Whenever the caller wakes without a sample: may trip (0 V, law reset) or
     repeat the 0 V. cmd->answer is always 0. */

@@ -831,7 +831,11 @@ static void answer(ecu_node *n, int64_t t, double a, int has, const double readi
         s.travel_rate = (psr_real)reading[1];
         s.actuator_force = (psr_real)reading[2];
     }
-    psr_ecu_step(&n->st, &s, now, &cmd);
+    if (ecu_valve_drives(&n->valve)) {
+        psr_ecu_step(&n->st, &s, now, &cmd);
+    } else {  /* inactive: judged and watched, the law not run (activate starts it fresh) */
+        psr_ecu_judge(&n->st, &s, now, &cmd);
+    }
     zero_command(n, &cmd, now);
     if (cmd.resumed && was_failsafe) {
         LOG_INFO("sprung_accel back: control resumes from a reset integrator");

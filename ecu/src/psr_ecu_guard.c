@@ -173,8 +173,9 @@ static void watch(psr_ecu_state *st, int64_t now_ns, psr_ecu_command *cmd)
     }
 }
 
-void psr_ecu_step(psr_ecu_state *st, const psr_ecu_sample *s, int64_t now_ns,
-                  psr_ecu_command *cmd)
+/* ControllerStep.offer: step (drives) or judge (the law not run) */
+static void offer(psr_ecu_state *st, const psr_ecu_sample *s, int64_t now_ns,
+                  psr_ecu_command *cmd, int drives)
 {
     int bad_actuator = 0;
     psr_ecu_verdict v;
@@ -201,11 +202,15 @@ void psr_ecu_step(psr_ecu_state *st, const psr_ecu_sample *s, int64_t now_ns,
             st->failsafe = 0;
             cmd->resumed = 1;
         }
-        cmd->u = psr_ecu_law_update(st, s->sprung_accel, s->suspension_travel, s->travel_rate,
-                                    s->actuator_force);
-        cmd->saturated = st->law.saturated;
-        if (st->law.saturated) {
-            st->counters.saturated++;
+        if (drives) {
+            cmd->u = psr_ecu_law_update(st, s->sprung_accel, s->suspension_travel,
+                                        s->travel_rate, s->actuator_force);
+            cmd->saturated = st->law.saturated;
+            if (st->law.saturated) {
+                st->counters.saturated++;
+            }
+        } else {  /* not engaged: judged and fed, the law left as it is */
+            cmd->u = st->law.output;
         }
     } else {  /* a bad value: the held output, never used; it feeds nothing */
         watch(st, now_ns, cmd);
@@ -215,6 +220,18 @@ void psr_ecu_step(psr_ecu_state *st, const psr_ecu_sample *s, int64_t now_ns,
     cmd->answer = 1;
     cmd->stamp_ns = s->stamp_ns;  /* the sample's own stamp */
     st->counters.answered++;
+}
+
+void psr_ecu_step(psr_ecu_state *st, const psr_ecu_sample *s, int64_t now_ns,
+                  psr_ecu_command *cmd)
+{
+    offer(st, s, now_ns, cmd, 1);
+}
+
+void psr_ecu_judge(psr_ecu_state *st, const psr_ecu_sample *s, int64_t now_ns,
+                   psr_ecu_command *cmd)
+{
+    offer(st, s, now_ns, cmd, 0);
 }
 
 void psr_ecu_poll(psr_ecu_state *st, int64_t now_ns, psr_ecu_command *cmd)
