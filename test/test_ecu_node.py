@@ -5,7 +5,8 @@ for bit (as the Python controller's do, test_nodes_lockstep.py: the C law in
 double is the Python law's arithmetic in its order, test_ecu_law.py), for d = 0 and 1,
 the paper PI and the skyhook rig law (actuator_state paired by stamp); a bad
 parameter is refused in one line with pi_controller's own message; its
-/diagnostics carry pi_controller's keys in pi_controller's order; run_suite.sh
+/diagnostics carry pi_controller's keys in pi_controller's order, and its
+scheduling report (written again in C) nodes/scheduling.py's words; run_suite.sh
 --controller ecu runs it and the run folder says so; without a C compiler the
 build says so in one line and the launcher refuses --controller ecu with it,
 while a compiler that fails fails the build.
@@ -16,13 +17,15 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from hil_support import MS, prime_answers, set_stamp, stamp_ns
+from hil_support import MS, node_cmd, prime_answers, set_stamp, stamp_ns
 from hil_support import probe_fixture  # noqa: F401
 from nodes_support import REPO_ROOT, describe, paper_config, run_suite
 from pneumatic_suspension_ros.launch.__main__ import main as launch_main
@@ -211,6 +214,64 @@ def test_diagnostics_have_pi_controllers_keys_in_its_order(spawn, install_exe, p
     assert math.isfinite(float(ours["rate_hz"]))
     if not law:  # (skyhook without actuator_state holds 0 V: every reading is unpaired)
         assert float(ours["last_voltage"]) > 0.0 and float(theirs["last_voltage"]) > 0.0
+
+
+# -- the scheduling report: nodes/scheduling.py's words, written again in C ---------------------
+
+#: what nodes/scheduling.py reports (GOT) and ecu_controller.c's sched_report repeats
+SCHED_KEYS = ("sched_asked", "sched_got", "sched_why", "cpu_affinity", "cpu_wake_latency")
+
+
+def _without_fifo_rights() -> tuple[str, ...] | None:
+    """A command prefix that takes away both grants of SCHED_FIFO (RLIMIT_RTPRIO 0; root:
+    CAP_SYS_NICE dropped too), so that the refusal's words are compared; None: no tools."""
+    if shutil.which("prlimit") is None:
+        return None
+    if os.geteuid() != 0:
+        return ("prlimit", "--rtprio=0", "--")
+    if shutil.which("setpriv") is None:
+        return None
+    return ("prlimit", "--rtprio=0", "setpriv", "--inh-caps=-sys_nice",
+            "--bounding-set=-sys_nice", "--")
+
+
+#: situation -> (run without the SCHED_FIFO rights, the node's scheduling parameters)
+SCHED_SITUATIONS = {
+    "defaults": (False, ()),
+    "fifo_pinned_no_wake": (False, ("sched_priority:=5", 'cpu_affinity:="on"',
+                                    'cpu_wake_latency:="off"')),
+    "fifo_refused_wake_on": (True, ("sched_priority:=5", 'cpu_wake_latency:="on"')),
+    "normal_fifo_not_permitted": (True, ('cpu_affinity:="off"',)),
+}
+
+
+def _scheduling_report(spawn, install_exe, probe, exe: str, prefix: tuple[str, ...],
+                       params: tuple[str, ...]) -> dict[str, str]:
+    """Start `exe` (realtime, no samples), return its report's scheduling values."""
+    ctrl = spawn([*prefix, *node_cmd(install_exe, exe, "mode:=realtime", *params)], name=exe)
+    st = probe.wait_status("pi_controller", lambda s: "cpu_wake_latency" in s.values, 30.0,
+                           what=f"{exe}'s scheduling report")
+    ctrl.send_signal(2)
+    assert ctrl.wait(15) == 0, spawn.output(ctrl)[-2000:]
+    probe.diagnostics.clear()
+    return {k: st.values[k] for k in SCHED_KEYS if k in st.values}
+
+
+@pytest.mark.parametrize("situation", sorted(SCHED_SITUATIONS))
+def test_the_scheduling_report_has_scheduling_pys_words(spawn, install_exe, probe, situation):
+    """Both controllers started by this user with the same request report the same
+    sched_asked, sched_got, sched_why, cpu_affinity and cpu_wake_latency values, granted
+    or refused: the C node's words are scheduling.py's, and a drift of either fails."""
+    unprivileged, params = SCHED_SITUATIONS[situation]
+    prefix = _without_fifo_rights() if unprivileged else ()
+    if prefix is None:
+        pytest.skip("prlimit/setpriv not on PATH: cannot take the SCHED_FIFO rights away")
+    ours = _scheduling_report(spawn, install_exe, probe, "ecu_controller", prefix, params)
+    theirs = _scheduling_report(spawn, install_exe, probe, "pi_controller", prefix, params)
+    assert ours == theirs
+    assert set(SCHED_KEYS) - {"sched_why"} <= set(theirs), theirs
+    if unprivileged:  # the refusal's reason is in the words compared
+        assert "no CAP_SYS_NICE" in theirs["sched_why"] or os.geteuid() != 0, theirs
 
 
 # -- run_suite.sh --controller ------------------------------------------------------------------
