@@ -524,16 +524,18 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
             self.get_logger().info("unconfigured: waiting for a lifecycle client "
                                    "(pneumatic-suspension lifecycle pi_controller configure)")
         wake = quiet_gc = None
+        started = False  # the start-up work below is done once, at the first configure
         try:
             while not self.done and not STOP:
                 if not self.valve.configured:
                     self._spin_services()
                     continue
-                if quiet_gc is None:
+                if not started:
                     # the slow start-up work before the readers exist (plant.run says why):
                     # pinned (cpu_affinity on: the CPU beside the plant's, DDS threads too),
                     # the PM QoS request held, the heap collected and frozen (HotLoop's
                     # GcQuiet nests inside)
+                    started = True
                     pin_process("controller", self.param("cpu_affinity"), self.run_params.mode,
                                 self.get_logger())
                     wake = hold_cpu_wake_latency(self.param("cpu_wake_latency"),
