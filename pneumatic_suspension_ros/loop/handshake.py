@@ -56,7 +56,14 @@ class Handshake:
 
 
 class LockstepLoop:
-    """Advance k -> k+1 only when road sample k and the answer tick k needs are in."""
+    """Advance k -> k+1 only when road sample k and the answer tick k needs are in.
+
+    Resumable: `io.stopped()` is looked at before each tick and after every
+    wait, so a pause (the plant deactivated) ends run() with STOPPED within a
+    tick, and no sample is sent after it; a later run() resumes where it
+    stopped (a sample already sent waits for its answer again, `_pending`).
+    Lockstep is driven by indices, so a paused run equals an unpaused one.
+    """
 
     def __init__(self, plant: SteppedPlant, io: LoopIO, handshake: Handshake,
                  road: RoadInput, answers: AnswerStore, stall_timeout_ns: int,
@@ -67,19 +74,26 @@ class LockstepLoop:
         self.dt = dt
         self.k = 0                       # the sample being handled (N+1 when finished)
         self.stall_message = ""
+        self._pending: float | None = None  # road height of sample k, sent, answer awaited
 
     def run(self) -> LoopEnd:
         plant, io, road, answers = self.plant, self.io, self.road, self.answers
         hs = self.handshake
         n = hs.n_steps
-        for k in range(n + 1):
+        stopped = io.stopped
+        for k in range(self.k, n + 1):
             self.k = k
-            end = self._wait(road.has, k, "road_height")
-            if end is not None:
-                return end
-            h = road.pop(k)
-            s = plant.sample(h)                  # the reference loop, in order
-            io.publish(k, s)
+            if self._pending is None:
+                if stopped():
+                    return LoopEnd.STOPPED
+                end = self._wait(road.has, k, "road_height")
+                if end is not None:
+                    return end
+                h = road.pop(k)
+                s = plant.sample(h)                  # the reference loop, in order
+                io.publish(k, s)
+            else:
+                h, self._pending = self._pending, None
             j = hs.answer_for(k)
             u = 0.0
             blocked = False
@@ -87,6 +101,7 @@ class LockstepLoop:
                 blocked = not answers.has(j)
                 end = self._wait(answers.has, j, "valve_voltage")
                 if end is not None:
+                    self._pending = h  # sample k is out: a resumed run waits for its answer
                     return end
                 u = answers.take(j).voltage
             if not blocked and k % _POLL_EVERY == 0:
@@ -98,14 +113,18 @@ class LockstepLoop:
         return LoopEnd.FINISHED
 
     def _wait(self, has: Callable[[int], bool], index: int, what: str) -> LoopEnd | None:
-        """None once sample `index` of an input is in; else why the loop ends."""
+        """None once sample `index` of an input is in; else why the loop ends.
+
+        A stop asked for while waiting ends the loop even when the input came
+        in the same spin (nothing more is sent after a pause was asked for).
+        """
         if has(index):
             return None
         io = self.io
         outcome, _ = wait_until(lambda: has(index), io.now_ns() + self.stall_timeout_ns,
                                 io.now_ns, io.spin, io.stopped, _STOP_SLICE_S)
         if outcome is WaitOutcome.READY:
-            return None
+            return LoopEnd.STOPPED if io.stopped() else None
         if outcome is WaitOutcome.STOPPED:
             return LoopEnd.STOPPED
         self.stall_message = (

@@ -172,6 +172,68 @@ class ValveStates:
         return ZeroCommand(stamp, why)
 
 
-__all__ = ["ACTIVE", "FINALIZED", "INACTIVE", "LifecycleRefused", "PRIMARY_STATES",
-           "TRANSITIONS", "Transition", "UNCONFIGURED", "VALVE_IN_STATE", "ValveStates",
-           "ZeroCommand"]
+class HardwareStates:
+    """The lifecycle state of a node that is the loop's hardware: plant, rig_adapter, road.
+
+    What the states mean is ros2_control's for a hardware component
+    (docs/NODES.md "Lifecycle"): unconfigured, the parameters are not applied
+    (nothing built, no publishers); inactive, configured and reading its
+    inputs, but not driving (the plant does not step, the road does not
+    advance, the rig is told nothing but 0 V); active, running. The node
+    reads `drives` where it would drive; the transitions only flip it, so a
+    deactivate takes effect at the node's next look at it (within a tick).
+    """
+
+    def __init__(self) -> None:
+        self.state = UNCONFIGURED
+        self.drives = False       # active
+        self.configured = False   # inactive or active
+        self.activations = 0
+        self.deactivations = 0
+
+    def _go(self, transition: Transition) -> str:
+        was = self.state
+        goal = TRANSITIONS[was].get(transition)
+        if goal is None:
+            raise LifecycleRefused(f"{transition.value} is not a transition of state {was!r}")
+        self._set(goal)
+        return was
+
+    def _set(self, state: str) -> None:
+        self.state = state
+        self.drives = state == ACTIVE
+        self.configured = state in (INACTIVE, ACTIVE)
+
+    def configure(self) -> None:
+        self._go(Transition.CONFIGURE)
+
+    def cleanup(self) -> None:
+        self._go(Transition.CLEANUP)
+
+    def activate(self) -> None:
+        self._go(Transition.ACTIVATE)
+        self.activations += 1
+
+    def deactivate(self) -> None:
+        self._go(Transition.DEACTIVATE)
+        self.deactivations += 1
+
+    def shutdown(self) -> str:
+        """Finalized from any primary state; the state it left."""
+        return self._go(Transition.SHUTDOWN)
+
+    def error(self) -> str:
+        """Error processing ends in unconfigured (the node releases what configure made)."""
+        was = self.state
+        self._set(UNCONFIGURED)
+        return was
+
+    def values(self) -> dict[str, object]:
+        """The /diagnostics values of the state."""
+        return {"lifecycle_state": self.state, "activations": self.activations,
+                "deactivations": self.deactivations}
+
+
+__all__ = ["ACTIVE", "FINALIZED", "HardwareStates", "INACTIVE", "LifecycleRefused",
+           "PRIMARY_STATES", "TRANSITIONS", "Transition", "UNCONFIGURED", "VALVE_IN_STATE",
+           "ValveStates", "ZeroCommand"]

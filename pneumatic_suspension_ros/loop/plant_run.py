@@ -154,6 +154,7 @@ class Outcome(Enum):
     FINISHED = "finished"  # every sample sent (or stopped while running: those sent delivered)
     STOPPED = "stopped"    # asked to stop before the run started
     FAILED = "failed"      # gave up waiting for peers, lockstep stalled, or the plant diverged
+    PAUSED = "paused"      # held (the node deactivated): run() again resumes where it stopped
 
 
 class SampleEncoders:
@@ -244,7 +245,14 @@ class PlantRun:
         self._send = {t: io.sender(t) for t in TOPICS}
         self._clock_every = settings.clock_every
         # the LoopIO the loops see (self): the node's clock and waiting, this run's publish
-        self.now_ns, self.spin, self.stopped = io.now_ns, io.spin, io.stopped
+        self.now_ns, self.spin = io.now_ns, io.spin
+        #: the node is not active: the loop stops before its next tick and run() says PAUSED
+        self.hold = False
+        self._wall_ns = 0  # the loop's running time over its active spans
+
+    def stopped(self) -> bool:
+        """Leave the loop: a stop (SIGINT/SIGTERM), or held (the node is not active)."""
+        return self.hold or self.io.stopped()
 
     @property
     def waited_inputs(self) -> tuple[str, ...]:
@@ -345,10 +353,20 @@ class PlantRun:
 
     # -- the run --------------------------------------------------------------
     def run(self) -> Outcome:
-        """Wait for the peers, run the loop, say how it ended (logged and reported)."""
+        """Wait for the peers, run the loop, say how it ended (logged and reported).
+
+        Held (`hold`, the node deactivated) it returns PAUSED: the plant keeps
+        its state at the sample it stopped at, and a later run() resumes there
+        (the peers are not waited for again).
+        """
         try:
-            if not self.wait_peers():
-                return Outcome.FAILED if self.level == ERROR else Outcome.STOPPED
+            if self.loop is None:
+                if not self.wait_peers():
+                    if self.level == ERROR:
+                        return Outcome.FAILED
+                    return self._paused() if self.hold and not self.io.stopped() \
+                        else Outcome.STOPPED
+                self._make_loop()
             return self._run_loop()
         except PlantDivergedError as exc:
             self.level, self.state_text = ERROR, f"diverged: {exc}"
@@ -356,19 +374,32 @@ class PlantRun:
             self.io.report(True)
             return Outcome.FAILED
 
-    def _run_loop(self) -> Outcome:
-        io, inp, s = self.io, self.inputs, self.settings
+    def _make_loop(self) -> None:
+        inp, s = self.inputs, self.settings
         if self.lockstep:
             self.loop = LockstepLoop(self.plant, self, self.handshake, inp.road, inp.answers,
                                      int(s.stall_timeout * 1e9), self.cfg.run.dt)
         else:
             self.loop = RealtimeLoop(self.plant, self, self.handshake, inp.road, inp.answers,
                                      self.dt_ns, int(s.answer_window * 1e9), inp.stats)
+
+    def _paused(self) -> Outcome:
+        self.state_text = (f"inactive: holding sample {self.k} "
+                           f"(t={self.k * self.cfg.run.dt:.3f} s), not stepping")
+        return Outcome.PAUSED
+
+    def _run_loop(self) -> Outcome:
+        io = self.io
+        assert self.loop is not None
         self.state_text = "running"
         t0 = io.now_ns()
         end = self.loop.run()
         t1 = io.now_ns()
-        self.wall, self.loop_span_ns = (t1 - t0) * 1e-9, (t0, t1)
+        self._wall_ns += t1 - t0
+        start = t0 if self.loop_span_ns is None else self.loop_span_ns[0]
+        self.wall, self.loop_span_ns = self._wall_ns * 1e-9, (start, t1)
+        if end is LoopEnd.STOPPED and self.hold and not io.stopped():
+            return self._paused()
         if end is LoopEnd.STALLED:
             self._fail(self.loop.stall_message)
             return Outcome.FAILED
@@ -424,7 +455,7 @@ class PlantRun:
         False: stopped, or gave up after wait_timeout (ERROR, reported)."""
         io = self.io
         deadline = io.now_ns() + int(self.settings.wait_timeout * 1e9)
-        while not io.stopped():
+        while not self.stopped():
             missing = self.missing_peers()
             if not missing:
                 return self._settle()
@@ -447,7 +478,7 @@ class PlantRun:
             return True
         io = self.io
         until = io.now_ns() + int(self.settings.settle_time * 1e9)
-        outcome, _ = wait_until(lambda: False, until, io.now_ns, io.spin, io.stopped,
+        outcome, _ = wait_until(lambda: False, until, io.now_ns, io.spin, self.stopped,
                                 SETTLE_SLICE_S)
         return outcome is not WaitOutcome.STOPPED
 

@@ -35,7 +35,13 @@ def _never() -> bool:
 
 
 class RealtimeLoop:
-    """N+1 samples at dt against `io.now_ns`; sim time never stretches."""
+    """N+1 samples at dt against `io.now_ns`; sim time never stretches.
+
+    Resumable: `io.stopped()` is looked at before each tick (after its
+    deadline wait), so a pause ends run() with STOPPED before sample k is
+    sent; a later run() resumes at k with the clock re-anchored so that tick
+    k is due at once (the pause is not counted as lag: sim time stood still).
+    """
 
     def __init__(self, plant: SteppedPlant, io: LoopIO, handshake: Handshake,
                  road: RoadInput, answers: AnswerStore, dt_ns: int, window_ns: int,
@@ -45,19 +51,23 @@ class RealtimeLoop:
         self.dt_ns, self.window_ns = dt_ns, window_ns
         self.stats = stats
         self.k = 0  # the sample being handled (N+1 when finished)
+        self._sent_ns = [0] * (handshake.delay + 1)  # when the last d + 1 samples went out
 
     def run(self) -> LoopEnd:
         plant, io, road, answers, hs = self.plant, self.io, self.road, self.answers, self.handshake
         n = hs.n_steps
-        sched = TickScheduler(self.dt_ns, io.now_ns(), self.window_ns, self.stats)
+        k0 = self.k
+        sched = TickScheduler(self.dt_ns, io.now_ns() - k0 * self.dt_ns, self.window_ns,
+                              self.stats)
         ring = hs.delay + 1
-        sent_ns = [0] * ring       # when the last d + 1 samples went out
+        sent_ns = self._sent_ns
         reach_ns = hs.delay * self.dt_ns + self.window_ns  # an answer's time from its send
         flowing = True             # the last answer was in time for its tick
-        for k in range(n + 1):
+        stopped = io.stopped
+        for k in range(k0, n + 1):
             self.k = k
-            outcome, now = wait_until(_never, sched.deadline(k), io.now_ns, io.spin, io.stopped)
-            if outcome is WaitOutcome.STOPPED:
+            outcome, now = wait_until(_never, sched.deadline(k), io.now_ns, io.spin, stopped)
+            if outcome is WaitOutcome.STOPPED or stopped():
                 return LoopEnd.STOPPED
             sched.begin(k, now)
             h = road.take(k)

@@ -54,14 +54,14 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     ALL_NODES: {"use_sim_time"},
     # names owned by nodes/road_profile.py, plant.py, pi_controller.py, rms_metrics.py
     "road_profile": {"lookahead", "wait_subscribers", "exit_on_complete", "frame_id",
-                     "sched_priority", "max_clock_jump"},
+                     "sched_priority", "max_clock_jump", "autostart"},
     "plant": {"commander_node",  # loop/commander.py
               "clock_every", "wait_state_subscribers", "wait_accel_subscribers",
               "wait_displacement_subscribers", "wait_pressure_subscribers",
               "wait_actuator_subscribers", "wait_valve_publishers",
               "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
               "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height",
-              "cpu_affinity", "cpu_wake_latency"},
+              "cpu_affinity", "cpu_wake_latency", "autostart"},
     # the input guards (docs/HIL.md)
     "pi_controller": {"sched_priority", "cpu_affinity", "cpu_wake_latency", "stale_ticks",
                       "max_abs_accel", "failsafe_period", "wait_valve_subscribers", "start_timeout",
@@ -85,7 +85,8 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     | {"actuator_enabled", "piston_area", "travel_rate_time_constant"}  # actuator_state
     | {"displacement_enabled", "rebase_stamps", "stale_timeout", "frame_id", "start_timeout",
        "idle_timeout"}
-    | {"valve_relay", "commander_node"},  # the valve relay's one commander (loop/commander.py)
+    | {"valve_relay", "commander_node"}  # the valve relay's one commander (loop/commander.py)
+    | {"autostart"},  # managed (nodes/lifecycle.py)
 }
 
 

@@ -11,9 +11,11 @@ import argparse
 import faulthandler
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import rclpy
+import yaml
 from rclpy.signals import SignalHandlerOptions
 
 from ..model.config_io import load_suite_config
@@ -56,6 +58,30 @@ def params_files(ros_args: Sequence[str]) -> list[str]:
     return files
 
 
+def autostart_off_in(ros_args: Sequence[str], node: str) -> bool:
+    """`autostart` false among the ROS arguments: `-p [node:]autostart:=false`, or a
+    readable params file's `node` or `/**` section (a file YAML cannot read: not known)."""
+    for i, arg in enumerate(ros_args):
+        if arg == "-p" and i + 1 < len(ros_args):
+            name, _, value = ros_args[i + 1].partition(":=")
+            if name in ("autostart", f"{node}:autostart"):
+                return value.strip().lower() == "false"
+    off = False
+    for path in params_files(ros_args):
+        try:
+            doc = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError):
+            continue
+        if not isinstance(doc, dict):
+            continue
+        for section in ("/**", node, "/" + node):
+            params = (doc.get(section) or {}).get("ros__parameters") \
+                if isinstance(doc.get(section), dict) else None
+            if isinstance(params, dict) and "autostart" in params:
+                off = params["autostart"] is False
+    return off
+
+
 def _error(prog: str, message: str) -> None:
     # before (or instead of) a node, the only honest channel is stderr, one line
     sys.stderr.write(f"{prog}: error: {message}\n")
@@ -85,8 +111,10 @@ def run_node(node_cls: type[ParamNode], argv: Sequence[str] | None = None) -> in
         try:
             load_suite_config(path)
         except ParameterError as exc:
-            _error(prog, str(exc))
-            return EXIT_ERROR
+            if not (node_cls.DEFERS_START_ERRORS and autostart_off_in(ros, node_cls.NAME)):
+                _error(prog, str(exc))
+                return EXIT_ERROR
+            # managed, autostart false: the node judges its own values at configure
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl's argument errors (unknown ROS args, bad remap)

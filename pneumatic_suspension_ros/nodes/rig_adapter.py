@@ -27,6 +27,18 @@ values used: point x, y, z; fluid_pressure) and actuator_state goes out
 pre-serialized (wire_state.JointStateArrayEncoder, the same bytes as the
 JointState it published before); undecodable bytes are dropped, counted
 (undecodable_<channel>) and logged once.
+
+Managed (docs/NODES.md "Lifecycle"; nodes/lifecycle.ManagedHardware), with
+ros2_control's meaning of a hardware component's states. Unconfigured: no
+maps, no publishers, no inputs. Configure applies the parameters (a bad value
+refuses it, named). Inactive: reads the rig's sensors and forwards them as
+always, but the rig is told nothing but 0 V: with valve_relay, each command
+of the commander is relayed as 0 V at its own stamp. Active: the commander's
+commands are relayed. Deactivate sends one 0 V to the rig at once (stamped
+one tick past the last command, model.safety.failsafe_stamp_ns), as do an
+error while active (a relay that raised; then error processing to
+unconfigured) and shutdown. Without valve_relay the controller's valve
+topic goes to the rig directly (run_suite --rig) and its own state decides.
 """
 
 from __future__ import annotations
@@ -50,11 +62,13 @@ from ..model.rig import (
     RigMapping,
     RigSignalMap,
 )
-from ..model.safety import SampleGate
+from ..model.safety import SampleGate, failsafe_stamp_ns
 from ..wire_state import JointStateArrayEncoder, decode_fluid_pressure, decode_point_stamped_xyz
 from .diagnostics import ERROR, OK, WARN, Diagnostics
+from .lifecycle import ManagedHardware, autostart_param
 from .params import NodeParam
-from .process import run_node
+from .hot_loop import HotLoop
+from .process import STOP, run_node
 from .qos import QOS_SAMPLES
 from .stamps import stamp_of
 from .suspension_node import SampleInput, SuspensionNode
@@ -82,7 +96,7 @@ def _map_params(group: str, axis: bool, doc: str, unit: str) -> tuple[NodeParam,
     return tuple(params)
 
 
-class RigAdapterNode(SuspensionNode):
+class RigAdapterNode(SuspensionNode, ManagedHardware):
     """Rig adapter: a rig's Imu/FluidPressure/PointStamped -> the suite's SI topics."""
 
     NAME = "rig_adapter"
@@ -116,10 +130,20 @@ class RigAdapterNode(SuspensionNode):
                   "valve_relay: the node whose valve_voltage is relayed (a name, or "
                   "/ns/name); empty: the first publisher heard"),
         *end_params(),
+        autostart_param(),
     )
+    DEFERS_START_ERRORS = True
 
     def __init__(self) -> None:
         super().__init__()
+        self.forwarded: dict[str, int] = {}
+        self._subs: list | None = None
+        self.diagnostics = Diagnostics(self, lambda: self.managed_status(self._status),
+                                       counter=lambda: self.forwarded.get("accel", 0))
+        self.init_hardware()
+
+    def configure_hardware(self) -> None:
+        """The parameters applied: the maps, the channels, the publishers."""
         flat = {p.name: self.param(p.name) for p in self.NODE_PARAMS
                 if any(p.name.startswith(c + "_") for c in CHANNELS)
                 and p.name not in _SWITCHES}
@@ -173,6 +197,11 @@ class RigAdapterNode(SuspensionNode):
                             (PointStamped, "rig/ride_height", self._on_ride_height)]
         self.commander: CommanderRule | None = None  # valve_relay: the one commander
         self.relayed = 0
+        self.zero_relayed = 0   # commands relayed as 0 V (not active), 0 V sent on leaving
+        self._last_cmd_ns: int | None = None  # newest command's stamp sent to the rig
+        self._last_cmd_at = 0                 # when (steady clock)
+        self.dt_ns_run = self.dt_ns
+        self.out_valve = JointState()
         if self.param("valve_relay"):
             try:
                 self.commander = CommanderRule(
@@ -182,8 +211,6 @@ class RigAdapterNode(SuspensionNode):
                 raise ParameterError(f"{self.NAME}.{exc}") from None
             self.pub_valve = self.create_publisher(JointState, "rig/valve_cmd", QOS_SAMPLES)
             self.inputs.append((JointState, "valve_voltage", self._on_valve))
-        self.diagnostics = Diagnostics(self, self._status,
-                                       counter=lambda: self.forwarded["accel"])
         self.run_end = make_run_end(self)
         m = self.mapping
         self.get_logger().info(
@@ -285,14 +312,62 @@ class RigAdapterNode(SuspensionNode):
         self.pub_disp.publish(out)
 
     def _on_valve(self, msg: JointState, sender: bytes | None = None) -> None:
-        """The controller's command to the rig: relayed only from the commander."""
+        """The controller's command to the rig: relayed only from the commander, and
+        only while active; not active, it is relayed as 0 V (its own stamp)."""
         rule = self.commander
         assert rule is not None
-        if rule.offer(sender, time.monotonic_ns()):
-            self.pub_valve.publish(msg)
-            self.relayed += 1
+        now = time.monotonic_ns()
+        if not rule.offer(sender, now):
+            self._log_intruders(now)
             return
-        self._log_intruders(time.monotonic_ns())
+        stamp = msg.header.stamp
+        self._last_cmd_ns, self._last_cmd_at = stamp.sec * 1_000_000_000 + stamp.nanosec, now
+        if not self.hw.drives:
+            self._send_zero(stamp_ns=self._last_cmd_ns)
+            return
+        try:
+            self.pub_valve.publish(msg)
+        except Exception as exc:  # noqa: BLE001  any: the rig must be left at 0 V
+            self.get_logger().error(f"valve relay failed: {type(exc).__name__}: {exc}")
+            self.fault(f"valve relay: {type(exc).__name__}: {exc}")
+            return
+        self.relayed += 1
+
+    def _send_zero(self, stamp_ns: int | None = None) -> None:
+        """0 V to the rig: at `stamp_ns`, else one tick past the last command sent."""
+        if stamp_ns is None:
+            elapsed = 0 if self._last_cmd_ns is None else time.monotonic_ns() - self._last_cmd_at
+            stamp_ns = failsafe_stamp_ns(self._last_cmd_ns, elapsed, self.dt_ns_run)
+            self._last_cmd_ns, self._last_cmd_at = stamp_ns, time.monotonic_ns()
+        out = self.out_valve
+        out.header.stamp = stamp_of(stamp_ns)
+        out.name = ["servo_valve"]
+        out.effort = [0.0]
+        try:
+            self.pub_valve.publish(out)
+        except Exception as exc:  # noqa: BLE001  reported; nothing else can be done here
+            self.get_logger().error(f"0 V to the rig failed: {exc}")
+            return
+        self.zero_relayed += 1
+
+    def make_safe(self, why: str) -> None:
+        """Leaving active (deactivate, error, shutdown): 0 V to the rig at once (relay on)."""
+        if getattr(self, "commander", None) is not None and self.pub_valve is not None:
+            self._send_zero()
+            self.get_logger().info(f"{why}: 0 V sent to the rig")
+
+    def release_hardware(self) -> None:
+        for sub in self._subs or ():
+            self.destroy_subscription(sub)
+        self._subs = None
+        for name in ("pub_accel", "pub_pressure", "pub_disp", "pub_actuator", "pub_valve"):
+            pub = getattr(self, name, None)
+            if pub is not None:
+                self.destroy_publisher(pub)
+            setattr(self, name, None)
+        self.commander = None
+        self.forwarded = {}
+        self.released = False
 
     def _log_intruders(self, now_ns: int) -> None:
         rule = self.commander
@@ -311,6 +386,7 @@ class RigAdapterNode(SuspensionNode):
             rule.graph(publisher_names(self, self.resolve_topic_name("valve_voltage")), now)
         self._log_intruders(now)
         values["valve_relayed"] = self.relayed
+        values["valve_zero_relayed"] = self.zero_relayed
         values.update(rule.values())
         error, text = rule.report(now)
         return text if error else None
@@ -417,21 +493,43 @@ class RigAdapterNode(SuspensionNode):
             self.finish()
 
     def run(self) -> int:
-        subs = self.open_sample_inputs(self.inputs, raw={"rig/delta_p", "rig/ride_height"})
-        if subs is not None and self.actuator is not None:
-            self._delta_p_sub = subs[[t for _, t, _ in self.inputs].index("rig/delta_p")]
-        if subs is not None and self.commander is not None:
-            valve = subs[[t for _, t, _ in self.inputs].index("valve_voltage")]
-            valve.with_gid = True  # HotLoop gives _on_valve the publisher's GID
-        return self.spin_hot_until_done(
-            subs,
-            between=self._check_end if self.run_end.enabled else None)
+        """Autostart (or wait for a client); configured, the inputs in the hot loop."""
+        self.start_managed()
+        while not self.done and not STOP:
+            if self.released:
+                self.release_hardware()
+            if not self.hw.configured:
+                self.spin_unconfigured()
+                continue
+            subs = self.open_sample_inputs(self.inputs, raw={"rig/delta_p", "rig/ride_height"})
+            if subs is None:
+                break
+            self._subs = subs
+            if self.actuator is not None:
+                self._delta_p_sub = subs[[t for _, t, _ in self.inputs].index("rig/delta_p")]
+            if self.commander is not None:
+                valve = subs[[t for _, t, _ in self.inputs].index("valve_voltage")]
+                valve.with_gid = True  # HotLoop gives _on_valve the publisher's GID
+            hot = HotLoop(self, subs)
+            try:
+                while not self.done and not STOP and not self.released:
+                    hot.spin(0.05)
+                    if self.run_end.enabled:
+                        self._check_end()
+            finally:
+                hot.close()
+        self.on_shutdown()
+        return self.exit_code
 
     def on_shutdown(self) -> None:
+        if not self.forwarded:
+            self.get_logger().info(f"{self.hw.state}: nothing converted")
+            return
         parts = [f"{c} {self.forwarded[c]} forwarded, {g.rejected} non-finite dropped"
                  for c, g in self.gates.items()]
         if self.commander is not None:
-            parts.append(f"valve {self.relayed} relayed, {self.commander.refused} refused "
+            parts.append(f"valve {self.relayed} relayed ({self.zero_relayed} as 0 V: not "
+                         f"active), {self.commander.refused} refused "
                          f"from {len(self.commander.intruders)} other publisher(s)")
         ch = self.actuator
         if ch is not None:

@@ -6,6 +6,15 @@ first, until its readers acknowledged it (both sides of discovery matched),
 then sample k at t0 + k*dt of the steady clock, catching up (never skipping an
 index) when late. A /clock more than `max_clock_jump` ahead of the last good
 one (a foreign clock on the domain) is refused and counted (model.safety).
+
+Managed (docs/NODES.md "Lifecycle"; nodes/lifecycle.ManagedHardware): the
+road is the loop's excitation. Unconfigured: no road built, no publisher.
+Configure builds the road from the parameters (a bad value refuses it,
+named) and makes the publisher. Inactive: follows /clock, publishes nothing:
+the road does not advance. Active: publishes as above (waiting for its
+subscribers first). Deactivate stops before the next sample (none is
+published after the reply); activate resumes at that sample (realtime: the
+clock re-anchored so it is due at once, the pause is not counted late).
 """
 
 from __future__ import annotations
@@ -22,6 +31,7 @@ from ..wire import PointStampedEncoder
 from .dds_transport import use_heartbeat_profile
 from .diagnostics import OK, WARN, Diagnostics
 from .hot_loop import HotLoop
+from .lifecycle import ManagedHardware, autostart_param
 from .params import NodeParam
 from .process import STOP, run_node
 from .qos import QOS_CLOCK, QOS_SAMPLES
@@ -34,7 +44,7 @@ from .suspension_node import SuspensionNode
 FIRST_ACK_TIMEOUT_S = 5.0
 
 
-class RoadProfileNode(SuspensionNode):
+class RoadProfileNode(SuspensionNode, ManagedHardware):
     """Road profile publisher: road_height (PointStamped point.z, m) at 1 kHz."""
 
     NAME = "road_profile"
@@ -51,14 +61,27 @@ class RoadProfileNode(SuspensionNode):
                   "lockstep: refuse a /clock this far ahead of the last good one", 1e-3, 1e6,
                   "s"),
         sched_priority_param(),
+        autostart_param(),
     )
+    DEFERS_START_ERRORS = True
 
     def __init__(self) -> None:
         super().__init__()
-        self.road = make_road(self.groups["road"], self.run_params.dt, self.run_params.duration)
-        self.N = self.n_steps
         self.next_k = 0            # the next sample index to publish
         self.clock_k = -1          # the newest sim-time sample index seen on /clock
+        self.late = 0
+        self.pub = None
+        self.sub_clock = None
+        self.diagnostics = Diagnostics(self, lambda: self.managed_status(self._status),
+                                       counter=lambda: self.next_k)
+        self.init_hardware()
+
+    def configure_hardware(self) -> None:
+        """The parameters applied: the road built, the publisher and /clock reader made."""
+        self.road = make_road(self.groups["road"], self.run_params.dt, self.run_params.duration)
+        self.N = self.n_steps
+        self.next_k = 0
+        self.clock_k = -1
         self.late = 0
         self.pub = self.create_publisher(PointStamped, "road_height", QOS_SAMPLES)
         # pre-serialized (wire.py): a message object serialized by rclpy cost ~15 us of the
@@ -69,7 +92,7 @@ class RoadProfileNode(SuspensionNode):
         self.sub_clock = self.create_subscription(Clock, "/clock", self._on_clock, QOS_CLOCK)
         self.clock_gate = SampleGate(ordered=False, max_jump=self.param("max_clock_jump"))
         self._reported_clock_rejects = 0
-        self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.next_k)
+        self._started = False  # realtime: sample 0 out and heard (its first activation)
         p = self.groups["road"]
         self.get_logger().info(f"{p.profile} road, {self.N + 1} samples, {self.run_params.mode}")
 
@@ -93,18 +116,41 @@ class RoadProfileNode(SuspensionNode):
             publish(encode(sec, nanosec, height_at(k)))
         self.next_k = max(self.next_k, last + 1)
 
+    def release_hardware(self) -> None:
+        if self.sub_clock is not None:
+            self.destroy_subscription(self.sub_clock)
+        if self.pub is not None:
+            self.destroy_publisher(self.pub)
+        self.pub = self.sub_clock = None
+        self.released = False
+
     def _wait_subscribers(self, hot: HotLoop) -> bool:
         need = self.param("wait_subscribers")
-        while not STOP and not self.done:
+        while not STOP and not self.done and self.hw.drives:
             if self.pub.get_subscription_count() >= need:
                 return True
             hot.spin(0.02)
         return False
 
     def run(self) -> int:
-        hot = HotLoop(self, [self.sub_clock])
+        """Autostart (or wait for a client); inactive, follow /clock; active, publish."""
+        self.start_managed()
+        hot: HotLoop | None = None
         try:
-            if self._wait_subscribers(hot):
+            while not self.done and not STOP:
+                if self.released:
+                    if hot is not None:
+                        hot.close()
+                        hot = None
+                    self.release_hardware()
+                if not self.hw.configured:
+                    self.spin_unconfigured()
+                    continue
+                if hot is None:
+                    hot = HotLoop(self, [self.sub_clock])
+                if not self.hw.drives or not self._wait_subscribers(hot):
+                    hot.spin(0.05)  # inactive: the road does not advance
+                    continue
                 if self.lockstep:
                     self._run_lockstep(hot)
                 else:
@@ -113,18 +159,22 @@ class RoadProfileNode(SuspensionNode):
                     self.pub.wait_for_all_acked(Duration(seconds=5.0))
                     self.get_logger().info(f"published all {self.N + 1} road samples")
                     if not self.param("exit_on_complete"):
-                        while not STOP:
+                        while not STOP and not self.done:
                             hot.spin(0.1)
+                    break
         finally:
-            hot.close()
+            if hot is not None:
+                hot.close()
         self.on_shutdown()
         return self.exit_code
 
     def _run_lockstep(self, hot: HotLoop) -> None:
-        self._publish_until(self.ahead)
-        while not STOP and self.next_k <= self.N:
+        if self.hw.drives:
+            self._publish_until(max(self.clock_k, 0) + self.ahead if self.clock_k >= 0
+                                else self.ahead)
+        while not STOP and not self.done and self.hw.drives and self.next_k <= self.N:
             hot.spin(0.1)
-            if self.clock_k >= 0:
+            if self.clock_k >= 0 and self.hw.drives:
                 self._publish_until(self.clock_k + self.ahead)
 
     def _first_sample_heard(self, hot: HotLoop) -> None:
@@ -148,10 +198,15 @@ class RoadProfileNode(SuspensionNode):
             hot.spin(0.0)
 
     def _run_realtime(self, hot: HotLoop) -> None:
-        self._first_sample_heard(hot)
         dt_ns = self.dt_ns
-        t0 = time.monotonic_ns()  # sample k at t0 + k*dt (0 is out)
-        while not STOP and self.next_k <= self.N:
+        if not self._started:
+            self._first_sample_heard(hot)
+            self._started = True
+            t0 = time.monotonic_ns()  # sample k at t0 + k*dt (0 is out)
+        else:  # resumed: the next sample is due now (the pause is not lateness)
+            t0 = time.monotonic_ns() - self.next_k * dt_ns
+        drives = self.hw
+        while not STOP and not self.done and drives.drives and self.next_k <= self.N:
             due = (time.monotonic_ns() - t0) // dt_ns  # every index up to now, none skipped
             if due > self.next_k:
                 self.late += 1
@@ -177,7 +232,8 @@ class RoadProfileNode(SuspensionNode):
                              "profile": self.groups["road"].profile}
 
     def on_shutdown(self) -> None:
-        self.get_logger().info(f"summary: published {self.next_k}/{self.N + 1} samples, "
+        total = f"{self.N + 1}" if hasattr(self, "N") else "?"
+        self.get_logger().info(f"summary: published {self.next_k}/{total} samples, "
                                f"late publishes {self.late}")
 
 

@@ -23,7 +23,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 
 from ..model.config_io import ALL_NODES, GROUPS, NODE_PARAMETERS
-from ..model.params import FieldSpec, ParamSet, RunParams, param_fields
+from ..model.params import FieldSpec, ParameterError, ParamSet, RunParams, param_fields
 from .diagnostics import Diagnostics
 from .hot_loop import HotLoop
 from .params import NodeParam, check_known, descriptor, override_value
@@ -53,6 +53,12 @@ def lockstep_reader_qos(n_steps: int) -> QoSProfile:
                       durability=QOS_SAMPLES.durability)
 
 
+def autostart_off(overrides: dict[str, Parameter]) -> bool:
+    """The node was started with autostart false (-p or a params file)."""
+    given = overrides.get("autostart")
+    return given is not None and given.value is False
+
+
 class ParamNode(Node):
     """A Node whose parameters are NODE_PARAMS, run by process.run_node.
 
@@ -68,13 +74,26 @@ class ParamNode(Node):
     SECOND_SIGINT_EXITS = True
     #: exceptions of the constructor that run_node reports in one line, exit 1
     START_ERRORS: tuple[type[Exception], ...] = ()
+    #: a managed node (nodes/lifecycle.py) started with autostart false keeps a refused
+    #: start value for configure to judge, and stays up unconfigured, instead of exiting
+    DEFERS_START_ERRORS = False
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(self.NAME, **kwargs)
         self.exit_code = EXIT_OK
         self.done = False
         self.diagnostics: Diagnostics | None = None
-        self._declare_all()
+        #: the start value refused (managed, autostart false): configure refuses with it
+        self.start_error: str | None = None
+        try:
+            self._declare_all()
+        except ParameterError as exc:
+            if not (self.DEFERS_START_ERRORS and autostart_off(
+                    getattr(self, "_parameter_overrides", {}))):
+                raise
+            self.start_error = str(exc)
+            if not self.has_parameter("autostart"):
+                self.declare_parameter("autostart", False)
 
     @classmethod
     def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
@@ -149,7 +168,8 @@ class SuspensionNode(ParamNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        if self.run_params.mode == "lockstep" and self.USE_SIM_TIME_IN_LOCKSTEP:
+        if self.start_error is None and self.run_params.mode == "lockstep" \
+                and self.USE_SIM_TIME_IN_LOCKSTEP:
             self._use_sim_time()
 
     # -- parameters ----------------------------------------------------------
