@@ -485,11 +485,16 @@ class FakeLifecycle:
     def _started(self) -> tuple[str, ...]:
         return tuple(sorted(p.stem for p in self.tmp_path.glob("*.log")))
 
-    def bring_up(self, node: str, activate: bool) -> str:
-        self.calls.append(("bring_up" if activate else "bring_up_inactive", node, self._started()))
+    def configure(self, node: str, leave_inactive: bool) -> str:
+        self.calls.append(("configure_only" if leave_inactive else "configure", node,
+                           self._started()))
         if node == self.refuse:
             raise RuntimeError(f"/{node}: configure refused; state unconfigured")
-        return f"{node}: up"
+        return f"{node}: configured"
+
+    def activate(self, node: str) -> str:
+        self.calls.append(("activate", node, self._started()))
+        return f"{node}: active"
 
     def disengage(self, node: str) -> str | None:
         self.calls.append(("disengage", node, ()))
@@ -504,6 +509,10 @@ def _managed_fake(tmp_path, driver, activate: bool = True):
     graph = Graph(tuple(NodeSpec(n, n) for n in scripts),
                   (EndRule("plant", None, then_stop=("controller",)),),
                   managed={"controller": activate})
+    return _run_fake(tmp_path, driver, graph, scripts)
+
+
+def _run_fake(tmp_path, driver, graph, scripts):
     group = ProcessGroup(tmp_path, deadlines=StopDeadlines(1.0, 1.0, 2.0))
     err, out = io.StringIO(), io.StringIO()
     result = run_graph(graph, group, lambda exe: [PY, "-c", scripts[exe]], err=err, out=out,
@@ -512,15 +521,33 @@ def _managed_fake(tmp_path, driver, activate: bool = True):
     return result, err.getvalue(), out.getvalue()
 
 
-def test_managed_nodes_are_brought_up_before_the_next_starts_and_disengaged_first(tmp_path):
+def test_managed_nodes_are_configured_before_the_next_starts_and_disengaged_first(tmp_path):
     driver = FakeLifecycle(tmp_path)
     result, err, out = _managed_fake(tmp_path, driver)
     assert result.ok and result.codes == {"plant": 0, "controller": 0}, err
-    # configured and activated once started, before the plant existed; deactivated at the
-    # end, before its SIGINT
-    assert driver.calls == [("bring_up", "controller", ("controller",)),
+    # configured once started, before the plant existed; activated once every node
+    # started; deactivated at the end, before its SIGINT
+    assert driver.calls == [("configure", "controller", ("controller",)),
+                            ("activate", "controller", ("controller", "plant")),
                             ("disengage", "controller", ())]
-    assert out == "run_suite: controller: up\nrun_suite: controller: deactivated\n"
+    assert out == ("run_suite: controller: configured\nrun_suite: controller: active\n"
+                   "run_suite: controller: deactivated\n")
+
+
+def test_activation_in_the_graphs_order_and_the_controller_deactivated_first(tmp_path):
+    """The suite's order: plant, controller, road on; controller off first, then the rest
+    (reverse activation) before the nodes still running stop."""
+    scripts = {"controller": WAITS, "road": WAITS, "plant": WAITS, "metrics": "pass"}
+    graph = Graph(tuple(NodeSpec(n, n) for n in scripts), (EndRule("metrics", 10.0),),
+                  managed={"controller": True, "road": True, "plant": True},
+                  activation=("plant", "controller", "road"), first_off="controller")
+    driver = FakeLifecycle(tmp_path)
+    result, err, _ = _run_fake(tmp_path, driver, graph, scripts)
+    assert result.ok, err
+    assert [(c[0], c[1]) for c in driver.calls] == [
+        ("configure", "controller"), ("configure", "road"), ("configure", "plant"),
+        ("activate", "plant"), ("activate", "controller"), ("activate", "road"),
+        ("disengage", "controller"), ("disengage", "road"), ("disengage", "plant")]
 
 
 def test_a_refused_bring_up_fails_the_run_and_starts_nothing_more(tmp_path):
@@ -529,7 +556,7 @@ def test_a_refused_bring_up_fails_the_run_and_starts_nothing_more(tmp_path):
     assert result.failed == ["controller"] and not result.ok
     assert "run_suite: controller: /controller: configure refused; state unconfigured" in err
     assert not (tmp_path / "plant.log").exists()
-    assert [c[0] for c in driver.calls] == ["bring_up_inactive"]
+    assert [c[0] for c in driver.calls] == ["configure_only"]
 
 
 def test_a_graph_with_managed_nodes_needs_a_driver(tmp_path):
@@ -544,17 +571,25 @@ def test_engage_sets_autostart_off_and_what_the_launch_activates(tmp_path):
     assert suite_graph(**common).managed == {}
     assert not any(".autostart=" in s for s in suite_graph(**common).sets())
     auto = suite_graph(**common, engage="auto")
-    assert auto.managed == {"pi_controller": True}
-    assert "pi_controller.autostart=false" in auto.sets()
-    assert suite_graph(**common, engage="manual").managed == {"pi_controller": False}
+    assert auto.managed == {"pi_controller": True, "road_profile": True, "plant": True}
+    assert auto.activation_order() == ("plant", "pi_controller", "road_profile")
+    assert auto.deactivation_order() == ("pi_controller", "road_profile", "plant")
+    for node in auto.managed:
+        assert f"{node}.autostart=false" in auto.sets()
+    assert suite_graph(**common, engage="manual").managed == {
+        "pi_controller": False, "road_profile": True, "plant": True}
     with pytest.raises(ValueError, match="engage must be one of autostart, auto, manual, "
                                          "not 'later'"):
         suite_graph(**common, engage="later")
     rig = rig_graph(params=tmp_path / "p.yaml", run_dir=tmp_path, needs_actuator=False,
                     record=False, duration=None, run_seconds=1.0, rig=RigOptions(),
                     engage="manual")
-    assert rig.managed == {"pi_controller": False}
+    assert rig.managed == {"pi_controller": False, "rig_adapter": True}
+    assert rig.activation_order() == ("rig_adapter", "pi_controller")
+    assert rig.deactivation_order() == ("pi_controller", "rig_adapter")
     ctrl = next(n for n in rig.nodes if n.name == "pi_controller")
     assert "pi_controller:autostart:=false" in ctrl.args
+    adapter = next(n for n in rig.nodes if n.name == "rig_adapter")
+    assert "rig_adapter:autostart:=false" in adapter.args
     other = next(n for n in rig.nodes if n.name == "rms_metrics")
     assert not any(":autostart:=" in a for a in other.args)

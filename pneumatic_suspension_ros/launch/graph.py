@@ -35,8 +35,16 @@ CONTROLLERS = tuple(CONTROLLER_EXES)
 #: run); auto = the launch configures and checks it, then activates it; manual = the launch
 #: configures it and leaves it inactive (valve 0 V) for an operator (docs/HIL.md)
 ENGAGE_SETTINGS = ("autostart", "auto", "manual")
-#: the managed nodes the launch drives through their lifecycle services
-MANAGED_NODES = ("pi_controller",)
+#: the managed nodes the launch drives through their lifecycle services, in the order it
+#: activates them (--engage auto, manual): the hardware first (plant; on a rig the
+#: adapter), then the controller, then the road, which is the run's excitation and start
+#: (the plant waits for road sample 0): activated before the controller it would
+#: excite the car with the valve disengaged, and a lockstep run would no longer be the
+#: offline core's. At the end the controller is deactivated first (valve 0 V).
+SUITE_ACTIVATION = ("plant", "pi_controller", "road_profile")
+RIG_ACTIVATION = ("rig_adapter", "pi_controller")
+#: the node deactivated first at the end, before anything else stops
+CONTROLLER = "pi_controller"
 #: the 1 kHz sample topics of a simulated run (actuator_state: integrated only)
 SAMPLE_TOPICS = ("road_height", "sprung_accel", "sprung_displacement", "air_spring_pressure",
                  "suspension_state", "valve_voltage")
@@ -87,6 +95,20 @@ class Graph:
     #: managed nodes the run configures once started (in start order), {node: activate
     #: it too}; at the end they are deactivated before anything is stopped
     managed: Mapping[str, bool] = field(default_factory=dict)
+    #: the order the managed nodes are activated in, once every node started and is
+    #: configured (the managed order when empty)
+    activation: tuple[str, ...] = ()
+    #: deactivated first at the end, as soon as the loop's end rule ended (the others
+    #: last, in the reverse of their activation, before the nodes still running stop)
+    first_off: str = ""
+
+    def activation_order(self) -> tuple[str, ...]:
+        return tuple(n for n in (self.activation or tuple(self.managed)) if n in self.managed)
+
+    def deactivation_order(self) -> tuple[str, ...]:
+        rest = tuple(reversed(self.activation_order()))
+        return tuple(n for n in rest if n == self.first_off) + tuple(
+            n for n in rest if n != self.first_off)
 
     def sets(self) -> list[str]:
         """``node.key=value`` words for ``run_params --set`` (the run folder's params.yaml)."""
@@ -118,10 +140,13 @@ def _check_controller(controller: str) -> None:
         raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, not {controller!r}")
 
 
-def _managed(engage: str) -> dict[str, bool]:
+def _managed(engage: str, nodes: tuple[str, ...]) -> dict[str, bool]:
+    """{node: activate it} of the managed `nodes`: manual leaves the controller inactive."""
     if engage not in ENGAGE_SETTINGS:
         raise ValueError(f"engage must be one of {', '.join(ENGAGE_SETTINGS)}, not {engage!r}")
-    return {} if engage == "autostart" else dict.fromkeys(MANAGED_NODES, engage == "auto")
+    if engage == "autostart":
+        return {}
+    return {n: engage == "auto" or n != CONTROLLER for n in nodes}
 
 
 def _check(configuration: str, mode: str, prio: int) -> None:
@@ -220,7 +245,8 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
     _check(configuration, mode, prio)
     _check_wake(wake)
     _check_controller(controller)
-    managed = _managed(engage)
+    # in start order (the order they are configured in)
+    managed = _managed(engage, ("pi_controller", "road_profile", "plant"))
     run_dir = Path(run_dir)
     node_params: dict[str, dict[str, object]] = {
         "rms_metrics": {"summary_path": str(run_dir / "metrics.json"), "label": label},
@@ -257,7 +283,8 @@ def suite_graph(*, configuration: str, mode: str, record: bool, needs_actuator: 
     # its handler is gone (exit 130, seen under load)
     ends = (EndRule("plant", None, then_stop=("pi_controller",)),
             EndRule("rms_metrics", METRICS_GRACE_S), EndRule("road_profile", METRICS_GRACE_S))
-    return Graph(tuple(nodes), ends, node_params, managed)
+    return Graph(tuple(nodes), ends, node_params, managed,
+                 SUITE_ACTIVATION if managed else (), CONTROLLER if managed else "")
 
 
 @dataclass(frozen=True)
@@ -300,7 +327,7 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
     _check(configuration, mode, prio)
     _check_wake(wake)
     _check_controller(controller)
-    managed = _managed(engage)
+    managed = _managed(engage, ("pi_controller",) + (("rig_adapter",) if rig.adapter else ()))
     run_dir, ns = Path(run_dir), rig.ns
 
     def overrides(node: str) -> list[str]:
@@ -334,6 +361,8 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
         if rig.rebase:
             args += ["-p", "rig_adapter:rebase_stamps:=true"]
         args += ends("rig_adapter") + ["-p", "rig_adapter:mode:=realtime"]
+        if "rig_adapter" in managed:
+            args += ["-p", "rig_adapter:autostart:=false"]
         if duration:
             args += ["-p", f"rig_adapter:duration:={duration}"]
         args += ["-r", f"rig/imu:={ns}/imu", "-r", f"rig/pressure:={ns}/pressure",
@@ -375,4 +404,5 @@ def rig_graph(*, params: Path, run_dir: Path, rig: RigOptions, needs_actuator: b
     return Graph(tuple(nodes), (EndRule(
         "rms_metrics", float(limit), overdue_fails=True,
         message=f"rms_metrics still running after {limit} s: stopping the rig run"),),
-        managed=managed)
+        managed=managed, activation=RIG_ACTIVATION if managed else (),
+        first_off=CONTROLLER if managed else "")

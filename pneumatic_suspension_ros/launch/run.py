@@ -5,9 +5,13 @@ nodes start in the graph's order, each in its own session with a log in the
 run folder; the :class:`~.graph.EndRule` nodes are waited for in turn (an
 overdue one is stopped; once one failed, the next get 1 s at most); then
 every other node gets SIGINT and must exit 0. The graph's managed nodes are
-configured (and activated, or left inactive) through a LifecycleDriver as
-soon as each has started, before the next node starts, and deactivated
-before any node is stopped at the end.
+configured through a LifecycleDriver as soon as each has started, before
+the next node starts (and checked inactive); once all started they are
+activated in the graph's activation order (those the graph leaves inactive
+aside: --engage manual's controller). At the end the graph's `first_off`
+(the controller) is deactivated first, as soon as the loop's end rule ended,
+and the rest, in the reverse of their activation, before the nodes still
+running are stopped.
 A node that exits non-zero fails the run and is named on stderr. SIGINT or
 SIGTERM to this process stops every node (SIGINT, TERM, KILL) and ends with
 130. Whatever happens, no node outlives the run.
@@ -40,7 +44,9 @@ class LifecycleDriver(Protocol):
     Each method returns a line for the run's log, or raises with a one-line reason.
     """
 
-    def bring_up(self, node: str, activate: bool) -> str: ...
+    def configure(self, node: str, leave_inactive: bool) -> str: ...
+
+    def activate(self, node: str) -> str: ...
 
     def disengage(self, node: str) -> str | None: ...
 
@@ -85,10 +91,13 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
     procs: dict[str, LoggedProcess] = {}
     engaged: list[str] = []
 
-    def disengage() -> None:
-        """Deactivate the managed nodes still running, before anything is stopped."""
+    def disengage(only: str | None = None) -> None:
+        """Deactivate the managed nodes still running (`only`: that one), before they stop."""
         assert lifecycle is not None or not engaged
-        for name in engaged:
+        for name in [n for n in graph.deactivation_order() if n in engaged]:
+            if only is not None and name != only:
+                continue
+            engaged.remove(name)
             if procs[name].poll() is None:
                 try:
                     line = lifecycle.disengage(name)  # type: ignore[union-attr]
@@ -97,7 +106,6 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
                     continue
                 if line:
                     print(f"{prefix}{line}", file=out, flush=True)
-        engaged.clear()
 
     def note(name: str, code: int) -> None:
         result.codes[name] = code
@@ -123,13 +131,23 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
                                            name=log_prefix + spec.name)
             if spec.name in graph.managed and lifecycle is not None:
                 try:
-                    line = lifecycle.bring_up(spec.name, graph.managed[spec.name])
+                    line = lifecycle.configure(spec.name, not graph.managed[spec.name])
                 except Exception as exc:  # noqa: BLE001  the run fails, naming the node
                     print(f"{prefix}{spec.name}: {exc}", file=err, flush=True)
                     result.failed.append(spec.name)
                     break
                 engaged.append(spec.name)
                 print(f"{prefix}{line}", file=out, flush=True)
+        for name in graph.activation_order() if not result.failed else ():
+            if not graph.managed[name]:
+                continue  # left inactive for an operator (--engage manual)
+            try:
+                line = lifecycle.activate(name)  # type: ignore[union-attr]
+            except Exception as exc:  # noqa: BLE001  the run fails, naming the node
+                print(f"{prefix}{name}: {exc}", file=err, flush=True)
+                result.failed.append(name)
+                break
+            print(f"{prefix}{line}", file=out, flush=True)
         for rule in graph.ends if not result.failed else ():
             proc = procs[rule.node]
             # after a failure nothing waits long for the rest (a reader of a dead writer)
@@ -142,7 +160,7 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
                     result.failed.append(rule.node)
             note(rule.node, shell_code(group.stop_many([proc], interrupt=10.0)[proc.name]))
             if rule.then_stop:
-                disengage()
+                disengage(graph.first_off)
             for name in rule.then_stop:
                 if name in procs and procs[name].poll() is None:
                     procs[name].signal_group(signal.SIGINT)

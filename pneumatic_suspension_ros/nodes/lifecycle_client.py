@@ -110,22 +110,25 @@ class LaunchLifecycle:
             self.clients[name] = LifecycleClient(self.node, name, self.executor, self.timeout)
         return self.clients[name]
 
-    def bring_up(self, node: str, activate: bool) -> str:
-        client = self._client(node)
-        client.require("configure", "inactive")
-        if activate:
-            client.require("activate", "active")
-            return f"{node}: configured, checked inactive, activated"
+    def configure(self, node: str, leave_inactive: bool) -> str:
+        """Configure `node` and check it is inactive; the line for the run's log."""
+        self._client(node).require("configure", "inactive")
+        if not leave_inactive:
+            return f"{node}: configured, checked inactive"
         return (f"{node}: configured, left inactive (valve 0 V); engage it with "
                 f"`pneumatic-suspension lifecycle {node} activate` "
                 f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})")
+
+    def activate(self, node: str) -> str:
+        self._client(node).require("activate", "active")
+        return f"{node}: activated"
 
     def disengage(self, node: str) -> str | None:
         client = self._client(node)
         if client.get_state() != "active":
             return None
         client.require("deactivate", "inactive")
-        return f"{node}: deactivated (valve 0 V) before the nodes stop"
+        return f"{node}: deactivated (not driving) before the nodes stop"
 
     def close(self) -> None:
         for client in self.clients.values():
