@@ -154,3 +154,24 @@ def test_a_stop_while_waiting_ends_the_loop() -> None:
                             stop_at_ns=500 * MS)
     assert end is LoopEnd.STOPPED and loop.k == 3
     assert loop.stall_message == ""
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_a_paused_and_resumed_run_equals_the_offline_core_and_sends_no_sample_twice(
+        delay: int) -> None:
+    """A deactivated plant: the loop stops before its next tick (STOPPED), a later run()
+    resumes at that sample; lockstep is driven by indices, so the run is unchanged."""
+    cfg = config(delay)
+    loop, samples, end = lockstep(cfg, scripted_latency(delay), stop_at_ns=40 * MS)
+    assert end is LoopEnd.STOPPED and 0 < loop.k < cfg.n_steps
+    paused_at = len(loop.io.published)
+    loop.io.t_ns += 5_000 * MS  # a long pause: lockstep does not care
+    loop.io.stop_at_ns = None
+    assert loop.run() is LoopEnd.FINISHED and loop.k == cfg.n_steps + 1
+    indices = [k for k, _ in loop.io.published]
+    assert indices == list(range(cfg.n_steps + 1)), "a sample sent twice or skipped"
+    assert 0 < paused_at < len(indices)
+    ref = run_closed_loop(cfg).series
+    got = np.array([s.values() for s in samples])
+    for i, name in enumerate(PlantSample.field_names()):
+        assert np.array_equal(got[:, i], ref[name]), name

@@ -8,6 +8,7 @@ from pneumatic_suspension_ros.loop.managed import (
     ACTIVE,
     FINALIZED,
     INACTIVE,
+    HardwareStates,
     UNCONFIGURED,
     LifecycleRefused,
     ValveStates,
@@ -97,3 +98,22 @@ def test_bad_periods_are_refused_by_value() -> None:
         ValveStates(MS, 0)
     with pytest.raises(ValueError, match="dt_ns: -1"):
         ValveStates(-1, MS)
+
+
+def test_hardware_states_follow_the_standard_machine_and_drive_only_when_active() -> None:
+    hw = HardwareStates()
+    assert (hw.state, hw.configured, hw.drives) == ("unconfigured", False, False)
+    with pytest.raises(LifecycleRefused, match="activate is not a transition of state "
+                                               "'unconfigured'"):
+        hw.activate()
+    hw.configure()
+    assert (hw.state, hw.configured, hw.drives) == ("inactive", True, False)
+    hw.activate()
+    assert hw.drives
+    hw.deactivate()
+    hw.activate()
+    assert hw.values() == {"lifecycle_state": "active", "activations": 2, "deactivations": 1}
+    assert hw.error() == "active" and (hw.state, hw.drives) == ("unconfigured", False)
+    hw.configure()
+    hw.cleanup()
+    assert hw.shutdown() == "unconfigured" and hw.state == "finalized"

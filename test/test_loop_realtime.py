@@ -197,3 +197,20 @@ def test_a_stop_between_ticks_ends_the_run_without_a_drift_figure() -> None:
     assert end is LoopEnd.STOPPED
     assert loop.k == 21 and len(plant.steps) == 21
     assert math.isnan(loop.stats.drift_ms)
+
+
+def test_a_paused_run_resumes_at_its_sample_with_the_clock_re_anchored() -> None:
+    """The plant deactivated: nothing is sent after the stop; resumed, the next sample is
+    the one it stopped at, due at once, and the pause is not lag (sim time stood still)."""
+    loop, plant, end = run(200, 1, lambda k: 100 * US, stop_at_ns=50 * MS)
+    assert end is LoopEnd.STOPPED
+    stopped_at = loop.k
+    sent = [k for k, _ in loop.io.published]
+    assert sent == list(range(stopped_at)) and 40 <= stopped_at <= 51
+    loop.io.t_ns += 3_000 * MS  # three seconds inactive
+    loop.io.stop_at_ns = None
+    assert loop.run() is LoopEnd.FINISHED
+    sent = [k for k, _ in loop.io.published]
+    assert sent == list(range(201)), "a sample sent twice or skipped"
+    assert loop.stats.max_lag_ns < MS and loop.stats.late_ticks == 0
+    assert len(plant.steps) == 200
