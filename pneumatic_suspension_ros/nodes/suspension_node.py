@@ -92,6 +92,7 @@ class ParamNode(Node):
                     getattr(self, "_parameter_overrides", {}))):
                 raise
             self.start_error = str(exc)
+            self.node_values = {}  # nothing applied: configure refuses with start_error
             if not self.has_parameter("autostart"):
                 self.declare_parameter("autostart", False)
 
