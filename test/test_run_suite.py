@@ -115,6 +115,32 @@ def test_lockstep_run_records_and_matches_the_reference(lockstep_run):
         assert (run / f"{log}.log").exists(), log
 
 
+def test_engage_auto_configures_all_then_plant_controller_road_and_the_controller_off_first(
+        lockstep_run):
+    """run_suite's bring-up order, from its own lines (each transition is waited for before
+    the next is asked) and the nodes' logs: every managed node configured and checked
+    inactive as it starts, then the plant (hardware) activated, then the controller, then
+    the road (the excitation: the plant waits for its sample 0, so the controller is on
+    before the first sample, and the run above is the offline core's bit for bit); at the
+    end the controller is deactivated first."""
+    code, text, out, _ = lockstep_run
+    assert code == 0, text[-4000:]
+    lines = [line.removeprefix("run_suite: ") for line in text.splitlines()
+             if line.startswith("run_suite: ") and (": configured" in line or ": activated"
+                                                     in line or ": deactivated" in line)]
+    assert lines == ["pi_controller: configured, checked inactive",
+                     "road_profile: configured, checked inactive",
+                     "plant: configured, checked inactive",
+                     "plant: activated", "pi_controller: activated", "road_profile: activated",
+                     "pi_controller: deactivated (not driving) before the nodes stop"], lines
+    run = run_folder(out)
+    for node in ("plant", "road_profile"):
+        log = (run / f"{node}.log").read_text()
+        assert log.index("configured, inactive") < log.index("active: running"), node
+    ctrl = (run / "pi_controller.log").read_text()
+    assert ctrl.index("active: the law drives") < ctrl.index("inactive: valve 0 V, held")
+
+
 def test_ctrl_c_stops_every_node_and_keeps_the_bag(spawn, ros_env, probe, tmp_path):
     out = tmp_path / "runs"
     suite = spawn(["bash", SCRIPT, "--case", "random", "--config", "integrated", "--mode",
