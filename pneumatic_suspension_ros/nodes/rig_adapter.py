@@ -136,6 +136,7 @@ class RigAdapterNode(SuspensionNode, ManagedHardware):
 
     def __init__(self) -> None:
         super().__init__()
+        self._started_ns = time.monotonic_ns()  # the run end's start timeout counts from here
         self.forwarded: dict[str, int] = {}
         self._subs: list | None = None
         self.diagnostics = Diagnostics(self, lambda: self.managed_status(self._status),
@@ -211,7 +212,7 @@ class RigAdapterNode(SuspensionNode, ManagedHardware):
                 raise ParameterError(f"{self.NAME}.{exc}") from None
             self.pub_valve = self.create_publisher(JointState, "rig/valve_cmd", QOS_SAMPLES)
             self.inputs.append((JointState, "valve_voltage", self._on_valve))
-        self.run_end = make_run_end(self)
+        self.run_end = make_run_end(self, self._started_ns)
         m = self.mapping
         self.get_logger().info(
             f"sprung_accel = {m.accel.describe('m/s^2')}; air_spring_pressure = "

@@ -25,10 +25,13 @@ def end_params() -> tuple[NodeParam, ...]:
     )
 
 
-def make_run_end(node: SuspensionNode) -> RunEnd:
-    """The node's RunEnd on the steady clock; off in lockstep (the plant ends the run)."""
+def make_run_end(node: SuspensionNode, start_ns: int | None = None) -> RunEnd:
+    """The node's RunEnd on the steady clock; off in lockstep (the plant ends the run).
+
+    `start_ns`: when the node started (a managed node makes it at configure, but its
+    start timeout counts from its start, as the other enders' do)."""
     realtime = node.run_params.mode == "realtime"
-    return RunEnd(time.monotonic_ns(), int(round(node.run_params.duration * 1e9)),
+    return RunEnd(time.monotonic_ns() if start_ns is None else start_ns, int(round(node.run_params.duration * 1e9)),
                   int(node.param("start_timeout") * 1e9) if realtime else 0,
                   int(node.param("idle_timeout") * 1e9) if realtime else 0)
 
