@@ -37,11 +37,13 @@
 # docs/ECU.md), in lockstep, realtime and --rig alike; <run>/controller.json says which
 # ran. Without a C compiler at `make setup` there is no ecu_controller and --controller
 # ecu refuses with setup's one-line reason.
-# pi_controller is a managed (lifecycle) node: --engage auto (default) configures it
-# through its lifecycle services, checks it is inactive, activates it before the plant
-# (or the rig adapter) starts, and deactivates it (valve 0 V) first at the end; manual
-# leaves it inactive (valve 0 V) for an operator to engage by hand (docs/HIL.md);
-# autostart lets it configure and activate itself (no lifecycle client).
+# pi_controller, plant, road_profile and rig_adapter are managed (lifecycle) nodes:
+# --engage auto (default) configures each through its lifecycle services as it starts
+# and checks it is inactive, then activates the plant (or the rig adapter), the
+# controller, then the road (the run's start), and at the end deactivates the
+# controller (valve 0 V) first, then the rest; manual leaves the controller inactive
+# (valve 0 V) for an operator to engage by hand (docs/HIL.md); autostart lets every node
+# configure and activate itself (no lifecycle client).
 # Exit status: 0 when every node exited cleanly, else 1.
 #
 # --- rig mode (docs/HIL.md) -------------------------------------------------------

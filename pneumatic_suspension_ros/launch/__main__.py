@@ -13,10 +13,12 @@
         [--exe-dir DIR] [--controller python|ecu]
       run the loop on a rig (docs/HIL.md); exit 0 / 1 / 130
 
---engage: autostart = the controller configures and activates itself; auto = this
-launcher configures it through its lifecycle services, checks it, activates it (before
-the plant or the rig adapter starts); manual = configures it and leaves it inactive (valve
-0 V) for an operator: `pneumatic-suspension lifecycle pi_controller activate`.
+--engage: autostart = every managed node configures and activates itself; auto = this
+launcher configures each (controller, road, plant, rig adapter) through its lifecycle
+services as it starts, checks it inactive, then activates plant (or rig adapter),
+controller, road, and deactivates the controller first at the end; manual = the same, but
+the controller is left inactive (valve 0 V) for an operator:
+`pneumatic-suspension lifecycle pi_controller activate`.
 
 Without --exe-dir nodes start with ``ros2 run``. Node logs: <run-dir>/<node>.log.
 --controller: which implementation runs as pi_controller (python, the default, or
@@ -81,7 +83,7 @@ def _parser() -> argparse.ArgumentParser:
         s.add_argument("--wake", default="auto",
                        help="plant's and pi_controller's cpu_wake_latency (auto, on, off)")
         s.add_argument("--engage", default="autostart", choices=ENGAGE_SETTINGS,
-                       help="how the controller is engaged (default autostart)")
+                       help="how the managed nodes are engaged (default autostart)")
         s.add_argument("--run-dir", required=True, type=Path)
         s.add_argument("--label", required=True)
         s.add_argument("--case-name", default="")
@@ -103,7 +105,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--wake", default="auto",
                    help="pi_controller's cpu_wake_latency (auto, on, off)")
     r.add_argument("--engage", default="autostart", choices=ENGAGE_SETTINGS,
-                   help="how the controller is engaged (default autostart)")
+                   help="how the managed nodes are engaged (default autostart)")
     r.add_argument("--exe-dir", type=Path)
     r.add_argument("--controller", choices=CONTROLLERS, default="python")
     return p
