@@ -238,3 +238,29 @@ def test_with_autostart_a_bad_start_value_still_exits_1_with_one_line(
     assert proc.wait(timeout=WAIT) == 1
     errors = [line for line in spawn.output(proc).splitlines() if ": error: " in line]
     assert len(errors) == 1 and named in errors[0], spawn.output(proc)
+
+
+def test_a_plant_error_while_active_goes_through_error_processing_and_exits_1(
+        spawn, install_exe, probe) -> None:
+    """A collapsed bellows (tiny Vb0, a 0.3 m road step) diverges the active plant: it
+    holds (no step), deactivating -> errorprocessing -> unconfigured, then exits 1."""
+    m = Managed(spawn, install_exe, probe, "plant", "mode:=lockstep", "autostart:=false",
+                "configuration:=pneumatic", "duration:=1.0", "air_spring.Vb0:=0.0001")
+    assert m.ready() == "unconfigured"
+    probe.subscribe(JointState, "suspension_state")
+    road = probe.publisher(PointStamped, "road_height")
+    assert m.change("configure") and m.change("activate")
+    probe.wait_for_subscribers(road, timeout=WAIT)
+    sample = PointStamped()
+    for k in range(1001):
+        set_stamp(sample, k * MS)
+        sample.point.z = 0.3 if k >= 10 else 0.0
+        road.publish(sample)
+    assert m.proc.wait(timeout=WAIT) == 1, m.log()
+    probe.spin_until(lambda: m.goals()[-3:] == ["deactivating", "errorprocessing",
+                                                "unconfigured"], 10.0,
+                     "deactivating, errorprocessing, unconfigured")
+    assert m.goals() == ["configuring", "inactive", "activating", "active", "deactivating",
+                         "errorprocessing", "unconfigured"]
+    log = m.log()
+    assert "plant diverged at sample" in log and "error processing (diverged:" in log
