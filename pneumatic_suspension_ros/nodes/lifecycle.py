@@ -85,6 +85,7 @@ class ManagedHardware(LifecycleNodeMixin):
         self.released = False
         self._fault: str | None = None
         self._refusal: str | None = None
+        self._autostarting = False  # a refusal is then the process's one stderr line
         init_lifecycle(self, self._on_shutdown_transition)
 
     # -- what the node implements -------------------------------------------------
@@ -107,7 +108,8 @@ class ManagedHardware(LifecycleNodeMixin):
                 why = str(exc)
         if why is not None:
             self._refusal = why
-            self.get_logger().error(f"configure refused: {why}")  # type: ignore[attr-defined]
+            if not self._autostarting:
+                self.get_logger().error(f"configure refused: {why}")  # type: ignore[attr-defined]
             return FAILURE
         self.hw.configure()
         self.released = False
@@ -168,7 +170,9 @@ class ManagedHardware(LifecycleNodeMixin):
         """run()'s start: autostart (a refusal: one line on stderr, exit 1), or wait."""
         name = self.get_name()  # type: ignore[attr-defined]
         if self.get_parameter("autostart").value:  # type: ignore[attr-defined]
+            self._autostarting = True
             why = autostart(self)
+            self._autostarting = False
             if why is not None:
                 sys.stderr.write(f"{name}: error: {self._refusal or why}\n")
                 sys.stderr.flush()

@@ -229,10 +229,8 @@ class PlantNode(SuspensionNode, ManagedHardware):
             self.hot = None
 
     def on_shutdown(self) -> None:
-        if self.core is not None:
+        if self.core is not None:  # (unconfigured: no run, nothing to say)
             self.core.write_stats()
-        else:
-            self.get_logger().info(f"{self.hw.state}: no run, no statistics")
 
 
 def main(argv: list[str] | None = None) -> None:

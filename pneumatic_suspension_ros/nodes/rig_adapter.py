@@ -523,8 +523,7 @@ class RigAdapterNode(SuspensionNode, ManagedHardware):
         return self.exit_code
 
     def on_shutdown(self) -> None:
-        if not self.forwarded:
-            self.get_logger().info(f"{self.hw.state}: nothing converted")
+        if not self.forwarded:  # never configured: nothing converted
             return
         parts = [f"{c} {self.forwarded[c]} forwarded, {g.rejected} non-finite dropped"
                  for c, g in self.gates.items()]
