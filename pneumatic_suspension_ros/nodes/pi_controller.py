@@ -124,9 +124,13 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         *end_params(),
         autostart_param(),
     )
+    DEFERS_START_ERRORS = True
 
     def __init__(self) -> None:
         super().__init__()
+        if self.start_error is not None:
+            self._init_refused()
+            return
         self.realtime = self.run_params.mode == "realtime"
         # lockstep judges staleness in sim time, which only the plant advances, and only
         # an integrated plant waits for this controller (otherwise it may run ahead of it)
@@ -159,6 +163,18 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         if _TRANSPORT_NOTE:
             self.get_logger().info(_TRANSPORT_NOTE)
 
+    def _init_refused(self) -> None:
+        """A start value refused with autostart false: only the lifecycle, for the client
+        to hear configure refused (the value named) and shut the node down."""
+        self.realtime = False
+        self.valve = ValveStates(1_000_000, 100_000_000)
+        self.law = None
+        self.pub = None
+        self.answered = 0
+        self._fault = None
+        self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.answered)
+        init_lifecycle(self, self._on_shutdown_transition)
+
     # -- lifecycle transitions (loop/managed.py decides what the valve is told) -------
     def _controller_params(self) -> ControllerParams:
         """The controller group as its parameters are now (set while unconfigured)."""
@@ -168,6 +184,9 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Build the law, the guard and the valve publisher; a bad value refuses, named."""
+        if self.start_error is not None:
+            self.get_logger().error(f"configure refused: {self.start_error}")
+            return FAILURE
         try:
             params = self._controller_params()
             law = make_law(params, self.run_params.dt)
@@ -552,7 +571,7 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
 
     def run(self) -> int:
         """Autostart (or wait for a client), then the hot loop whenever configured."""
-        if self.param("autostart"):
+        if self.get_parameter("autostart").value:
             why = autostart(self)
             if why is not None:
                 self.get_logger().error(f"autostart: {why}")
