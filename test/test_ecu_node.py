@@ -119,6 +119,7 @@ BAD_PARAMS = [
     ["stale_ticks:=2.5"],
     ["max_abs_accel:=true"],
     ["actuator_pairing:=oldest"],
+    ["timer_slack_ns:=0"],
     ["bogus:=1"],
 ]
 

@@ -122,3 +122,61 @@ def test_a_refused_fifo_says_why_in_the_log_and_the_report():
     assert doc["got"] == {"sched_asked": "SCHED_FIFO 20", "sched_got": "normal",
                           "sched_why": why}, doc
     assert any(why in line and "INSTALL.md" in line for line in doc["log"]), doc["log"]
+
+
+SLACK = r"""
+import json, threading
+from pneumatic_suspension_ros.nodes import scheduling
+
+class Log:
+    lines = []
+    def info(self, text): self.lines.append(text)
+    def warning(self, text): self.lines.append(text)
+
+got = scheduling.set_timer_slack(1, Log())
+later = []  # a thread started afterwards inherits it
+prctl = scheduling._libc_prctl()
+t = threading.Thread(target=lambda: later.append(prctl(scheduling.PR_GET_TIMERSLACK, 0)))
+t.start(); t.join()
+print(json.dumps({"got": got, "proc": open("/proc/self/timerslack_ns").read().strip(),
+                  "later": later[0], "report": scheduling.scheduling_values(),
+                  "log": Log.lines}))
+"""
+
+
+def test_timer_slack_is_set_on_the_loop_thread_read_back_and_reported():
+    """In a child process: the slack is the calling thread's, and outlives the call."""
+    out = subprocess.run([sys.executable, "-c", SLACK], capture_output=True, text=True,
+                         timeout=60, env=dict(os.environ))
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout.strip().splitlines()[-1])
+    assert (doc["got"], doc["proc"], doc["later"]) == (1, "1", 1), doc
+    assert doc["report"] == {"timer_slack": "1 ns"}
+    assert doc["log"] == ["timer_slack_ns: the loop's thread has 1 ns of timer slack"]
+
+
+def test_a_refused_timer_slack_is_a_warning_and_reported():
+    from pneumatic_suspension_ros.nodes import scheduling
+
+    calls: list[tuple[int, int]] = []
+
+    def refuse(option: int, arg: int) -> int:
+        calls.append((option, arg))
+        raise OSError(1, "Operation not permitted")
+
+    class Log(list):
+        info = warning = list.append
+
+    log = Log()
+    saved = dict(scheduling.GOT)
+    try:
+        assert scheduling.set_timer_slack(5000, log, prctl=refuse) is None
+        assert scheduling.GOT["timer_slack"].startswith("5000 ns asked: refused")
+        assert calls == [(scheduling.PR_SET_TIMERSLACK, 5000)]
+        assert "prctl refused" in log[0]
+        # the default asks for the kernel's own and says nothing
+        assert scheduling.set_timer_slack(50_000, log, prctl=lambda o, a: 50_000) == 50_000
+        assert len(log) == 1 and scheduling.GOT["timer_slack"] == "50000 ns"
+    finally:
+        scheduling.GOT.clear()
+        scheduling.GOT.update(saved)

@@ -29,6 +29,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/prctl.h>
 #include <sys/resource.h>
 #include <time.h>
 #include <unistd.h>
@@ -265,8 +266,8 @@ static void configure_transport(char *note, size_t size) {
    /diagnostics status in scheduling.GOT's order, so a run at normal priority says so, and why */
 #define SCHED_TEXT 160
 static struct {
-    char asked[SCHED_TEXT], got[SCHED_TEXT], why[SCHED_TEXT], affinity[SCHED_TEXT],
-        wake[SCHED_TEXT];
+    char asked[SCHED_TEXT], got[SCHED_TEXT], why[SCHED_TEXT], slack[SCHED_TEXT],
+        affinity[SCHED_TEXT], wake[SCHED_TEXT];
 } sched_report;
 
 /* CAP_SYS_NICE in /proc/self/status CapEff (linux/capability.h: bit 23) */
@@ -364,6 +365,7 @@ static void set_realtime_priority(int64_t priority) {
         fifo_permission(1, why, sizeof why);  /* would any FIFO priority be granted here? */
         snprintf(sched_report.why, SCHED_TEXT, "sched_priority 0%s%s",
                  why[0] ? "; SCHED_FIFO not permitted: " : "", why);
+        LOG_INFO("normal scheduling (%s)", sched_report.why);
         return;
     }
     snprintf(sched_report.asked, SCHED_TEXT, "SCHED_FIFO %lld", (long long)priority);
@@ -380,6 +382,24 @@ static void set_realtime_priority(int64_t priority) {
     }
     LOG_INFO("running SCHED_FIFO at priority %lld", (long long)priority);
     snprintf(sched_report.got, SCHED_TEXT, "SCHED_FIFO %lld", (long long)priority);
+}
+
+/* the calling thread's timer slack, read back (scheduling.set_timer_slack): set from the
+   thread that runs the loop, before it starts any other */
+static void set_timer_slack(int64_t ns) {
+    int got;
+    if (prctl(PR_SET_TIMERSLACK, (unsigned long)ns, 0, 0, 0) != 0
+        || (got = prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)) < 0) {
+        LOG_WARN("timer_slack_ns %lld: prctl refused ([Errno %d] %s); the thread keeps its own",
+                 (long long)ns, errno, strerror(errno));
+        snprintf(sched_report.slack, SCHED_TEXT, "%lld ns asked: refused ([Errno %d] %s)",
+                 (long long)ns, errno, strerror(errno));
+        return;
+    }
+    if (ns != 50000) {
+        LOG_INFO("timer_slack_ns: the loop's thread has %d ns of timer slack", got);
+    }
+    snprintf(sched_report.slack, SCHED_TEXT, "%d ns", got);
 }
 
 /* the controller's CPU: the second allowed one, only when asked (on) */
@@ -566,6 +586,9 @@ static void put_scheduling(kv *v, size_t *k) {
     if (sched_report.why[0]) {
         put_s(v, k, "sched_why", sched_report.why);
     }
+    if (sched_report.slack[0]) {
+        put_s(v, k, "timer_slack", sched_report.slack);
+    }
     if (sched_report.affinity[0]) {
         put_s(v, k, "cpu_affinity", sched_report.affinity);
     }
@@ -705,7 +728,7 @@ static void send_status(ecu_node *n, uint8_t level, const char *text, const kv *
     diagnostic_msgs__msg__DiagnosticStatus *ds;
     int64_t stamp;
     size_t i, n_sched = 0;
-    kv sched[5];
+    kv sched[6];
     diagnostic_msgs__msg__DiagnosticArray__init(&msg);
     stamp = n->realtime ? wall_ns() : n->sim_now_ns;
     msg.header.stamp.sec = (int32_t)(stamp / 1000000000LL);
@@ -1832,6 +1855,7 @@ int main(int argc, char **argv) {
              rcl_node_get_fully_qualified_name(&n->node));
     LOG_INFO("%s", note);
     set_realtime_priority(n->set.sched_priority);
+    set_timer_slack(n->set.timer_slack_ns);
     if (!n->set.autostart) {
         LOG_INFO("unconfigured: waiting for a lifecycle client (pneumatic-suspension lifecycle "
                  "%s configure)", n->name);

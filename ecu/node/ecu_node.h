@@ -92,6 +92,7 @@ typedef struct {
     /* the node's own */
     int64_t sched_priority;
     char cpu_affinity[8], cpu_wake_latency[8];
+    int64_t timer_slack_ns;  /* the loop thread's (prctl PR_SET_TIMERSLACK) */
     int64_t stale_ticks;
     double max_abs_accel, failsafe_period;
     int64_t wait_valve_subscribers;

@@ -48,6 +48,7 @@ static const spec NODE[] = {
     {"sched_priority", K_INT, OFF(sched_priority), 0, 99, 0, "", NULL, 0},
     {"cpu_affinity", K_CHOICE, OFF(cpu_affinity), 0, 0, 0, "", SETTINGS, 0},
     {"cpu_wake_latency", K_CHOICE, OFF(cpu_wake_latency), 0, 0, 0, "", SETTINGS, 0},
+    {"timer_slack_ns", K_INT, OFF(timer_slack_ns), 1, 1e8, 0, "ns", NULL, 0},
     {"stale_ticks", K_INT, OFF(stale_ticks), 1, 1e6, 0, "ticks", NULL, 0},
     {"max_abs_accel", K_DOUBLE, OFF(max_abs_accel), 1e-3, 1e6, 0, "m/s^2", NULL, 0},
     {"failsafe_period", K_DOUBLE, OFF(failsafe_period), 1e-3, 60.0, 0, "s", NULL, 0},
@@ -92,6 +93,7 @@ void ecu_settings_default(ecu_settings *s) {
     s->sched_priority = 0;
     strcpy(s->cpu_affinity, "auto");
     strcpy(s->cpu_wake_latency, "auto");
+    s->timer_slack_ns = 50000;  /* the kernel's default for a normal thread */
     s->stale_ticks = 10;
     s->max_abs_accel = 500.0;
     s->failsafe_period = 0.1;

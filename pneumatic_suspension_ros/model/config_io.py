@@ -61,9 +61,10 @@ NODE_PARAMETERS: dict[str, set[str]] = {
               "wait_actuator_subscribers", "wait_valve_publishers",
               "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
               "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height",
-              "cpu_affinity", "cpu_wake_latency"},
+              "cpu_affinity", "cpu_wake_latency", "timer_slack_ns", "tick_spin_us"},
     # the input guards (docs/HIL.md)
-    "pi_controller": {"sched_priority", "cpu_affinity", "cpu_wake_latency", "stale_ticks",
+    "pi_controller": {"sched_priority", "cpu_affinity", "cpu_wake_latency", "timer_slack_ns",
+                      "stale_ticks",
                       "max_abs_accel", "failsafe_period", "wait_valve_subscribers", "start_timeout",
                       "idle_timeout", "actuator_pairing", "actuator_max_age_ticks", "autostart"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete",

@@ -71,6 +71,7 @@ from .scheduling import (
     hold_cpu_wake_latency,
     pin_process,
     sched_priority_param,
+    timer_slack_param,
 )
 from .suspension_node import SuspensionNode
 from .dds_transport import HEARTBEAT_WRITER, avoid_shared_memory, use_heartbeat_profile
@@ -101,6 +102,7 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         sched_priority_param(),
         cpu_affinity_param(),
         cpu_wake_latency_param(),
+        timer_slack_param(),
         NodeParam("stale_ticks", 10,
                   "0 V and ERROR when no good sprung_accel came for longer than this many "
                   "ticks (realtime: steady clock; lockstep: sim time)", 1, 1_000_000, "ticks"),

@@ -18,7 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..model.config_io import load_suite_config
 from ..model.params import ParameterError
-from .scheduling import set_realtime_priority
+from .scheduling import set_realtime_priority, set_timer_slack
 from .stop import EXIT_ERROR, EXIT_OK, EXIT_USAGE, STOP, StopFlag
 
 if TYPE_CHECKING:
@@ -108,6 +108,8 @@ def run_node(node_cls: type[ParamNode], argv: Sequence[str] | None = None) -> in
             raise
         if "sched_priority" in node.node_values:
             set_realtime_priority(node.node_values["sched_priority"], node.get_logger())
+        if "timer_slack_ns" in node.node_values:  # this thread runs the node's loop
+            set_timer_slack(node.node_values["timer_slack_ns"], node.get_logger())
         try:
             return node.run()
         except KeyboardInterrupt:

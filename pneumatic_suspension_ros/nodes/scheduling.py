@@ -92,6 +92,60 @@ def cpu_wake_latency_param() -> NodeParam:
                      choices=SETTINGS)
 
 
+def timer_slack_param() -> NodeParam:
+    return NodeParam("timer_slack_ns", DEFAULT_TIMER_SLACK_NS,
+                     "timer slack of the loop's thread (prctl PR_SET_TIMERSLACK): how much "
+                     "later than asked the kernel may end its timed waits, to group wake-ups; "
+                     "50000 is the kernel's default for a normal thread (at SCHED_FIFO the "
+                     "kernel uses none)", 1, 100_000_000, "ns")
+
+
+#: the kernel's timer slack of a normal thread (prctl(2): 50 us)
+DEFAULT_TIMER_SLACK_NS = 50_000
+#: prctl(2) options (linux/prctl.h)
+PR_SET_TIMERSLACK, PR_GET_TIMERSLACK = 29, 30
+
+
+def _libc_prctl() -> Callable[[int, int], int]:
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong,
+                           ctypes.c_ulong]
+    libc.prctl.restype = ctypes.c_int
+
+    def prctl(option: int, arg: int) -> int:
+        rc = libc.prctl(option, arg, 0, 0, 0)
+        if rc < 0:
+            err = ctypes.get_errno()
+            raise OSError(err, os.strerror(err))
+        return rc
+    return prctl
+
+
+def set_timer_slack(ns: int, logger: Any,
+                    prctl: Callable[[int, int], int] | None = None) -> int | None:
+    """The calling thread's timer slack set to `ns` (and every thread it starts later
+    inherits it); the slack read back, None where refused (logged).
+
+    Why: a timed wait (the plant's wait for its next tick) may end up to the
+    slack late: 50 us by default, 5 % of a tick. Per thread (prctl acts on
+    its caller; another thread's /proc timerslack_ns needs CAP_SYS_NICE), so
+    it is set from the thread that runs the loop.
+    """
+    call = _libc_prctl() if prctl is None else prctl
+    try:
+        call(PR_SET_TIMERSLACK, int(ns))
+        got = call(PR_GET_TIMERSLACK, 0)
+    except (OSError, AttributeError) as exc:
+        logger.warning(f"timer_slack_ns {ns}: prctl refused ({exc}); the thread keeps its own")
+        GOT["timer_slack"] = f"{ns} ns asked: refused ({exc})"
+        return None
+    if ns != DEFAULT_TIMER_SLACK_NS:
+        logger.info(f"timer_slack_ns: the loop's thread has {got} ns of timer slack")
+    GOT["timer_slack"] = f"{got} ns"
+    return got
+
+
 #: the kernel's PM QoS file: while a process holds it open with a value written, no CPU
 #: enters an idle state that takes longer than that many microseconds to leave
 CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
@@ -237,6 +291,7 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
         why = fifo_permission(1)  # would any FIFO priority be granted here?
         GOT["sched_why"] = "sched_priority 0" + (f"; SCHED_FIFO not permitted: {why}"
                                                  if why else "")
+        logger.info(f"normal scheduling ({GOT['sched_why']})")
         return False
     refused = _each_thread(
         lambda tid: os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority)),
@@ -252,8 +307,9 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
     return True
 
 
-__all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "CPU_DMA_LATENCY", "GOT", "NORMAL_PRIORITY_THREADS",
-           "SETTINGS", "CpuWakeLatency", "affinity_cpu", "cpu_affinity_param",
-           "cpu_wake_latency_param", "fifo_permission", "hold_cpu_wake_latency", "pin_process",
-           "sched_priority_param", "scheduling_values", "set_realtime_priority",
-           "wake_latency_wanted"]
+__all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "CPU_DMA_LATENCY", "DEFAULT_TIMER_SLACK_NS", "GOT",
+           "NORMAL_PRIORITY_THREADS", "SETTINGS", "CpuWakeLatency", "affinity_cpu",
+           "cpu_affinity_param", "cpu_wake_latency_param", "fifo_permission",
+           "hold_cpu_wake_latency", "pin_process", "sched_priority_param",
+           "scheduling_values", "set_realtime_priority", "set_timer_slack",
+           "timer_slack_param", "wake_latency_wanted"]
