@@ -27,6 +27,9 @@ class FakeIO:
     #: extra time a publish of sample k costs (a busy machine), ns
     publish_cost: Callable[[int], int] = lambda k: 0
     stop_at_ns: int | None = None
+    #: what one reading of the clock costs, ns (a busy-wait on it must see time pass)
+    read_cost_ns: int = 0
+    reads: int = 0
     published: list[tuple[int, int]] = field(default_factory=list)  # (k, t_ns)
     spins: int = 0
     _queue: list[tuple[int, int, Callable[[], None]]] = field(default_factory=list)
@@ -37,6 +40,8 @@ class FakeIO:
         heapq.heappush(self._queue, (t_ns, next(self._seq), deliver))
 
     def now_ns(self) -> int:
+        self.reads += 1
+        self.t_ns += self.read_cost_ns
         return self.t_ns
 
     def spin(self, timeout: float) -> None:

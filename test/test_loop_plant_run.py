@@ -480,9 +480,10 @@ def test_stats_file_holds_the_summary_and_a_bad_path_is_logged(tmp_path: Path) -
     run, io, log = make(cfg, stats_path=str(path), wait_state_subscribers=0)
     feed_road(run, io, cfg)
     assert run.run() is Outcome.FINISHED
-    run.write_stats()
+    run.write_stats({"scheduling": {"sched_got": "normal"}})  # the node's own, added
     stats = json.loads(path.read_text())
     assert stats["samples"] == stats["samples_expected"] == cfg.n_steps + 1
+    assert stats["scheduling"] == {"sched_got": "normal"}
     assert stats["mode"] == "lockstep" and stats["configuration"] == "passive"
     assert math.isfinite(stats["wall_time_s"]) and stats["wall_time_s"] > 0
     # the loop's span on the io's steady clock, the wall time its length

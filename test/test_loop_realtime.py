@@ -197,3 +197,30 @@ def test_a_stop_between_ticks_ends_the_run_without_a_drift_figure() -> None:
     assert end is LoopEnd.STOPPED
     assert loop.k == 21 and len(plant.steps) == 21
     assert math.isnan(loop.stats.drift_ms)
+
+
+def test_a_busy_wait_at_the_tick_s_end_changes_no_decision_and_starts_ticks_on_time() -> None:
+    """tick_spin_us: the same voltages tick by tick, each tick begun within one clock
+    reading of its deadline; a spin longer than the tick is refused."""
+    def spun(spin_ns: int) -> tuple[RealtimeLoop, RecordingPlant]:
+        st = PlantStats()
+        answers, road = AnswerStore(st), RoadInput(st)
+        io = FakeIO(read_cost_ns=1 * US)
+        for k in range(9):
+            road.offer(k, 0.01 * k)
+        io.on_publish = lambda k, _s: io.at(io.t_ns + 300 * US,
+                                            lambda: answers.offer(k, volts(k), io.t_ns))
+        plant = RecordingPlant()
+        loop = RealtimeLoop(plant, io, Handshake(8, 1, True), road, answers, MS, WINDOW, st,
+                            spin_ns=spin_ns)
+        assert loop.run() is LoopEnd.FINISHED
+        return loop, plant
+
+    (plain, p0), (spinning, p1) = spun(0), spun(400 * US)
+    assert p1.volts == p0.volts == [0.0] + [volts(k) for k in range(7)]
+    assert spinning.stats.late_ticks == 0 and spinning.stats.answers_on_time == 7
+    assert spinning.stats.max_lag_ns <= 2 * US   # the clock's readings, not a wake-up
+    assert spinning.io.reads > plain.io.reads + 8 * 300  # ~400 readings a tick
+    with pytest.raises(ValueError, match="spin_ns: 1000001"):
+        RealtimeLoop(RecordingPlant(), FakeIO(), Handshake(1, 1, True), RoadInput(PlantStats()),
+                     AnswerStore(PlantStats()), MS, WINDOW, PlantStats(), spin_ns=MS + 1)

@@ -6,7 +6,7 @@ import pytest
 
 from loop_fakes import MS, US, FakeIO
 from pneumatic_suspension_ros.loop.ports import WaitOutcome, wait_until
-from pneumatic_suspension_ros.loop.scheduler import TickScheduler
+from pneumatic_suspension_ros.loop.scheduler import TickScheduler, wait_for_tick
 from pneumatic_suspension_ros.loop.stats import PlantStats
 
 
@@ -68,3 +68,35 @@ def test_wait_until_looks_at_the_stop_flag_every_slice() -> None:
                               slice_s=0.1)
     assert (outcome, now) == (WaitOutcome.STOPPED, 300 * MS)
     assert io.spins == 3
+
+
+def test_wait_for_tick_without_a_spin_is_one_wait_to_the_deadline() -> None:
+    io = FakeIO()
+    assert wait_for_tick(3 * MS, 0, io.now_ns, io.spin) == (WaitOutcome.TIMEOUT, 3 * MS)
+    assert io.spins == 1
+
+
+def test_wait_for_tick_sleeps_to_the_spin_then_reads_the_clock_to_the_deadline() -> None:
+    io = FakeIO(read_cost_ns=1 * US)
+    got: list[int] = []
+    io.at(1 * MS, lambda: got.append(io.t_ns))     # arrives while asleep: dispatched
+    io.at(2900 * US, lambda: got.append(io.t_ns))  # arrives during the spin: left for later
+    outcome, now = wait_for_tick(3 * MS, 200 * US, io.now_ns, io.spin)
+    assert outcome is WaitOutcome.TIMEOUT and now == 3 * MS
+    assert got == [1 * MS]
+    assert io.spins == 2          # to the arrival, then to the spin's start (2.8 ms)
+    assert io.reads >= 200        # then the clock alone, 1 us a reading, for 200 us
+
+
+def test_wait_for_tick_past_its_deadline_returns_at_once() -> None:
+    io = FakeIO(t_ns=5 * MS, read_cost_ns=1 * US)
+    outcome, now = wait_for_tick(3 * MS, 200 * US, io.now_ns, io.spin)
+    assert (outcome, io.spins, io.reads) == (WaitOutcome.TIMEOUT, 0, 1)
+    assert now == 5 * MS + 1 * US
+
+
+def test_wait_for_tick_stopped_while_asleep_does_not_spin() -> None:
+    io = FakeIO(stop_at_ns=0)
+    assert wait_for_tick(3 * MS, 200 * US, io.now_ns, io.spin, io.stopped) == (
+        WaitOutcome.STOPPED, 0)
+    assert io.spins == 0 and io.reads == 1

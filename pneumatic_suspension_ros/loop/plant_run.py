@@ -137,6 +137,10 @@ class PlantSettings:
     answer_window: float = spec(
         0.0008, 0.0, 0.1, "s", "realtime: how long after its tick the plant waits for the "
         "answer that tick needs before stepping with the last voltage held")
+    tick_spin_us: int = spec(
+        0, 0, 1000, "us", "realtime: wait for each tick asleep until this long before it, "
+        "then on the clock alone (a busy-wait: the thread stays on its CPU, at the cost of "
+        "this much CPU a tick); 0: asleep all the way")
     settle_time: float = spec(0.5, 0.0, 60.0, "s", "realtime: wait this long after the "
                               "peers appeared before the first tick")
     stats_path: str = spec("", doc="write timing statistics as JSON here at exit")
@@ -363,7 +367,8 @@ class PlantRun:
                                      int(s.stall_timeout * 1e9), self.cfg.run.dt)
         else:
             self.loop = RealtimeLoop(self.plant, self, self.handshake, inp.road, inp.answers,
-                                     self.dt_ns, int(s.answer_window * 1e9), inp.stats)
+                                     self.dt_ns, int(s.answer_window * 1e9), inp.stats,
+                                     spin_ns=s.tick_spin_us * 1000)
         self.state_text = "running"
         t0 = io.now_ns()
         end = self.loop.run()
@@ -482,9 +487,10 @@ class PlantRun:
         self.log.info(summary.summary_line())
         return summary.as_dict()
 
-    def write_stats(self) -> None:
-        """The summary line, and plant_stats.json where stats_path says (an error logged)."""
-        stats = self.summary()
+    def write_stats(self, extra: Mapping[str, Any] | None = None) -> None:
+        """The summary line, and plant_stats.json where stats_path says (an error logged),
+        with `extra` added (the node's: the scheduling its process got)."""
+        stats = {**self.summary(), **(extra or {})}
         path = self.settings.stats_path
         if path:
             try:

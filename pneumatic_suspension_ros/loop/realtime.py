@@ -26,24 +26,27 @@ from .answers import AnswerStore
 from .handshake import Handshake
 from .ports import LoopEnd, LoopIO, SteppedPlant, WaitOutcome, wait_until
 from .road import RoadInput
-from .scheduler import TickScheduler
+from .scheduler import TickScheduler, wait_for_tick
 from .stats import PlantStats
 
 
-def _never() -> bool:
-    return False
-
-
 class RealtimeLoop:
-    """N+1 samples at dt against `io.now_ns`; sim time never stretches."""
+    """N+1 samples at dt against `io.now_ns`; sim time never stretches.
+
+    `spin_ns`: the last part of each wait for a tick spent busy-waiting on the
+    clock (scheduler.wait_for_tick; 0: none).
+    """
 
     def __init__(self, plant: SteppedPlant, io: LoopIO, handshake: Handshake,
                  road: RoadInput, answers: AnswerStore, dt_ns: int, window_ns: int,
-                 stats: PlantStats) -> None:
+                 stats: PlantStats, spin_ns: int = 0) -> None:
+        if not 0 <= spin_ns <= dt_ns:
+            raise ValueError(f"spin_ns: {spin_ns!r} must be within 0..dt ({dt_ns} ns)")
         self.plant, self.io, self.handshake = plant, io, handshake
         self.road, self.answers = road, answers
         self.dt_ns, self.window_ns = dt_ns, window_ns
         self.stats = stats
+        self.spin_ns = spin_ns
         self.k = 0  # the sample being handled (N+1 when finished)
 
     def run(self) -> LoopEnd:
@@ -56,7 +59,8 @@ class RealtimeLoop:
         flowing = True             # the last answer was in time for its tick
         for k in range(n + 1):
             self.k = k
-            outcome, now = wait_until(_never, sched.deadline(k), io.now_ns, io.spin, io.stopped)
+            outcome, now = wait_for_tick(sched.deadline(k), self.spin_ns, io.now_ns, io.spin,
+                                         io.stopped)
             if outcome is WaitOutcome.STOPPED:
                 return LoopEnd.STOPPED
             sched.begin(k, now)

@@ -8,7 +8,34 @@ back to back until it is on time again (catch-up), and counts it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+from .ports import NowNs, Spin, WaitOutcome, wait_until
 from .stats import PlantStats
+
+
+def _never() -> bool:
+    return False
+
+
+def wait_for_tick(deadline_ns: int, spin_ns: int, now_ns: NowNs, spin: Spin,
+                  stopped: Callable[[], bool] = lambda: False) -> tuple[WaitOutcome, int]:
+    """Wait for a tick's deadline; (TIMEOUT, now) at it, or (STOPPED, now).
+
+    Up to `spin_ns` before the deadline the node waits as usual (asleep,
+    dispatching what arrives), then it reads the clock alone until the
+    deadline: a busy-wait. Why: a thread asleep at the deadline is woken by a
+    timer (up to its timer slack late) and then, at normal priority, may
+    queue for a CPU another process holds; one that spins is already on it.
+    What arrives during the spin is dispatched by the tick's own spins.
+    spin_ns 0: asleep all the way (the default).
+    """
+    outcome, now = wait_until(_never, deadline_ns - spin_ns, now_ns, spin, stopped)
+    if outcome is WaitOutcome.STOPPED:
+        return outcome, now
+    while now < deadline_ns:
+        now = now_ns()
+    return WaitOutcome.TIMEOUT, now
 
 
 class TickScheduler:

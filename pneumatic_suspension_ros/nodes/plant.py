@@ -37,6 +37,8 @@ from .scheduling import (
     hold_cpu_wake_latency,
     pin_process,
     sched_priority_param,
+    scheduling_values,
+    timer_slack_param,
 )
 from .stamps import stamp_of
 from .suspension_node import SuspensionNode
@@ -51,7 +53,7 @@ class PlantNode(SuspensionNode):
     GROUPS = ("vehicle", "air_spring", "actuator")
     USE_SIM_TIME_IN_LOCKSTEP = False  # the plant is the clock source
     NODE_PARAMS = (*node_params(PlantSettings), sched_priority_param(), cpu_affinity_param(),
-                   cpu_wake_latency_param())
+                   cpu_wake_latency_param(), timer_slack_param())
 
     def __init__(self) -> None:
         super().__init__()
@@ -146,7 +148,8 @@ class PlantNode(SuspensionNode):
         return self.exit_code
 
     def on_shutdown(self) -> None:
-        self.core.write_stats()
+        # what the process asked for and got, beside the timing it gave (benchmarks.suite)
+        self.core.write_stats({"scheduling": scheduling_values()})
 
 
 def main(argv: list[str] | None = None) -> None:
