@@ -12,6 +12,7 @@ import argparse
 import json
 import math
 import os
+import re
 import signal
 import statistics
 import subprocess
@@ -90,6 +91,80 @@ def run_suite_cmd(case: str, mode: str, duration: float, out: Path, *, record: b
     return ["bash", str(ROOT / "scripts" / "run_suite.sh"), "--case", case, "--config",
             "integrated", "--mode", mode, "--duration", str(duration), "--out", str(out),
             *([] if record else ["--no-record"]), *extra]
+
+
+#: the privileges a suite run is measured with: this process's own, and an ordinary
+#: user's (no CAP_SYS_NICE, RLIMIT_RTPRIO 0, no PM QoS request: docs/INSTALL.md)
+AS_IS, NON_ROOT = PRIVILEGES = ("as-is", "non-root")
+
+
+def non_root_cmd(cmd: Sequence[str], euid: int | None = None) -> list[str]:
+    """`cmd` with what an ordinary user lacks taken away from it and its children.
+
+    RLIMIT_RTPRIO 0 (limits.conf's default; prlimit, soft and hard) and, as root,
+    CAP_SYS_NICE dropped from the inheritable and bounding sets (setpriv), so no
+    child can take SCHED_FIFO. Root keeps write access to /dev/cpu_dma_latency
+    (it owns it): a run_suite command is given --cpu-wake-latency off too
+    (what auto gives a user without the udev rule). A real user: scripts/as_user.sh.
+    """
+    euid = os.geteuid() if euid is None else euid
+    cmd = list(cmd)
+    if euid == 0 and any(str(c).endswith("run_suite.sh") for c in cmd):
+        if "--cpu-wake-latency" in cmd:
+            cmd[cmd.index("--cpu-wake-latency") + 1] = "off"
+        else:
+            cmd += ["--cpu-wake-latency", "off"]
+    drop = ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice"] if euid == 0 else []
+    return ["prlimit", "--rtprio=0:0", "--", *drop, *cmd]
+
+
+def privileges_text(case: str, euid: int | None = None) -> str:
+    """How a case's processes ran: the user, CAP_SYS_NICE, RLIMIT_RTPRIO, the PM QoS device."""
+    import resource
+    euid = os.geteuid() if euid is None else euid
+    who = "root" if euid == 0 else f"uid {euid}"
+    if case == NON_ROOT:
+        return (f"{who}, CAP_SYS_NICE dropped, RLIMIT_RTPRIO 0"
+                + (", cpu_wake_latency off" if euid == 0 else ""))
+    soft = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
+    limit = "unlimited" if soft == resource.RLIM_INFINITY else str(soft)
+    from pneumatic_suspension_ros.nodes.scheduling import _has_cap_sys_nice
+    cap = "CAP_SYS_NICE" if _has_cap_sys_nice() else "no CAP_SYS_NICE"
+    return f"{who}, {cap}, RLIMIT_RTPRIO {limit}"
+
+
+#: a loop node's log lines that say its scheduling (nodes/scheduling.py, ecu_controller.c)
+_SCHED_LINES = (
+    (re.compile(r"running SCHED_FIFO at priority (\d+)"), "SCHED_FIFO {0}"),
+    (re.compile(r"SCHED_FIFO refused \((.*?)\); running at normal"), "normal ({0})"),
+    (re.compile(r"normal scheduling \((.*)\)$", re.M), "normal ({0})"),
+)
+#: the controller's summary line: how often its input went stale (each a 0 V fail-safe)
+_TRIPS = re.compile(r"stale (\d+) time\(s\)")
+
+
+def sched_from_log(text: str) -> str:
+    """What a node's log says it got: "SCHED_FIFO 20", "normal (why)", or "not said"."""
+    for pattern, fmt in _SCHED_LINES:
+        m = pattern.search(text)
+        if m:
+            return fmt.format(*m.groups())
+    return "not said"
+
+
+def sched_of(report: dict[str, str]) -> str:
+    """A /diagnostics scheduling report (scheduling.GOT) in one phrase."""
+    got = report.get("sched_got")
+    if got is None:
+        return "not said"
+    why = report.get("sched_why", "")
+    return got if got != "normal" or not why else f"normal ({why})"
+
+
+def failsafe_trips(controller_log: str) -> int | None:
+    """The controller's fail-safe trips from its summary line (None: no summary)."""
+    found = _TRIPS.findall(controller_log)
+    return int(found[-1]) if found else None
 
 
 def run_figures(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:

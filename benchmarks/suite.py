@@ -27,7 +27,8 @@ floor is measured with it too (floor --cpu-wake-latency on), and
 without it for reference (the machine as it idles by itself; the figures of
 earlier stops). --cpu-wake-latency on|off is run_suite.sh's option.
 
-    python -m benchmarks.suite [--duration 20] [--no-record] [--sched-priority N]
+    python -m benchmarks.suite [--duration 20] [--no-record] [--sched-priority auto|N]
+                               [--privileges both|as-is|non-root]
                                [--floor-seconds 5] [--out DIR] [--json FILE]
                                [--params FILE] [--fastdds-profile FILE] [--busy]
                                [--cpu-wake-latency auto|on|off]
@@ -42,6 +43,19 @@ floor, the realtime inside-window share and latency p50/p99/p99.9, each run's fi
 and the range over the pairs, and the C controller's targets (<= 20 us of CPU a tick;
 lockstep >= 1.3x the Python controller's rate in the same pair; realtime p99 below
 its). The figures above the table are the first Python run's, as before.
+
+--privileges both (the default) runs the realtime suite twice, side by side: as this
+process is (as-is: root here, so SCHED_FIFO 20 under run_suite's default
+--sched-priority auto, and the PM QoS request) and as an ordinary user gets it
+(non-root: the run_suite command under prlimit --rtprio=0 and, as root, setpriv
+dropping CAP_SYS_NICE and --cpu-wake-latency off, since root owns
+/dev/cpu_dma_latency; common.non_root_cmd), in alternating order over --pairs, and
+prints a table: each run's privileges and the scheduling plant and controller got
+(plant_stats.json's scheduling, the controller's log), the share of answers inside
+the window, late ticks and answers, the longest plant stall, the controller's
+fail-safe trips (the run's end trips it once), latency p50/p99/p99.9, the real-time
+factor and the load at start and end. The figures above it are the first case's.
+A real unprivileged user: scripts/as_user.sh -- python -m benchmarks.suite ...
 
 --busy runs the suite (not the floor) with one other busy process on the
 machine (`python -c 'while 1: pass'`, started and killed here): the load
@@ -65,15 +79,26 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from benchmarks.common import (
+    AS_IS,
+    NON_ROOT,
+    PRIVILEGES,
     aligned,
     busy_process,
+    failsafe_trips,
+    non_root_cmd,
     parser,
     positive,
+    privileges_text,
     run_figures,
     run_suite_cmd,
+    sched_from_log,
+    sched_of,
+    table_head,
+    table_row,
     write_json,
 )
 from benchmarks.floor import measure_floor, summary_lines
@@ -120,18 +145,23 @@ ECU_CPU_TARGET_US = 20.0
 ECU_LOCKSTEP_RATIO_TARGET = 1.3
 
 
-def run(mode: str, args: argparse.Namespace, out: Path, controller: str = "python") -> dict:
-    # always said: run_suite's realtime default is SCHED_FIFO 20 where allowed, and
-    # the loop's targets are for normal priority (0)
+def run(mode: str, args: argparse.Namespace, out: Path, controller: str = "python",
+        case: str = AS_IS) -> dict:
+    """One run_suite run; `case` NON_ROOT: with an ordinary user's privileges."""
+    # always said: run_suite's realtime default (auto) is SCHED_FIFO 20 where allowed
     extra = ["--sched-priority", str(args.sched_priority),
              "--cpu-wake-latency", args.cpu_wake_latency, "--controller", controller]
     if args.params:
         extra += ["--params", str(args.params)]
-    cmd = run_suite_cmd("2", mode, args.duration, out / mode, record=not args.no_record,
+    where = mode if case == AS_IS else f"{mode}_{case}"
+    cmd = run_suite_cmd("2", mode, args.duration, out / where, record=not args.no_record,
                         extra=extra)
+    if case == NON_ROOT:
+        cmd = non_root_cmd(cmd)
+    load = os.getloadavg()[0]
     t0 = time.monotonic()
-    (out / mode).mkdir(parents=True, exist_ok=True)
-    log = out / f"{mode}_run_suite.log"
+    (out / where).mkdir(parents=True, exist_ok=True)
+    log = out / f"{where}_run_suite.log"
     with log.open("w") as sink:
         proc = subprocess.Popen(cmd, stdout=sink, stderr=subprocess.STDOUT, text=True)
         exe = CONTROLLER_EXES[controller]  # the process that runs as pi_controller
@@ -143,11 +173,17 @@ def run(mode: str, args: argparse.Namespace, out: Path, controller: str = "pytho
     total = time.monotonic() - t0
     if proc.returncode != 0:
         sys.stderr.write(log.read_text())
-        raise SystemExit(f"bench_suite: {mode} run failed (exit {proc.returncode})")
-    run_dir = sorted(d for d in (out / mode).iterdir() if d.is_dir())[-1]
+        raise SystemExit(f"bench_suite: {mode} run ({case}) failed (exit {proc.returncode})")
+    run_dir = sorted(d for d in (out / where).iterdir() if d.is_dir())[-1]
     stats, metrics = run_figures(run_dir)
+    said = (run_dir / "pi_controller.log").read_text(errors="replace") \
+        if (run_dir / "pi_controller.log").is_file() else ""
     stats.update(script_wall_s=total, run_dir=str(run_dir), missing=metrics["missing"],
-                 controller=controller,
+                 controller=controller, case=case, privileges=privileges_text(case),
+                 load_start=load, load_end=os.getloadavg()[0],
+                 sched={"plant": sched_of(stats.get("scheduling", {})),
+                        "pi_controller": sched_from_log(said)},
+                 failsafe_trips=failsafe_trips(said),
                  complete=metrics["complete"], recorded=(run_dir / "bag").is_dir())
     stats.update(cpu_figures(monitors, stats, run_dir))
     return stats
@@ -289,6 +325,51 @@ def ecu_targets(pairs: list[dict[str, tuple[dict, dict]]]) -> list[tuple[str, bo
     ]
 
 
+def _fmt(value: object, fmt: str, unit: str = "") -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return format(value, fmt) + unit
+
+
+#: the realtime figures set side by side for each privilege case: (name, figure of a run)
+PRIVILEGE_FIGURES: tuple[tuple[str, Callable[[dict], str]], ...] = (
+    ("privileges", lambda rt: rt.get("privileges", "-")),
+    ("plant scheduling (sched_got)", lambda rt: rt.get("sched", {}).get("plant", "-")),
+    ("controller scheduling", lambda rt: rt.get("sched", {}).get("pi_controller", "-")),
+    ("plant PM QoS / timer slack",
+     lambda rt: f"{rt.get('scheduling', {}).get('cpu_wake_latency', '-')} / "
+                f"{rt.get('scheduling', {}).get('timer_slack', '-')}"),
+    ("answers inside the window", lambda rt: _fmt(100 * inside_window(rt), ".2f", " %")),
+    ("late ticks / late answers",
+     lambda rt: f"{rt['late_ticks']} / {rt['late_answers']} of {rt['samples']}"),
+    ("longest plant stall", lambda rt: _fmt(rt.get("max_lag_ms"), ".1f", " ms")),
+    ("fail-safe trips (the run's end: 1)", lambda rt: _fmt(rt.get("failsafe_trips"), "d")),
+    ("sample->command->plant p50/p99/p99.9",
+     lambda rt: "/".join(_fmt(rt.get(f"latency_{q}_ms"), ".2f") for q in ("p50", "p99", "p999"))
+     + " ms"),
+    ("real-time factor", lambda rt: _fmt(rt.get("real_time_factor"), ".3f")),
+    ("load average at start / end",
+     lambda rt: f"{_fmt(rt.get('load_start'), '.2f')} / {_fmt(rt.get('load_end'), '.2f')} "
+                f"on {os.cpu_count()} CPUs"),
+)
+
+
+def privilege_table(cases: dict[str, list[dict]]) -> list[str]:
+    """The realtime runs of each privilege case side by side (Markdown), one column a run.
+
+    Why one table: what only a grant delivers (docs/INSTALL.md, "Realtime
+    priority") is the difference between two columns taken under the same
+    load, minutes apart.
+    """
+    heads = [f"{case} #{i + 1}" if len(runs) > 1 else case
+             for case, runs in cases.items() for i in range(len(runs))]
+    columns = [rt for runs in cases.values() for rt in runs]
+    lines = table_head("realtime", *heads).splitlines()
+    lines += [table_row([name, *(figure(rt) for rt in columns)])
+              for name, figure in PRIVILEGE_FIGURES]
+    return lines
+
+
 def wake_held(setting: str) -> bool:
     """Whether the suite's loop nodes hold the PM QoS request (as they decide it)."""
     return wake_latency_wanted(setting) and os.access(CPU_DMA_LATENCY, os.W_OK)
@@ -306,12 +387,29 @@ def _controllers(choice: str | None) -> list[str]:
     return ["python"]
 
 
+def sched_priority(text: str) -> str:
+    """--sched-priority: auto or 0..99 (what run_suite.sh takes)."""
+    if text == "auto" or (text.isdigit() and int(text) <= 99):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: expected auto or 0-99")
+
+
+def privilege_cases(choice: str) -> list[str]:
+    """The privilege cases of --privileges, in the order of the first pair."""
+    return list(PRIVILEGES) if choice == "both" else [choice]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = parser(__doc__)
     p.add_argument("--duration", type=positive(), default=20.0, help="simulated seconds (20)")
     p.add_argument("--no-record", action="store_true", help="without bag_recorder")
-    p.add_argument("--sched-priority", type=int, default=0,
-                   help="SCHED_FIFO priority of plant/controller/road (0: normal)")
+    p.add_argument("--sched-priority", type=sched_priority, default="auto",
+                   help="SCHED_FIFO priority of plant/controller/road (0: normal; auto, "
+                        "run_suite's default: 20 in realtime where permitted)")
+    p.add_argument("--privileges", choices=(*PRIVILEGES, "both"), default="both",
+                   help="realtime as this process is (as-is), as an ordinary user would run it "
+                        "(non-root: CAP_SYS_NICE dropped, RLIMIT_RTPRIO 0, no PM QoS), or both "
+                        "side by side (default)")
     p.add_argument("--floor-seconds", type=positive(), default=5.0,
                    help="seconds of each bare ping-pong variant (5)")
     p.add_argument("--out", type=Path, default=None, help="run folders (default: a temp dir)")
@@ -355,11 +453,15 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(1.0)  # on the CPU before the suite starts
         load = os.getloadavg()[0]
         pairs: list[dict[str, tuple[dict, dict]]] = []
+        cases: dict[str, list[dict]] = {case: [] for case in privilege_cases(args.privileges)}
         for i in range(args.pairs):
             pair: dict[str, tuple[dict, dict]] = {}
             for c in (controllers if i % 2 == 0 else controllers[::-1]):
-                pair[c] = (run("lockstep", args, out / f"{c}{i}", c),
-                           run("realtime", args, out / f"{c}{i}", c))
+                lockstep = run("lockstep", args, out / f"{c}{i}", c)
+                # the privilege cases in alternating order too, each right after the other
+                for case in (list(cases) if i % 2 == 0 else list(cases)[::-1]):
+                    cases[case].append(run("realtime", args, out / f"{c}{i}", c, case))
+                pair[c] = (lockstep, cases[list(cases)[0]][-1])
             pairs.append(pair)
         ls, rt = pairs[0][controllers[0]]
     ratios = floor_ratios(ls, rt, floor)
@@ -380,6 +482,9 @@ def main(argv: list[str] | None = None) -> int:
          f"(target < {TARGETS['realtime_drift_ms']})"),
         ("realtime sample->command->plant p50/p99/p99.9",
          f"{rt['latency_p50_ms']:.3f}/{rt['latency_p99_ms']:.3f}/{rt['latency_p999_ms']:.3f} ms"),
+        ("realtime privileges and scheduling",
+         f"{rt['case']} ({rt['privileges']}): plant {rt['sched']['plant']}, controller "
+         f"{rt['sched']['pi_controller']}"),
         ("realtime answers later than answer_window", f"{rt['late_answers']} "
          f"({100 * inside_window(rt):.1f} % inside)"),
         ("idle CPUs (PM QoS request)",
@@ -418,7 +523,8 @@ def main(argv: list[str] | None = None) -> int:
           and abs(rt["drift_ms"]) < TARGETS["realtime_drift_ms"])
     print(f"  targets {'met' if ok else 'NOT met'}; run folders in {out}")
     print(f"  loop targets (load average {load:.2f} on {os.cpu_count()} CPUs"
-          + (", one busy process started here" if args.busy else "") + "):")
+          + (", one busy process started here" if args.busy else "")
+          + f"; realtime judged on the {rt['case']} run: plant {rt['sched']['plant']}):")
     for text, load_kind, met in LOOP_TARGETS:
         if (load_kind == "busy") != args.busy:  # stated for the other load
             verdict = "n/a    "
@@ -430,6 +536,12 @@ def main(argv: list[str] | None = None) -> int:
                 text += f" (reached {ratios['lockstep_rate_raw']:.2f}; the CPU a tick " \
                     f"allows {bound:.2f} with every CPU busy)"
         print(f"    {verdict}  {text}")
+    if len(cases) > 1 or args.privileges == NON_ROOT:
+        print(f"  realtime by privileges ({', '.join(cases)}; {controllers[0]} controller"
+              + (f", then {', '.join(controllers[1:])}" if len(controllers) > 1 else "")
+              + (", one busy process" if args.busy else "") + "; fail-safe trips count the "
+              "one at the run's end):")
+        print("\n".join("  " + line for line in privilege_table(cases)))
     if len(controllers) > 1 or args.pairs > 1:
         print(f"  controllers side by side ({args.pairs} pair(s), alternating order; load "
               f"average now {os.getloadavg()[0]:.2f}):")
@@ -440,7 +552,7 @@ def main(argv: list[str] | None = None) -> int:
                            "pairs": [{c: {"lockstep": a, "realtime": b}
                                       for c, (a, b) in pair.items()} for pair in pairs],
                            "floors": {"off": floors[False], "on": floors.get(True)},
-                           "held": held, "ratios": ratios})
+                           "held": held, "ratios": ratios, "privileges": cases})
     return 0
 
 
