@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Run a command of this repository as a real unprivileged user, in that user's own clone.
 #
-#   sudo scripts/as_user.sh [--user NAME] [--python PY] [--rtprio N] [--no-setup] [--] CMD...
+#   sudo scripts/as_user.sh [--user NAME] [--python PY] [--rtprio N] [--busy] [--no-setup]
+#                           [--] CMD...
 #
-# e.g. sudo scripts/as_user.sh -- scripts/run_suite.sh --mode realtime --duration 60
-#      sudo scripts/as_user.sh -- python -m benchmarks.suite --busy --priv-cases default
+# e.g. sudo scripts/as_user.sh --busy -- scripts/run_suite.sh --mode realtime --duration 60
+#      sudo scripts/as_user.sh -- python -m benchmarks.suite --busy
 #
 # Why: an ordinary user has no CAP_SYS_NICE, an RLIMIT_RTPRIO of 0 and no
 # write access to /dev/cpu_dma_latency, and the loop's figures differ with
@@ -20,7 +21,9 @@
 #      shell's pip settings (PIP_*: the local indexes and wheels) passed on;
 #   4. as the user, in the clone with scripts/env.sh sourced: CMD, under
 #      RLIMIT_RTPRIO N (default 0, what limits.conf gives a user without a
-#      grant; --rtprio 50 emulates the documented limits.conf line).
+#      grant; --rtprio 50 emulates the documented limits.conf line); --busy: beside
+#      one busy process of the same user (python3 -c 'while 1: pass'), killed when
+#      CMD ends (the "one busy process" load of docs/INSTALL.md's figures).
 # Nothing of this checkout is written. Exit status: CMD's.
 set -euo pipefail
 
@@ -29,6 +32,7 @@ USER_NAME=psruser
 PY=/usr/bin/python3
 RTPRIO=0
 SETUP=1
+BUSY=0
 LIMIT=""  # RLIMIT_RTPRIO around the command only (below)
 
 usage() { sed -n '2,/^set -euo/p' "${BASH_SOURCE[0]}" | sed '$d; s/^# \{0,1\}//'; }
@@ -40,6 +44,7 @@ while [ $# -gt 0 ]; do
         --python) PY="${2:?--python needs an interpreter}"; shift 2 ;;
         --rtprio) RTPRIO="${2:?--rtprio needs a number}"; shift 2 ;;
         --no-setup) SETUP=0; shift ;;
+        --busy) BUSY=1; shift ;;
         -h|--help) usage; exit 0 ;;
         --) shift; break ;;
         -*) die "unknown option $1 (--help)" ;;
@@ -78,10 +83,10 @@ git -C "$ROOT" bundle create --quiet "$BUNDLE" HEAD 2>/dev/null \
 chmod 644 "$BUNDLE"
 if [ -d "$DEST/.git" ]; then
     as_user git -C "$DEST" fetch --quiet "$BUNDLE" HEAD
-    as_user git -C "$DEST" checkout --quiet --force --detach FETCH_HEAD
+    as_user git -C "$DEST" -c advice.detachedHead=false checkout --quiet --force --detach FETCH_HEAD
 else
-    as_user git clone --quiet "$BUNDLE" "$DEST"
-    as_user git -C "$DEST" checkout --quiet --detach "$COMMIT"
+    as_user git -c advice.detachedHead=false clone --quiet "$BUNDLE" "$DEST"
+    as_user git -C "$DEST" -c advice.detachedHead=false checkout --quiet --detach "$COMMIT"
 fi
 [ "$(as_user git -C "$DEST" rev-parse HEAD)" = "$COMMIT" ] || die "$DEST is not at $COMMIT"
 echo "as_user: $USER_NAME (uid $(id -u "$USER_NAME")) in $DEST at ${COMMIT:0:12}" \
@@ -100,5 +105,12 @@ echo "as_user: as $USER_NAME: $(as_user bash -c 'echo "RLIMIT_RTPRIO $(ulimit -r
     || echo "cpu_dma_latency not writable"' | tr '\n' ' ')- $(uptime | sed 's/.*load/load/')"
 rc=0
 # shellcheck disable=SC2016  # expanded by the user's shell
-as_user bash -c 'cd "$1" && shift && source scripts/env.sh && "$@"' _ "$DEST" "$@" || rc=$?
+as_user bash -c 'cd "$1" && busy="$2" && shift 2 && source scripts/env.sh
+    if [ "$busy" = 1 ]; then
+        python3 -c "while 1: pass" & pid=$!
+        trap "kill $pid 2>/dev/null" EXIT
+        echo "as_user: one busy process beside the command (pid $pid)"
+    fi
+    "$@"' _ "$DEST" "$BUSY" "$@" || rc=$?
+echo "as_user: done (exit $rc) - $(uptime | sed 's/.*load/load/')"
 exit "$rc"
