@@ -111,6 +111,6 @@ as_user bash -c 'cd "$1" && busy="$2" && shift 2 && source scripts/env.sh
         trap "kill $pid 2>/dev/null" EXIT
         echo "as_user: one busy process beside the command (pid $pid)"
     fi
-    "$@"' _ "$DEST" "$BUSY" "$@" || rc=$?
+    status=0; "$@" || status=$?; exit "$status"' _ "$DEST" "$BUSY" "$@" || rc=$?
 echo "as_user: done (exit $rc) - $(uptime | sed 's/.*load/load/')"
 exit "$rc"
