@@ -15,7 +15,7 @@ from benchmarks.common import ROOT, module_cmd
 
 #: every benchmark, in the order `make bench` runs them (quick ones first)
 BENCHMARKS = ("wire", "valve_input", "plant", "hotloop", "floor", "recorder", "failsafe",
-              "realtime_model", "suite", "soak")
+              "realtime_model", "suite", "knobs", "soak")
 
 
 def main(argv: list[str] | None = None) -> int:
