@@ -58,3 +58,23 @@ def test_the_readme_is_short_and_its_links_lead_somewhere() -> None:
     assert links, "README.md links nothing (the pattern or the README changed)"
     for link in links:
         assert (ROOT / link).exists(), f"README.md links {link}, which does not exist"
+
+
+#: the cases a realtime figure is taken in (docs/BENCHMARKS.md, "Which case")
+REALTIME_CASES = ("SCHED_FIFO 20, root", "normal priority, root", "normal priority, non-root")
+
+
+def test_every_realtime_benchmark_figure_says_its_case() -> None:
+    """Each benchmark entry of docs/BENCHMARKS.md with a realtime figure names the
+    privileges it was taken with: they decide the figure (docs/INSTALL.md)."""
+    text = (ROOT / "docs" / "BENCHMARKS.md").read_text()
+    assert all(case in text for case in REALTIME_CASES)
+    entries = re.findall(r"^- `benchmarks/(\w+)\.py`:(.*?)(?=^- `|\Z)", text, re.S | re.M)
+    assert {name for name, _ in entries} >= {"suite", "recorder", "soak", "realtime_model"}
+    for name, body in entries:
+        if re.search(r"\brealtime\b", body) and re.search(r"[Mm]easured", body):
+            flat = " ".join(body.split()).replace("**", "")
+            assert any(case in flat for case in REALTIME_CASES), \
+                f"benchmarks/{name}.py's figures do not say their case ({REALTIME_CASES})"
+    readme = README.read_text()
+    assert "SCHED_FIFO 20 or normal priority, root or non-root" in readme
