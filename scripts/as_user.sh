@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Run a command of this repository as a real unprivileged user, in that user's own clone.
 #
-#   sudo scripts/as_user.sh [--user NAME] [--python PY] [--rtprio N] [--busy] [--no-setup]
-#                           [--] CMD...
+#   sudo scripts/as_user.sh [--user NAME] [--python PY] [--rtprio N] [--cap-sys-nice]
+#                           [--busy] [--no-setup] [--] CMD...
 #
 # e.g. sudo scripts/as_user.sh --busy -- scripts/run_suite.sh --mode realtime --duration 60
 #      sudo scripts/as_user.sh -- python -m benchmarks.suite --busy
@@ -21,7 +21,10 @@
 #      shell's pip settings (PIP_*: the local indexes and wheels) passed on;
 #   4. as the user, in the clone with scripts/env.sh sourced: CMD, under
 #      RLIMIT_RTPRIO N (default 0, what limits.conf gives a user without a
-#      grant; --rtprio 50 emulates the documented limits.conf line); --busy: beside
+#      grant; --rtprio 50 emulates the documented limits.conf line, where root holds
+#      CAP_SYS_RESOURCE to raise the limit); --cap-sys-nice: the user's command holds
+#      CAP_SYS_NICE as an ambient capability (setpriv), as systemd's
+#      AmbientCapabilities=CAP_SYS_NICE grants it; --busy: beside
 #      one busy process of the same user (python3 -c 'while 1: pass'), killed when
 #      CMD ends (the "one busy process" load of docs/INSTALL.md's figures).
 # Nothing of this checkout is written. Exit status: CMD's.
@@ -33,6 +36,8 @@ PY=/usr/bin/python3
 RTPRIO=0
 SETUP=1
 BUSY=0
+CAPS=0
+RUN_WITH_CAP=0  # the command only (below), not the setup
 LIMIT=""  # RLIMIT_RTPRIO around the command only (below)
 
 usage() { sed -n '2,/^set -euo/p' "${BASH_SOURCE[0]}" | sed '$d; s/^# \{0,1\}//'; }
@@ -45,6 +50,7 @@ while [ $# -gt 0 ]; do
         --rtprio) RTPRIO="${2:?--rtprio needs a number}"; shift 2 ;;
         --no-setup) SETUP=0; shift ;;
         --busy) BUSY=1; shift ;;
+        --cap-sys-nice) CAPS=1; shift ;;
         -h|--help) usage; exit 0 ;;
         --) shift; break ;;
         -*) die "unknown option $1 (--help)" ;;
@@ -70,7 +76,12 @@ as_user() {
     while IFS='=' read -r name _; do
         pass+=("$name=${!name}")
     done < <(env | grep -E '^PIP_[A-Z_]*=' || true)
-    ${LIMIT:+prlimit --rtprio="$LIMIT:$LIMIT" --} runuser -u "$USER_NAME" -- env -i HOME="$HOME_DIR" USER="$USER_NAME" LOGNAME="$USER_NAME" \
+    local runas=(runuser -u "$USER_NAME" --)
+    if [ "$RUN_WITH_CAP" -eq 1 ]; then
+        runas=(setpriv --reuid="$USER_NAME" --regid="$(id -g "$USER_NAME")" --init-groups
+               --inh-caps=+sys_nice --ambient-caps=+sys_nice --)
+    fi
+    ${LIMIT:+prlimit --rtprio="$LIMIT:$LIMIT" --} "${runas[@]}" env -i HOME="$HOME_DIR" USER="$USER_NAME" LOGNAME="$USER_NAME" \
         PATH=/usr/local/bin:/usr/bin:/bin LANG=C.UTF-8 TERM="${TERM:-dumb}" \
         ${ROS_DOMAIN_ID:+ROS_DOMAIN_ID="$ROS_DOMAIN_ID"} "${pass[@]}" "$@"
 }
@@ -97,8 +108,12 @@ if [ "$SETUP" -eq 1 ]; then
 fi
 
 # the limit set by root around runuser (the user could only lower it), as PAM's
-# limits.conf would have set it at login
+# limits.conf would have set it at login; above the hard limit it needs CAP_SYS_RESOURCE
+# (a container may not grant it)
+prlimit --rtprio="$RTPRIO:$RTPRIO" -- true 2>/dev/null \
+    || die "--rtprio $RTPRIO: cannot raise RLIMIT_RTPRIO above the hard limit $(ulimit -Hr) here (no CAP_SYS_RESOURCE); grant it in limits.conf instead (docs/INSTALL.md)"
 LIMIT="$RTPRIO"
+RUN_WITH_CAP="$CAPS"
 echo "as_user: as $USER_NAME: $(as_user bash -c 'echo "RLIMIT_RTPRIO $(ulimit -r)," \
     "$(grep CapEff /proc/self/status | tr -s "\t " " "),"; \
     test -w /dev/cpu_dma_latency && echo "cpu_dma_latency writable" \
