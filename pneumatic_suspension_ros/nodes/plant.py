@@ -52,6 +52,8 @@ from .scheduling import (
     hold_cpu_wake_latency,
     pin_process,
     sched_priority_param,
+    scheduling_values,
+    timer_slack_param,
 )
 from .stamps import stamp_of
 from .suspension_node import SuspensionNode
@@ -66,7 +68,7 @@ class PlantNode(SuspensionNode, ManagedHardware):
     GROUPS = ("vehicle", "air_spring", "actuator")
     USE_SIM_TIME_IN_LOCKSTEP = False  # the plant is the clock source
     NODE_PARAMS = (*node_params(PlantSettings), sched_priority_param(), cpu_affinity_param(),
-                   cpu_wake_latency_param(), autostart_param())
+                   cpu_wake_latency_param(), timer_slack_param(), autostart_param())
     DEFERS_START_ERRORS = True
 
     def __init__(self) -> None:
@@ -230,7 +232,8 @@ class PlantNode(SuspensionNode, ManagedHardware):
 
     def on_shutdown(self) -> None:
         if self.core is not None:  # (unconfigured: no run, nothing to say)
-            self.core.write_stats()
+            # what the process asked for and got, beside the timing it gave (benchmarks.suite)
+            self.core.write_stats({"scheduling": scheduling_values()})
 
 
 def main(argv: list[str] | None = None) -> None:
