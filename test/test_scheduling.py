@@ -122,3 +122,86 @@ def test_a_refused_fifo_says_why_in_the_log_and_the_report():
     assert doc["got"] == {"sched_asked": "SCHED_FIFO 20", "sched_got": "normal",
                           "sched_why": why}, doc
     assert any(why in line and "INSTALL.md" in line for line in doc["log"]), doc["log"]
+
+
+SLICE = r"""
+import json, os, sys, threading, time
+from pneumatic_suspension_ros.nodes import scheduling
+
+class Log:
+    lines = []
+    def info(self, text): self.lines.append(text)
+    def warning(self, text): self.lines.append(text)
+
+if sys.argv[1] == "ignored":  # a kernel before 6.12: the request is accepted, the slice stays
+    calls = scheduling._sched_attr_calls()
+    scheduling._sched_attr_calls = lambda: (calls[0], lambda tid: 0)
+started = threading.Event()
+threading.Thread(target=lambda: (started.set(), time.sleep(5)), daemon=True).start()
+started.wait()  # a thread of the middleware's, there before the request
+ok = scheduling.set_realtime_priority(0, Log()) or scheduling.set_fair_slice(
+    int(sys.argv[2]), Log())
+later = {}
+t = threading.Thread(target=lambda: later.update(tid=threading.get_native_id(), slice=[
+    line for line in open(f"/proc/self/task/{threading.get_native_id()}/sched")
+    if line.startswith("se.slice")]))
+t.start(); t.join()
+slices = {}
+for tid in os.listdir("/proc/self/task"):
+    try:  # the joined thread may still be listed, its files gone
+        lines = open(f"/proc/self/task/{tid}/sched").readlines()
+    except FileNotFoundError:
+        continue
+    slices[tid] = next(int(x.split(":")[1]) for x in lines if x.startswith("se.slice"))
+print(json.dumps({"ok": ok, "got": scheduling.scheduling_values(), "log": Log.lines,
+                  "slices": slices, "later": int(later["slice"][0].split(":")[1])}))
+"""
+
+
+def _slice_child(*args: str) -> dict:
+    """SLICE in a child as an unprivileged user would run it (CAP_SYS_NICE dropped, where
+    setpriv is there): the slice must need no privilege."""
+    drop = (["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice"]
+            if shutil.which("setpriv") else [])
+    out = subprocess.run([*drop, sys.executable, "-c", SLICE, *args], capture_output=True,
+                         text=True, timeout=60, env=dict(os.environ))
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _custom_slices() -> bool:
+    """Linux >= 6.12 honours sched_attr.sched_runtime for SCHED_OTHER."""
+    major, minor = (int(x) for x in os.uname().release.split(".")[:2])
+    return (major, minor) >= (6, 12)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/sched"), reason="no /proc/<pid>/sched")
+def test_normal_priority_asks_every_thread_for_a_short_slice_without_privilege():
+    """Every thread (those there before too) and every thread made after get the slice,
+    and the report says so; on a kernel that ignores it the report says that."""
+    if not _custom_slices():
+        pytest.skip(f"Linux {os.uname().release} has no custom EEVDF slices (>= 6.12)")
+    doc = _slice_child("honoured", "250")
+    assert doc["ok"] is True, doc
+    assert set(doc["slices"].values()) == {250_000}, doc["slices"]
+    assert doc["later"] == 250_000, doc
+    assert doc["got"]["sched_got"] == "normal, slice 250 us", doc["got"]
+    assert any("250 us EEVDF slice" in line for line in doc["log"]), doc["log"]
+    # below the kernel's least slice: asked for as the least (0.1 ms)
+    assert _slice_child("honoured", "1")["got"]["sched_got"] == "normal, slice 100 us"
+
+
+def test_a_kernel_that_keeps_its_slice_is_reported_not_hidden():
+    doc = _slice_child("ignored", "100")
+    assert doc["ok"] is False, doc
+    assert doc["got"]["sched_got"] == "normal", doc["got"]
+    assert doc["got"]["sched_why"].endswith(
+        "; sched_slice_us 100: this kernel (" + os.uname().release + ") keeps its default "
+        "slice (custom slices need Linux >= 6.12)"), doc["got"]
+    assert any("the kernel's default slice stays" in line for line in doc["log"]), doc["log"]
+
+
+def test_slice_zero_leaves_the_kernel_default():
+    doc = _slice_child("honoured", "0")
+    assert doc["ok"] is False and doc["got"]["sched_got"] == "normal", doc
+    assert len(set(doc["slices"].values())) == 1 and doc["later"] in doc["slices"].values(), doc

@@ -30,6 +30,8 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <sys/syscall.h>
+#include <sys/utsname.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -355,7 +357,83 @@ static int each_thread(int fifo, int cpu) {
     return refused;
 }
 
-static void set_realtime_priority(int64_t priority) {
+/* struct sched_attr (linux/sched/types.h); glibc has no wrapper for sched_setattr */
+typedef struct {
+    uint32_t size, sched_policy;
+    uint64_t sched_flags;
+    int32_t sched_nice;
+    uint32_t sched_priority;
+    uint64_t sched_runtime, sched_deadline, sched_period;
+    uint32_t sched_util_min, sched_util_max;
+} ecu_sched_attr;
+
+/* scheduling.set_fair_slice: the EEVDF slice `slice_us` on every thread (normal priority) */
+static void set_fair_slice(int64_t slice_us) {
+#if defined(SYS_sched_setattr) && defined(SYS_sched_getattr)
+    DIR *d;
+    struct dirent *e;
+    int refused = 0;
+    ecu_sched_attr back;
+    uint64_t ns = (uint64_t)(slice_us < 100 ? 100 : slice_us) * 1000u;
+    char why[SCHED_TEXT];
+    if (slice_us <= 0) {
+        return;
+    }
+    d = opendir("/proc/self/task");
+    if (d == NULL) {
+        refused = errno;
+    }
+    while (d != NULL && (e = readdir(d)) != NULL) {
+        ecu_sched_attr a;
+        pid_t tid;
+        if (e->d_name[0] == '.') {
+            continue;
+        }
+        tid = (pid_t)atoi(e->d_name);
+        memset(&a, 0, sizeof a);
+        a.size = (uint32_t)sizeof a;
+        a.sched_policy = SCHED_OTHER;
+        errno = 0;
+        a.sched_nice = (int32_t)getpriority(PRIO_PROCESS, (id_t)tid);  /* keep the nice value */
+        a.sched_runtime = ns;
+        if (syscall(SYS_sched_setattr, tid, &a, 0u) != 0 && !refused) {
+            refused = errno;
+        }
+    }
+    if (d != NULL) {
+        closedir(d);
+    }
+    memset(&back, 0, sizeof back);
+    if (refused) {
+        snprintf(why, sizeof why, "sched_slice_us %lld: refused ([Errno %d] %s)",
+                 (long long)slice_us, refused, strerror(refused));
+    } else if (syscall(SYS_sched_getattr, 0, &back, (unsigned)sizeof back, 0u) != 0
+               || back.sched_runtime != ns) {
+        struct utsname u;
+        snprintf(why, sizeof why, "sched_slice_us %lld: this kernel (%s) keeps its default "
+                 "slice (custom slices need Linux >= 6.12)", (long long)slice_us,
+                 uname(&u) == 0 ? u.release : "?");
+    } else {
+        LOG_INFO("normal priority with a %llu us EEVDF slice (sched_slice_us)",
+                 (unsigned long long)(ns / 1000u));
+        snprintf(sched_report.got, SCHED_TEXT, "normal, slice %llu us",
+                 (unsigned long long)(ns / 1000u));
+        return;
+    }
+    LOG_WARN("%s; the kernel's default slice stays", why);
+    if (sched_report.why[0]) {
+        size_t used = strlen(sched_report.why);
+        snprintf(sched_report.why + used, SCHED_TEXT - used, "; %s", why);
+    } else {
+        snprintf(sched_report.why, SCHED_TEXT, "%s", why);
+    }
+#else
+    (void)slice_us;
+#endif
+}
+
+/* 1 when SCHED_FIFO was granted */
+static int set_realtime_priority(int64_t priority) {
     int refused;
     char why[96];
     if (priority <= 0) {
@@ -364,7 +442,7 @@ static void set_realtime_priority(int64_t priority) {
         fifo_permission(1, why, sizeof why);  /* would any FIFO priority be granted here? */
         snprintf(sched_report.why, SCHED_TEXT, "sched_priority 0%s%s",
                  why[0] ? "; SCHED_FIFO not permitted: " : "", why);
-        return;
+        return 0;
     }
     snprintf(sched_report.asked, SCHED_TEXT, "SCHED_FIFO %lld", (long long)priority);
     refused = each_thread((int)priority, -1);
@@ -376,10 +454,11 @@ static void set_realtime_priority(int64_t priority) {
                  "priority (docs/INSTALL.md, 'Realtime priority')", (long long)priority, why);
         snprintf(sched_report.got, SCHED_TEXT, "normal");
         snprintf(sched_report.why, SCHED_TEXT, "%s", why);
-        return;
+        return 0;
     }
     LOG_INFO("running SCHED_FIFO at priority %lld", (long long)priority);
     snprintf(sched_report.got, SCHED_TEXT, "SCHED_FIFO %lld", (long long)priority);
+    return 1;
 }
 
 /* the controller's CPU: the second allowed one, only when asked (on) */
@@ -1831,7 +1910,9 @@ int main(int argc, char **argv) {
              sizeof(psr_real) == sizeof(double) ? "double" : "float",
              rcl_node_get_fully_qualified_name(&n->node));
     LOG_INFO("%s", note);
-    set_realtime_priority(n->set.sched_priority);
+    if (!set_realtime_priority(n->set.sched_priority)) {
+        set_fair_slice(n->set.sched_slice_us);
+    }
     if (!n->set.autostart) {
         LOG_INFO("unconfigured: waiting for a lifecycle client (pneumatic-suspension lifecycle "
                  "%s configure)", n->name);

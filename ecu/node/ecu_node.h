@@ -91,6 +91,7 @@ typedef struct {
     double actuation_delay_ticks;
     /* the node's own */
     int64_t sched_priority;
+    int64_t sched_slice_us;
     char cpu_affinity[8], cpu_wake_latency[8];
     int64_t stale_ticks;
     double max_abs_accel, failsafe_period;

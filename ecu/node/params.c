@@ -46,6 +46,7 @@ static const spec RUN[] = {
 /* pi_controller.NODE_PARAMS, in its order */
 static const spec NODE[] = {
     {"sched_priority", K_INT, OFF(sched_priority), 0, 99, 0, "", NULL, 0},
+    {"sched_slice_us", K_INT, OFF(sched_slice_us), 0, 100000, 0, "us", NULL, 0},
     {"cpu_affinity", K_CHOICE, OFF(cpu_affinity), 0, 0, 0, "", SETTINGS, 0},
     {"cpu_wake_latency", K_CHOICE, OFF(cpu_wake_latency), 0, 0, 0, "", SETTINGS, 0},
     {"stale_ticks", K_INT, OFF(stale_ticks), 1, 1e6, 0, "ticks", NULL, 0},
@@ -90,6 +91,7 @@ void ecu_settings_default(ecu_settings *s) {
     strcpy(s->mode, "lockstep");
     s->actuation_delay_ticks = -1.0;
     s->sched_priority = 0;
+    s->sched_slice_us = 100;  /* scheduling.SLICE_DEFAULT_US */
     strcpy(s->cpu_affinity, "auto");
     strcpy(s->cpu_wake_latency, "auto");
     s->stale_ticks = 10;

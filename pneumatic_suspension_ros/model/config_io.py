@@ -54,17 +54,17 @@ NODE_PARAMETERS: dict[str, set[str]] = {
     ALL_NODES: {"use_sim_time"},
     # names owned by nodes/road_profile.py, plant.py, pi_controller.py, rms_metrics.py
     "road_profile": {"lookahead", "wait_subscribers", "exit_on_complete", "frame_id",
-                     "sched_priority", "max_clock_jump"},
+                     "sched_priority", "sched_slice_us", "max_clock_jump"},
     "plant": {"commander_node",  # loop/commander.py
               "clock_every", "wait_state_subscribers", "wait_accel_subscribers",
               "wait_displacement_subscribers", "wait_pressure_subscribers",
               "wait_actuator_subscribers", "wait_valve_publishers",
               "wait_timeout", "stall_timeout", "stats_path", "frame_id", "sched_priority",
-              "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height",
+              "sched_slice_us", "answer_window", "settle_time", "max_abs_valve_voltage", "max_abs_road_height",
               "cpu_affinity", "cpu_wake_latency"},
     # the input guards (docs/HIL.md)
-    "pi_controller": {"sched_priority", "cpu_affinity", "cpu_wake_latency", "stale_ticks",
-                      "max_abs_accel", "failsafe_period", "wait_valve_subscribers", "start_timeout",
+    "pi_controller": {"sched_priority", "sched_slice_us", "cpu_affinity", "cpu_wake_latency",
+                      "stale_ticks", "max_abs_accel", "failsafe_period", "wait_valve_subscribers", "start_timeout",
                       "idle_timeout", "actuator_pairing", "actuator_max_age_ticks", "autostart"},
     "rms_metrics": {"source", "summary_path", "label", "publish_period", "exit_on_complete",
                     "take_period",

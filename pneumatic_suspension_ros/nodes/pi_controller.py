@@ -71,6 +71,7 @@ from .scheduling import (
     hold_cpu_wake_latency,
     pin_process,
     sched_priority_param,
+    sched_slice_param,
 )
 from .suspension_node import SuspensionNode
 from .dds_transport import HEARTBEAT_WRITER, avoid_shared_memory, use_heartbeat_profile
@@ -98,7 +99,7 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
     GROUPS = ("controller",)
     MUTABLE_GROUPS = ("controller",)
     NODE_PARAMS = (
-        sched_priority_param(),
+        sched_priority_param(), sched_slice_param(),
         cpu_affinity_param(),
         cpu_wake_latency_param(),
         NodeParam("stale_ticks", 10,

@@ -37,6 +37,7 @@ from .scheduling import (
     hold_cpu_wake_latency,
     pin_process,
     sched_priority_param,
+    sched_slice_param,
 )
 from .stamps import stamp_of
 from .suspension_node import SuspensionNode
@@ -50,7 +51,7 @@ class PlantNode(SuspensionNode):
     NAME = "plant"
     GROUPS = ("vehicle", "air_spring", "actuator")
     USE_SIM_TIME_IN_LOCKSTEP = False  # the plant is the clock source
-    NODE_PARAMS = (*node_params(PlantSettings), sched_priority_param(), cpu_affinity_param(),
+    NODE_PARAMS = (*node_params(PlantSettings), sched_priority_param(), sched_slice_param(), cpu_affinity_param(),
                    cpu_wake_latency_param())
 
     def __init__(self) -> None:

@@ -18,7 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ..model.config_io import load_suite_config
 from ..model.params import ParameterError
-from .scheduling import set_realtime_priority
+from .scheduling import set_fair_slice, set_realtime_priority
 from .stop import EXIT_ERROR, EXIT_OK, EXIT_USAGE, STOP, StopFlag
 
 if TYPE_CHECKING:
@@ -106,8 +106,10 @@ def run_node(node_cls: type[ParamNode], argv: Sequence[str] | None = None) -> in
                 _error(prog, str(exc).splitlines()[0])
                 return EXIT_ERROR
             raise
-        if "sched_priority" in node.node_values:
-            set_realtime_priority(node.node_values["sched_priority"], node.get_logger())
+        values = node.node_values
+        if "sched_priority" in values and not set_realtime_priority(
+                values["sched_priority"], node.get_logger()) and "sched_slice_us" in values:
+            set_fair_slice(values["sched_slice_us"], node.get_logger())
         try:
             return node.run()
         except KeyboardInterrupt:

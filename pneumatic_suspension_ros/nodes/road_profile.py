@@ -25,7 +25,7 @@ from .hot_loop import HotLoop
 from .params import NodeParam
 from .process import STOP, run_node
 from .qos import QOS_CLOCK, QOS_SAMPLES
-from .scheduling import sched_priority_param
+from .scheduling import sched_priority_param, sched_slice_param
 from .stamps import index_of
 from .suspension_node import SuspensionNode
 
@@ -50,7 +50,7 @@ class RoadProfileNode(SuspensionNode):
         NodeParam("max_clock_jump", 1.0,
                   "lockstep: refuse a /clock this far ahead of the last good one", 1e-3, 1e6,
                   "s"),
-        sched_priority_param(),
+        sched_priority_param(), sched_slice_param(),
     )
 
     def __init__(self) -> None:

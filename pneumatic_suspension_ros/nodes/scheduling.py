@@ -8,6 +8,7 @@ run on another CPU than the data they hand over.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import struct
 from collections.abc import Callable, Collection
@@ -59,6 +60,10 @@ def scheduling_values() -> dict[str, str]:
     """The process's scheduling as /diagnostics key-values (sched_*, cpu_*)."""
     return dict(GOT)
 
+#: sched_slice_us unless set: what the loop nodes ask for at normal priority (measured in
+#: docs/INSTALL.md, "Normal priority")
+SLICE_DEFAULT_US = 100
+
 #: the values of cpu_affinity and cpu_wake_latency
 SETTINGS = ("auto", "on", "off")
 #: which of the allowed CPUs each loop role takes (index into the sorted allowed set)
@@ -73,6 +78,19 @@ def sched_priority_param() -> NodeParam:
     return NodeParam("sched_priority", 0,
                      "SCHED_FIFO priority of the process (0: normal scheduling); for realtime "
                      "runs on a loaded machine (needs root or CAP_SYS_NICE)", 0, 99)
+
+
+#: sched_slice_us's range: the kernel clamps a custom slice to 0.1-100 ms (0: its default)
+SLICE_MIN_US, SLICE_MAX_US = 100, 100_000
+
+
+def sched_slice_param() -> NodeParam:
+    return NodeParam("sched_slice_us", SLICE_DEFAULT_US,
+                     "at normal priority (SCHED_FIFO not asked or refused), the EEVDF time "
+                     "slice every thread asks for, in us (Linux >= 6.12, no privilege "
+                     "needed): a short slice lets a waking tick preempt a CPU-bound "
+                     "neighbour instead of waiting out its slice; 0 = the kernel's default",
+                     0, SLICE_MAX_US, "us")
 
 
 def cpu_affinity_param() -> NodeParam:
@@ -224,6 +242,79 @@ def pin_process(role: str, setting: str, mode: str, logger: Any) -> int | None:
 NORMAL_PRIORITY_THREADS = ("dds.asyn",)
 
 
+class _SchedAttr(ctypes.Structure):
+    """struct sched_attr (linux/sched/types.h): what sched_setattr(2) takes."""
+
+    _fields_ = [("size", ctypes.c_uint32), ("sched_policy", ctypes.c_uint32),
+                ("sched_flags", ctypes.c_uint64), ("sched_nice", ctypes.c_int32),
+                ("sched_priority", ctypes.c_uint32), ("sched_runtime", ctypes.c_uint64),
+                ("sched_deadline", ctypes.c_uint64), ("sched_period", ctypes.c_uint64),
+                ("sched_util_min", ctypes.c_uint32), ("sched_util_max", ctypes.c_uint32)]
+
+
+#: sched_setattr / sched_getattr (asm/unistd_64.h; the same numbers on x86-64 and arm64's
+#: generic table are 314/315 and 274/275)
+_SYSCALLS = {"x86_64": (314, 315), "aarch64": (274, 275)}
+
+
+def _sched_attr_calls() -> tuple[Callable[[int, int], int], Callable[[int], int]] | None:
+    """(set slice ns of a thread -> errno, read a thread's slice ns) or None off Linux."""
+    numbers = _SYSCALLS.get(os.uname().machine)
+    if numbers is None:
+        return None
+    libc = ctypes.CDLL(None, use_errno=True)
+    set_nr, get_nr = numbers
+
+    def set_slice(tid: int, ns: int) -> int:
+        nice = os.getpriority(os.PRIO_PROCESS, tid)  # sched_setattr sets nice too: keep it
+        attr = _SchedAttr(size=ctypes.sizeof(_SchedAttr), sched_policy=os.SCHED_OTHER,
+                          sched_nice=nice, sched_runtime=ns)
+        return 0 if libc.syscall(set_nr, tid, ctypes.byref(attr), 0) == 0 else ctypes.get_errno()
+
+    def get_slice(tid: int) -> int:
+        attr = _SchedAttr()
+        if libc.syscall(get_nr, tid, ctypes.byref(attr), ctypes.sizeof(_SchedAttr), 0) != 0:
+            return -1
+        return int(attr.sched_runtime)
+
+    return set_slice, get_slice
+
+
+def set_fair_slice(slice_us: int, logger: Any) -> bool:
+    """Ask the EEVDF scheduler for a `slice_us` time slice on every thread; True if granted.
+
+    Why: at normal priority beside a CPU-bound process, a tick that wakes
+    waits until the neighbour's slice (about 3 ms, longer the more CPUs)
+    ends before it runs. A task whose own slice is shorter gets an earlier
+    virtual deadline and, since Linux 6.12, preempts on wake-up; it gets no
+    more CPU than before, only sooner, so an unprivileged user may ask. On
+    older kernels the request is accepted and ignored: read back to know.
+    """
+    if slice_us <= 0:
+        return False
+    ns = max(slice_us, SLICE_MIN_US) * 1000
+    calls = _sched_attr_calls()
+    if calls is None:
+        why = f"sched_slice_us {slice_us}: no sched_setattr on {os.uname().machine}"
+    else:
+        set_slice, get_slice = calls
+        errors: list[int] = []
+        refused = _each_thread(lambda tid: errors.append(set_slice(tid, ns)))
+        failed = refused or next((e for e in errors if e), 0)
+        if failed:
+            why = f"sched_slice_us {slice_us}: refused ({os.strerror(failed) if isinstance(failed, int) else failed})"
+        elif get_slice(0) != ns:
+            why = (f"sched_slice_us {slice_us}: this kernel ({os.uname().release}) keeps its "
+                   "default slice (custom slices need Linux >= 6.12)")
+        else:
+            logger.info(f"normal priority with a {ns // 1000} us EEVDF slice (sched_slice_us)")
+            GOT["sched_got"] = f"normal, slice {ns // 1000} us"
+            return True
+    logger.warning(f"{why}; the kernel's default slice stays")
+    GOT["sched_why"] = f"{GOT.get('sched_why', '')}; {why}".lstrip("; ")
+    return False
+
+
 def set_realtime_priority(priority: int, logger: Any) -> bool:
     """SCHED_FIFO at `priority` for the threads of this process (0: leave as is).
 
@@ -255,5 +346,6 @@ def set_realtime_priority(priority: int, logger: Any) -> bool:
 __all__ = ["AFFINITY_ROLES", "AUTO_PINNED", "CPU_DMA_LATENCY", "GOT", "NORMAL_PRIORITY_THREADS",
            "SETTINGS", "CpuWakeLatency", "affinity_cpu", "cpu_affinity_param",
            "cpu_wake_latency_param", "fifo_permission", "hold_cpu_wake_latency", "pin_process",
-           "sched_priority_param", "scheduling_values", "set_realtime_priority",
+           "sched_priority_param", "sched_slice_param", "scheduling_values", "set_fair_slice",
+           "set_realtime_priority",
            "wake_latency_wanted"]
