@@ -46,6 +46,7 @@ static const spec RUN[] = {
 /* pi_controller.NODE_PARAMS, in its order */
 static const spec NODE[] = {
     {"sched_priority", K_INT, OFF(sched_priority), 0, 99, 0, "", NULL, 0},
+    {"sched_slice_us", K_INT, OFF(sched_slice_us), 0, 100000, 0, "us", NULL, 0},
     {"cpu_affinity", K_CHOICE, OFF(cpu_affinity), 0, 0, 0, "", SETTINGS, 0},
     {"cpu_wake_latency", K_CHOICE, OFF(cpu_wake_latency), 0, 0, 0, "", SETTINGS, 0},
     {"timer_slack_ns", K_INT, OFF(timer_slack_ns), 1, 1e8, 0, "ns", NULL, 0},
@@ -91,6 +92,7 @@ void ecu_settings_default(ecu_settings *s) {
     strcpy(s->mode, "lockstep");
     s->actuation_delay_ticks = -1.0;
     s->sched_priority = 0;
+    s->sched_slice_us = 100;  /* scheduling.SLICE_DEFAULT_US */
     strcpy(s->cpu_affinity, "auto");
     strcpy(s->cpu_wake_latency, "auto");
     s->timer_slack_ns = 50000;  /* the kernel's default for a normal thread */

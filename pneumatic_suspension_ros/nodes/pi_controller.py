@@ -72,6 +72,7 @@ from .scheduling import (
     hold_cpu_wake_latency,
     pin_process,
     sched_priority_param,
+    sched_slice_param,
     timer_slack_param,
 )
 from .suspension_node import SuspensionNode
@@ -100,7 +101,7 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
     GROUPS = ("controller",)
     MUTABLE_GROUPS = ("controller",)
     NODE_PARAMS = (
-        sched_priority_param(),
+        sched_priority_param(), sched_slice_param(),
         cpu_affinity_param(),
         cpu_wake_latency_param(),
         timer_slack_param(),

@@ -53,6 +53,7 @@ from .scheduling import (
     pin_process,
     sched_priority_param,
     scheduling_values,
+    sched_slice_param,
     timer_slack_param,
 )
 from .stamps import stamp_of
@@ -67,8 +68,9 @@ class PlantNode(SuspensionNode, ManagedHardware):
     NAME = "plant"
     GROUPS = ("vehicle", "air_spring", "actuator")
     USE_SIM_TIME_IN_LOCKSTEP = False  # the plant is the clock source
-    NODE_PARAMS = (*node_params(PlantSettings), sched_priority_param(), cpu_affinity_param(),
-                   cpu_wake_latency_param(), timer_slack_param(), autostart_param())
+    NODE_PARAMS = (*node_params(PlantSettings), sched_priority_param(), sched_slice_param(),
+                   cpu_affinity_param(), cpu_wake_latency_param(), timer_slack_param(),
+                   autostart_param())
     DEFERS_START_ERRORS = True
 
     def __init__(self) -> None:
