@@ -136,6 +136,8 @@ def privileges_text(case: str, euid: int | None = None) -> str:
 #: a loop node's log lines that say its scheduling (nodes/scheduling.py, ecu_controller.c)
 _SCHED_LINES = (
     (re.compile(r"running SCHED_FIFO at priority (\d+)"), "SCHED_FIFO {0}"),
+    # normal priority with a short EEVDF slice (said after the normal-priority line)
+    (re.compile(r"normal priority with a (\d+) us EEVDF slice"), "normal, slice {0} us"),
     (re.compile(r"SCHED_FIFO refused \((.*?)\); running at normal"), "normal ({0})"),
     (re.compile(r"normal scheduling \((.*)\)$", re.M), "normal ({0})"),
 )

@@ -51,6 +51,9 @@ def test_the_non_root_command_really_cannot_take_sched_fifo() -> None:
      "normal (RLIMIT_RTPRIO 0 < 20 and no CAP_SYS_NICE)"),
     ("[INFO] [1.0] [pi_controller]: normal scheduling (sched_priority 0)\nnext\n",
      "normal (sched_priority 0)"),
+    ("[INFO] [1.0] [pi_controller]: normal scheduling (sched_priority 0)\n[INFO] [1.1] "
+     "[pi_controller]: normal priority with a 100 us EEVDF slice (sched_slice_us)\n",
+     "normal, slice 100 us"),
     ("[INFO] [1.0] [pi_controller]: started\n", "not said"),
 ])
 def test_a_node_s_scheduling_is_read_from_its_log(log: str, said: str) -> None:
