@@ -15,6 +15,7 @@ node on rcl_lifecycle) obey the same contract and pass the same tests.
 
 from __future__ import annotations
 
+import subprocess
 import time
 from collections.abc import Callable
 
@@ -261,6 +262,71 @@ def test_a_refused_configure_names_the_value_and_stays_unconfigured(
     assert st.num("u_min") == -1.0 and st.num("u_max") == 0.0
 
 
+#: start values both controllers refuse (ControllerParams, pi_controller's NODE_PARAMS; in C
+#: ecu_settings_apply and psr_ecu): no valve range, a gain out of range, a guard of 0 ticks
+BAD_START = {"u_min_not_below_u_max": ("controller.u_min:=0.0", "controller.u_max:=0.0"),
+             "gain_out_of_range": ("controller.kp:=-1.0",),
+             "stale_ticks_0": ("stale_ticks:=0",)}
+_REFERENCE: dict[str, str] = {}
+
+
+def _start_line(install_exe, ros_env, exe: str, bad: tuple[str, ...]) -> str:
+    """A plain run (autostart) of `exe` with `bad` given at start: exit 1, one stderr line;
+    its message."""
+    proc = subprocess.run(node_cmd(install_exe, exe, "mode:=realtime", *bad),
+                          capture_output=True, text=True, env=ros_env, timeout=60)
+    lines = [line for line in proc.stderr.splitlines() if ": error: " in line]
+    assert proc.returncode == 1 and len(lines) == 1, proc.stdout + proc.stderr
+    return lines[0].split(": error: ", 1)[1]
+
+
+def _reference(install_exe, ros_env, case: str) -> str:
+    """pi_controller's message for the case's values (the reference both are held to)."""
+    if case not in _REFERENCE:
+        _REFERENCE[case] = _start_line(install_exe, ros_env, "pi_controller", BAD_START[case])
+    return _REFERENCE[case]
+
+
+@pytest.mark.parametrize("case", sorted(BAD_START))
+def test_a_bad_start_value_refuses_every_configure_with_pi_controllers_message(
+        spawn, install_exe, probe, ros_env, controller, case) -> None:
+    """autostart false: the node comes up unconfigured with its services answering;
+    configure is refused with pi_controller's message, named in the log, again on the
+    second try (the start value is not forgotten); no valve writer; shutdown exits 0."""
+    message = _reference(install_exe, ros_env, case)
+    assert message.startswith(BAD_START[case][0].split(":=")[0] + ": ")  # the value named
+    m = Managed(spawn, install_exe, probe, controller, VALVES["realtime"], *BAD_START[case])
+    assert m.ready() == "unconfigured"
+    assert m.client.available_transitions() == ["configure", "shutdown"]
+    for attempt in (1, 2):
+        assert not m.change("configure")
+        assert m.state() == "unconfigured"
+        probe.spin_until(lambda: m.log().count("configure refused: ") == attempt, 10.0,
+                         f"refusal {attempt} in the log")
+    assert m.proc.poll() is None, m.log()  # still up, for the operator to see why
+    probe.spin_until(lambda: len(m.events) >= 4, 10.0, "the four transition events")
+    assert [e.msg.goal_state.label for e in m.events] == ["configuring", "unconfigured"] * 2
+    assert probe.node.count_publishers(m.valve_topic) == 0
+    # its state on /diagnostics (the first report a second after start: still up after it)
+    st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "unconfigured",
+                           timeout=5.0, what="lifecycle_state unconfigured on /diagnostics")
+    assert st.level == 0, st.message
+    assert m.proc.poll() is None, m.log()
+    assert m.change("shutdown")
+    assert m.proc.wait(timeout=WAIT) == 0, m.log()
+    refusals = [line for line in m.log().splitlines() if "configure refused: " in line]
+    assert [line.split("configure refused: ", 1)[1] for line in refusals] == [message] * 2
+    assert all("ERROR" in line for line in refusals), refusals
+
+
+@pytest.mark.parametrize("case", sorted(BAD_START))
+def test_with_autostart_a_bad_start_value_exits_1_with_pi_controllers_line(
+        install_exe, ros_env, controller, case) -> None:
+    exe = CONTROLLER_EXES[controller]
+    assert _start_line(install_exe, ros_env, exe, BAD_START[case]) \
+        == _reference(install_exe, ros_env, case)
+
+
 def test_an_error_while_active_sends_zero_and_ends_unconfigured(
         spawn, install_exe, probe, controller) -> None:
     # a ride-height law with no valve limits: an absurd (finite) travel reading makes its
@@ -350,7 +416,6 @@ def test_run_suite_rig_engage_manual_holds_zero_until_an_operator_activates(
 def test_the_lifecycle_cli_drives_the_node_and_exits_by_the_outcome(
         spawn, install_exe, probe, ros_env, controller) -> None:
     """`pneumatic-suspension lifecycle NODE ...`: what an operator types (no ros2cli here)."""
-    import subprocess
     import sys
 
     m = Managed(spawn, install_exe, probe, controller, VALVES["realtime"])

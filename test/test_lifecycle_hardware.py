@@ -9,7 +9,8 @@ nothing but 0 V); active, running; deactivate stops before the next tick
 everything received are before it); re-activate resumes at the sample it
 stopped at; the transition_event sequence; a refused configure names the
 value and leaves the node unconfigured (autostart false), or exits 1 with
-one line (autostart true, a plain run): pi_controller's start values too.
+one line (autostart true, a plain run); the controllers' start values:
+test_lifecycle_controller.py, for both.
 """
 
 from __future__ import annotations
@@ -210,7 +211,6 @@ def test_rig_adapter_inactive_forwards_sensors_and_tells_the_rig_only_zero(
 
 
 REFUSED = {"plant": ("clock_every:=0", "clock_every: 0"),
-           "pi_controller": ("stale_ticks:=0", "stale_ticks: 0"),
            "road_profile": ("lookahead:=-1.0", "lookahead: -1.0"),
            "rig_adapter": ("stale_timeout:=0.0", "stale_timeout: 0.0")}
 

@@ -510,6 +510,10 @@ typedef struct {
     int release;               /* cleanup/error processing: the loop closes the inputs */
     char fault[160];
     uint64_t lc_zero_commands; /* 0 V commands of the lifecycle (deactivate, error, shutdown) */
+    /* a start value refused with autostart false: every configure refuses with it (named),
+       the node up unconfigured on the defaults, only autostart declared (pi_controller's
+       ParamNode.start_error) */
+    char start_error[512];
 } ecu_node;
 
 /* Steady wall time in realtime (what a valve holds a command for), else sim time: the
@@ -983,6 +987,10 @@ static ecu_lc_return lc_configure(void *user) {
     psr_ecu_error err;
     rcl_publisher_options_t po = rcl_publisher_get_default_options();
     char msg[300];
+    if (n->start_error[0]) {
+        LOG_ERROR("configure refused: %s", n->start_error);
+        return ECU_LC_FAILURE;
+    }
     law_params(n, &p);
     if (psr_ecu_check_gains(&p.gains, &err) != PSR_ECU_OK) {
         ecu_gains_message(&err, &p.gains, msg, sizeof msg);
@@ -1044,6 +1052,23 @@ static ecu_lc_return lc_deactivate(void *user) {
     LOG_INFO("inactive: valve 0 V, held until activated");
     publish_diagnostics(n);
     return ECU_LC_SUCCESS;
+}
+
+/* the run settings' consequences: realtime, integrated, judged */
+static void derive_settings(ecu_node *n) {
+    n->realtime = strcmp(n->set.mode, "realtime") == 0;
+    n->integrated = strcmp(n->set.configuration, "integrated") == 0;
+    /* lockstep judges staleness in sim time, and only an integrated plant waits for us */
+    n->judged = n->realtime || n->integrated;
+}
+
+/* A start value refused with autostart false: kept for configure to refuse with; the node
+   comes up unconfigured on the defaults (nothing given applied), autostart false. */
+static void refuse_start(ecu_node *n, const char *why) {
+    snprintf(n->start_error, sizeof n->start_error, "%s", why);
+    ecu_settings_default(&n->set);
+    n->set.autostart = 0;
+    derive_settings(n);
 }
 
 /* the publisher now (its 0 V acknowledged first); the inputs once the loop is out */
@@ -1167,13 +1192,16 @@ static void array_text(const rcl_variant_t *v, char *out, size_t size) {
     snprintf(out + used, size - used, "]");
 }
 
-static int load_settings(ecu_node *n, char *msg, size_t size) {
+/* The overrides applied and validated (0), else -1 and msg; *autostart_off: autostart was
+   given, as a bool, false (the last value in rcl's order), whatever else was refused */
+static int load_settings(ecu_node *n, char *msg, size_t size, int *autostart_off) {
     rcl_params_t *params = NULL;
     ecu_value *values = NULL;
     char (*texts)[256] = NULL;
     size_t count = 0, total = 0, i, j;
     int rc;
     const char *fqn = rcl_node_get_fully_qualified_name(&n->node);
+    *autostart_off = 0;
     if (rcl_arguments_get_param_overrides(&n->context.global_arguments, &params) != RCL_RET_OK) {
         snprintf(msg, size, "cannot read the parameter overrides: %.300s", rcl_get_error_string().str);
         rcl_reset_error();
@@ -1220,6 +1248,9 @@ static int load_settings(ecu_node *n, char *msg, size_t size) {
                 array_text(v, texts[count], sizeof texts[count]);
                 e->kind = ECU_V_ARRAY;
                 e->s = texts[count];
+            }
+            if (strcmp(e->name, "autostart") == 0) {
+                *autostart_off = e->kind == ECU_V_BOOL && !e->b;
             }
             count++;
         }
@@ -1273,6 +1304,14 @@ static void set_unconfigured(ecu_node *n, const char *name,
     n->set.gains = g;
 }
 
+/* the value of a declared parameter (-1: none); a refused start declares only autostart */
+static int declared_value(const ecu_node *n, const char *name, ecu_value *out) {
+    if (n->start_error[0] && strcmp(name, "autostart") != 0) {
+        return -1;
+    }
+    return ecu_settings_get(&n->set, name, out);
+}
+
 /* one parameter of a set_parameters request: "" when applied, else the reason */
 static void set_one(ecu_node *n, const rcl_interfaces__msg__Parameter *p, char *reason,
                     size_t size) {
@@ -1283,7 +1322,7 @@ static void set_one(ecu_node *n, const rcl_interfaces__msg__Parameter *p, char *
     ecu_value known;
     double x;
     reason[0] = '\0';
-    if (ecu_settings_get(&n->set, name, &known) != 0) {
+    if (declared_value(n, name, &known) != 0) {
         snprintf(reason, size, "parameter '%s' is not declared", name);
         return;
     }
@@ -1365,7 +1404,7 @@ static void serve_get(ecu_node *n) {
         for (i = 0; i < req.names.size; i++) {
             rcl_interfaces__msg__ParameterValue *out = &resp.values.data[i];
             ecu_value v;
-            if (ecu_settings_get(&n->set, req.names.data[i].data, &v) != 0) {
+            if (declared_value(n, req.names.data[i].data, &v) != 0) {
                 continue;  /* PARAMETER_NOT_SET, as rclpy answers an undeclared name */
             }
             if (v.kind == ECU_V_DOUBLE) {
@@ -1726,6 +1765,7 @@ int main(int argc, char **argv) {
     psr_ecu_params p;
     psr_ecu_error err;
     struct sigaction sa;
+    int autostart_off = 0;
 
     for (i = 1; i < argc; i++) {  /* our own arguments: only --help */
         if (strcmp(argv[i], "--ros-args") == 0) {
@@ -1767,21 +1807,33 @@ int main(int argc, char **argv) {
     }
     snprintf(n->name, sizeof n->name, "%s", rcl_node_get_name(&n->node));
     g_log = rcl_node_get_logger_name(&n->node);
-    if (load_settings(n, msg, sizeof msg) != 0) {
-        error_line("%s", msg);
-        fini(n);
-        return EXIT_ERROR;
+    /* values given at start are validated at start: with autostart, a refusal is the
+       process's one line (exit 1); with autostart false, configure's to refuse (named) */
+    if (load_settings(n, msg, sizeof msg, &autostart_off) != 0) {
+        if (!autostart_off) {
+            error_line("%s", msg);
+            fini(n);
+            return EXIT_ERROR;
+        }
+        refuse_start(n, msg);
     }
-    n->realtime = strcmp(n->set.mode, "realtime") == 0;
-    n->integrated = strcmp(n->set.configuration, "integrated") == 0;
-    /* lockstep judges staleness in sim time, and only an integrated plant waits for us */
-    n->judged = n->realtime || n->integrated;
-    law_params(n, &p);  /* values given at start are validated at start (exit 1) */
+    derive_settings(n);
+    law_params(n, &p);
     if (psr_ecu_init(&n->st, &p, &err) != PSR_ECU_OK) {
-        error_line("%s: %s refused by psr_ecu", psr_ecu_status_param(err.status),
-                   psr_ecu_status_range(err.status));
-        fini(n);
-        return EXIT_ERROR;
+        snprintf(msg, sizeof msg, "%s: %s refused by psr_ecu", psr_ecu_status_param(err.status),
+                 psr_ecu_status_range(err.status));
+        if (n->set.autostart) {
+            error_line("%s", msg);
+            fini(n);
+            return EXIT_ERROR;
+        }
+        refuse_start(n, msg);
+        law_params(n, &p);
+        if (psr_ecu_init(&n->st, &p, &err) != PSR_ECU_OK) {  /* the defaults: never */
+            error_line("the default parameters refused by psr_ecu");
+            fini(n);
+            return EXIT_ERROR;
+        }
     }
     n->dt_ns = (int64_t)llround(n->set.dt * 1e9);
     n->stale_ns = n->set.stale_ticks * n->dt_ns;
@@ -1835,7 +1887,9 @@ int main(int argc, char **argv) {
              sizeof(psr_real) == sizeof(double) ? "double" : "float",
              rcl_node_get_fully_qualified_name(&n->node));
     LOG_INFO("%s", note);
-    set_realtime_priority(n->set.sched_priority);
+    if (!n->start_error[0]) {  /* refused: no sched_priority applied (pi_controller's too) */
+        set_realtime_priority(n->set.sched_priority);
+    }
     if (!n->set.autostart) {
         LOG_INFO("unconfigured: waiting for a lifecycle client (pneumatic-suspension lifecycle "
                  "%s configure)", n->name);

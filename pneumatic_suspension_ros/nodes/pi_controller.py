@@ -167,11 +167,12 @@ class PiControllerNode(SuspensionNode, LifecycleNodeMixin):
         to hear configure refused (the value named) and shut the node down."""
         self.realtime = False
         self.valve = ValveStates(1_000_000, 100_000_000)
-        self.law = None
+        self.core: ControllerStep | None = None  # what _status and on_shutdown read
+        self.counts = StepCounts()
         self.pub = None
-        self.answered = 0
         self._fault = None
-        self.diagnostics = Diagnostics(self, self._status, counter=lambda: self.answered)
+        self.diagnostics = Diagnostics(self, self._status,
+                                       counter=lambda: self.counts.answered)
         init_lifecycle(self, self._on_shutdown_transition)
 
     # -- lifecycle transitions (loop/managed.py decides what the valve is told) -------
