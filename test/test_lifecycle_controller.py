@@ -327,6 +327,33 @@ def test_with_autostart_a_bad_start_value_exits_1_with_pi_controllers_line(
         == _reference(install_exe, ros_env, case)
 
 
+def test_a_params_file_that_cannot_be_read_is_refused_at_start_as_pi_controller_does(
+        install_exe, ros_env, controller, tmp_path) -> None:
+    """Before a node exists, whatever autostart says: with autostart, pi_controller's one
+    line (it reads its params files first), exit 1; with autostart given false (-p, or a
+    readable params file), rcl's refusal, exit 2."""
+    missing = tmp_path / "missing.yaml"
+    off = tmp_path / "off.yaml"
+    off.write_text(f"{NODE}:\n  ros__parameters:\n    autostart: false\n")
+    exe = str(install_exe(CONTROLLER_EXES[controller]))
+
+    def start(*args: str) -> tuple[int, str]:
+        proc = subprocess.run([exe, "--ros-args", *args], capture_output=True, text=True,
+                              env=ros_env, timeout=60)
+        lines = [line for line in proc.stderr.splitlines() if ": error: " in line]
+        assert len(lines) == 1, proc.stdout + proc.stderr
+        return proc.returncode, lines[0].split(": error: ", 1)[1]
+
+    assert start("--params-file", str(missing)) == (
+        1, f"config file '{missing}': cannot read: No such file or directory")
+    assert start("--params-file", str(tmp_path)) == (
+        1, f"config file '{tmp_path}': cannot read: Is a directory")
+    for given_false in (("-p", "autostart:=false"), ("--params-file", str(off))):
+        code, message = start(*given_false, "--params-file", str(missing))
+        assert code == 2 and message.startswith("invalid ROS arguments: "), message
+        assert str(missing) in message
+
+
 def test_an_error_while_active_sends_zero_and_ends_unconfigured(
         spawn, install_exe, probe, controller) -> None:
     # a ride-height law with no valve limits: an absurd (finite) travel reading makes its

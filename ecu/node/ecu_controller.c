@@ -1688,6 +1688,100 @@ static void on_shutdown(ecu_node *n) {
              (unsigned long long)(c.zero_commands + n->lc_zero_commands), tail);
 }
 
+/* -- the params files before rcl (pi_controller's run_node reads them first) ---------- */
+
+/* a readable params file's autostart for this node: its wildcard section, then its node section
+   (the later wins, as process.autostart_off_in); -1: not given (or not YAML) */
+static int file_autostart(const char *path, rcl_allocator_t alloc) {
+    static const char *const SECTIONS[] = {"/**", DEFAULT_NODE, "/" DEFAULT_NODE};
+    rcl_params_t *params = rcl_yaml_node_struct_init(alloc);
+    int given = -1;
+    size_t i, j, k;
+    if (params == NULL) {
+        return -1;
+    }
+    if (rcl_parse_yaml_file(path, params)) {  /* (rcl_yaml_node_struct_get adds what it misses) */
+        for (i = 0; i < sizeof SECTIONS / sizeof SECTIONS[0]; i++) {
+            for (j = 0; j < params->num_nodes; j++) {
+                const rcl_node_params_t *np = &params->params[j];
+                if (strcmp(params->node_names[j], SECTIONS[i]) != 0) {
+                    continue;
+                }
+                for (k = 0; k < np->num_params; k++) {
+                    const rcl_variant_t *v = &np->parameter_values[k];
+                    if (strcmp(np->parameter_names[k], "autostart") == 0) {
+                        given = v->bool_value != NULL && !*v->bool_value ? 0 : 1;
+                    }
+                }
+            }
+        }
+    }
+    rcl_yaml_node_struct_fini(params);
+    rcutils_reset_error();
+    return given;
+}
+
+static int readable(const char *path, int *why) {
+    char byte;
+    int fd = open(path, O_RDONLY);
+    if (fd < 0 || read(fd, &byte, 1) < 0) {  /* a folder opens, and cannot be read */
+        *why = errno;
+        if (fd >= 0) {
+            close(fd);
+        }
+        return 0;
+    }
+    close(fd);
+    return 1;
+}
+
+/* A --params-file that cannot be read, with autostart not given false (-p, or a readable
+   file): pi_controller's one line ("config file 'F': cannot read: ..."), exit 1; 0 if
+   none (given false: left to rcl, which refuses it, exit 2, as pi_controller's rclpy.init) */
+static int unreadable_params_file(int argc, char **argv, char *msg, size_t size) {
+    const char *bad = NULL;
+    int i, ros = 0, why = 0, off = -1, file_off = 0;
+    for (i = 1; i < argc && bad == NULL; i++) {
+        if (strcmp(argv[i], "--ros-args") == 0) {
+            ros = 1;
+        } else if (strcmp(argv[i], "--") == 0) {
+            ros = 0;
+        } else if (ros && strcmp(argv[i], "--params-file") == 0 && i + 1 < argc
+                   && !readable(argv[i + 1], &why)) {
+            bad = argv[i + 1];
+        }
+    }
+    if (bad == NULL) {
+        return 0;
+    }
+    for (i = 1, ros = 0; i < argc; i++) {
+        if (strcmp(argv[i], "--ros-args") == 0) {
+            ros = 1;
+        } else if (strcmp(argv[i], "--") == 0) {
+            ros = 0;
+        } else if (ros && i + 1 < argc && strcmp(argv[i], "-p") == 0 && off < 0) {
+            const char *rule = argv[i + 1], *value = strstr(rule, ":=");
+            size_t len = value != NULL ? (size_t)(value - rule) : strlen(rule);
+            if ((len == 9 && strncmp(rule, "autostart", 9) == 0)
+                || (len == sizeof DEFAULT_NODE + 9
+                    && strncmp(rule, DEFAULT_NODE ":autostart", len) == 0)) {
+                off = value != NULL && strcasecmp(value + 2, "false") == 0;
+            }
+        } else if (ros && i + 1 < argc && strcmp(argv[i], "--params-file") == 0) {
+            int why_not, given = readable(argv[i + 1], &why_not)
+                ? file_autostart(argv[i + 1], rcl_get_default_allocator()) : -1;
+            if (given >= 0) {
+                file_off = given == 0;
+            }
+        }
+    }
+    if (off > 0 || (off < 0 && file_off)) {
+        return 0;
+    }
+    snprintf(msg, size, "config file '%s': cannot read: %s", bad, strerror(why));
+    return 1;
+}
+
 static void usage(FILE *to) {
     fprintf(to,
             "usage: " EXE " [-h] [--ros-args ...]\n\n"
@@ -1776,6 +1870,10 @@ int main(int argc, char **argv) {
             usage(stdout);
             return EXIT_OK;
         }
+    }
+    if (unreadable_params_file(argc, argv, msg, sizeof msg)) {
+        error_line("%s", msg);
+        return EXIT_ERROR;
     }
     configure_transport(note, sizeof note);
     n->alloc = rcl_get_default_allocator();
