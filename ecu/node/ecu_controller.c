@@ -609,6 +609,10 @@ typedef struct {
     int release;               /* cleanup/error processing: the loop closes the inputs */
     char fault[160];
     uint64_t lc_zero_commands; /* 0 V commands of the lifecycle (deactivate, error, shutdown) */
+    /* a start value refused with autostart false: every configure refuses with it (named),
+       the node up unconfigured on the defaults, only autostart declared (pi_controller's
+       ParamNode.start_error) */
+    char start_error[512];
 } ecu_node;
 
 /* Steady wall time in realtime (what a valve holds a command for), else sim time: the
@@ -1085,6 +1089,10 @@ static ecu_lc_return lc_configure(void *user) {
     psr_ecu_error err;
     rcl_publisher_options_t po = rcl_publisher_get_default_options();
     char msg[300];
+    if (n->start_error[0]) {
+        LOG_ERROR("configure refused: %s", n->start_error);
+        return ECU_LC_FAILURE;
+    }
     law_params(n, &p);
     if (psr_ecu_check_gains(&p.gains, &err) != PSR_ECU_OK) {
         ecu_gains_message(&err, &p.gains, msg, sizeof msg);
@@ -1146,6 +1154,23 @@ static ecu_lc_return lc_deactivate(void *user) {
     LOG_INFO("inactive: valve 0 V, held until activated");
     publish_diagnostics(n);
     return ECU_LC_SUCCESS;
+}
+
+/* the run settings' consequences: realtime, integrated, judged */
+static void derive_settings(ecu_node *n) {
+    n->realtime = strcmp(n->set.mode, "realtime") == 0;
+    n->integrated = strcmp(n->set.configuration, "integrated") == 0;
+    /* lockstep judges staleness in sim time, and only an integrated plant waits for us */
+    n->judged = n->realtime || n->integrated;
+}
+
+/* A start value refused with autostart false: kept for configure to refuse with; the node
+   comes up unconfigured on the defaults (nothing given applied), autostart false. */
+static void refuse_start(ecu_node *n, const char *why) {
+    snprintf(n->start_error, sizeof n->start_error, "%s", why);
+    ecu_settings_default(&n->set);
+    n->set.autostart = 0;
+    derive_settings(n);
 }
 
 /* the publisher now (its 0 V acknowledged first); the inputs once the loop is out */
@@ -1269,13 +1294,16 @@ static void array_text(const rcl_variant_t *v, char *out, size_t size) {
     snprintf(out + used, size - used, "]");
 }
 
-static int load_settings(ecu_node *n, char *msg, size_t size) {
+/* The overrides applied and validated (0), else -1 and msg; *autostart_off: autostart was
+   given, as a bool, false (the last value in rcl's order), whatever else was refused */
+static int load_settings(ecu_node *n, char *msg, size_t size, int *autostart_off) {
     rcl_params_t *params = NULL;
     ecu_value *values = NULL;
     char (*texts)[256] = NULL;
     size_t count = 0, total = 0, i, j;
     int rc;
     const char *fqn = rcl_node_get_fully_qualified_name(&n->node);
+    *autostart_off = 0;
     if (rcl_arguments_get_param_overrides(&n->context.global_arguments, &params) != RCL_RET_OK) {
         snprintf(msg, size, "cannot read the parameter overrides: %.300s", rcl_get_error_string().str);
         rcl_reset_error();
@@ -1322,6 +1350,9 @@ static int load_settings(ecu_node *n, char *msg, size_t size) {
                 array_text(v, texts[count], sizeof texts[count]);
                 e->kind = ECU_V_ARRAY;
                 e->s = texts[count];
+            }
+            if (strcmp(e->name, "autostart") == 0) {
+                *autostart_off = e->kind == ECU_V_BOOL && !e->b;
             }
             count++;
         }
@@ -1375,6 +1406,14 @@ static void set_unconfigured(ecu_node *n, const char *name,
     n->set.gains = g;
 }
 
+/* the value of a declared parameter (-1: none); a refused start declares only autostart */
+static int declared_value(const ecu_node *n, const char *name, ecu_value *out) {
+    if (n->start_error[0] && strcmp(name, "autostart") != 0) {
+        return -1;
+    }
+    return ecu_settings_get(&n->set, name, out);
+}
+
 /* one parameter of a set_parameters request: "" when applied, else the reason */
 static void set_one(ecu_node *n, const rcl_interfaces__msg__Parameter *p, char *reason,
                     size_t size) {
@@ -1385,7 +1424,7 @@ static void set_one(ecu_node *n, const rcl_interfaces__msg__Parameter *p, char *
     ecu_value known;
     double x;
     reason[0] = '\0';
-    if (ecu_settings_get(&n->set, name, &known) != 0) {
+    if (declared_value(n, name, &known) != 0) {
         snprintf(reason, size, "parameter '%s' is not declared", name);
         return;
     }
@@ -1467,7 +1506,7 @@ static void serve_get(ecu_node *n) {
         for (i = 0; i < req.names.size; i++) {
             rcl_interfaces__msg__ParameterValue *out = &resp.values.data[i];
             ecu_value v;
-            if (ecu_settings_get(&n->set, req.names.data[i].data, &v) != 0) {
+            if (declared_value(n, req.names.data[i].data, &v) != 0) {
                 continue;  /* PARAMETER_NOT_SET, as rclpy answers an undeclared name */
             }
             if (v.kind == ECU_V_DOUBLE) {
@@ -1751,6 +1790,100 @@ static void on_shutdown(ecu_node *n) {
              (unsigned long long)(c.zero_commands + n->lc_zero_commands), tail);
 }
 
+/* -- the params files before rcl (pi_controller's run_node reads them first) ---------- */
+
+/* a readable params file's autostart for this node: its wildcard section, then its node section
+   (the later wins, as process.autostart_off_in); -1: not given (or not YAML) */
+static int file_autostart(const char *path, rcl_allocator_t alloc) {
+    static const char *const SECTIONS[] = {"/**", DEFAULT_NODE, "/" DEFAULT_NODE};
+    rcl_params_t *params = rcl_yaml_node_struct_init(alloc);
+    int given = -1;
+    size_t i, j, k;
+    if (params == NULL) {
+        return -1;
+    }
+    if (rcl_parse_yaml_file(path, params)) {  /* (rcl_yaml_node_struct_get adds what it misses) */
+        for (i = 0; i < sizeof SECTIONS / sizeof SECTIONS[0]; i++) {
+            for (j = 0; j < params->num_nodes; j++) {
+                const rcl_node_params_t *np = &params->params[j];
+                if (strcmp(params->node_names[j], SECTIONS[i]) != 0) {
+                    continue;
+                }
+                for (k = 0; k < np->num_params; k++) {
+                    const rcl_variant_t *v = &np->parameter_values[k];
+                    if (strcmp(np->parameter_names[k], "autostart") == 0) {
+                        given = v->bool_value != NULL && !*v->bool_value ? 0 : 1;
+                    }
+                }
+            }
+        }
+    }
+    rcl_yaml_node_struct_fini(params);
+    rcutils_reset_error();
+    return given;
+}
+
+static int readable(const char *path, int *why) {
+    char byte;
+    int fd = open(path, O_RDONLY);
+    if (fd < 0 || read(fd, &byte, 1) < 0) {  /* a folder opens, and cannot be read */
+        *why = errno;
+        if (fd >= 0) {
+            close(fd);
+        }
+        return 0;
+    }
+    close(fd);
+    return 1;
+}
+
+/* A --params-file that cannot be read, with autostart not given false (-p, or a readable
+   file): pi_controller's one line ("config file 'F': cannot read: ..."), exit 1; 0 if
+   none (given false: left to rcl, which refuses it, exit 2, as pi_controller's rclpy.init) */
+static int unreadable_params_file(int argc, char **argv, char *msg, size_t size) {
+    const char *bad = NULL;
+    int i, ros = 0, why = 0, off = -1, file_off = 0;
+    for (i = 1; i < argc && bad == NULL; i++) {
+        if (strcmp(argv[i], "--ros-args") == 0) {
+            ros = 1;
+        } else if (strcmp(argv[i], "--") == 0) {
+            ros = 0;
+        } else if (ros && strcmp(argv[i], "--params-file") == 0 && i + 1 < argc
+                   && !readable(argv[i + 1], &why)) {
+            bad = argv[i + 1];
+        }
+    }
+    if (bad == NULL) {
+        return 0;
+    }
+    for (i = 1, ros = 0; i < argc; i++) {
+        if (strcmp(argv[i], "--ros-args") == 0) {
+            ros = 1;
+        } else if (strcmp(argv[i], "--") == 0) {
+            ros = 0;
+        } else if (ros && i + 1 < argc && strcmp(argv[i], "-p") == 0 && off < 0) {
+            const char *rule = argv[i + 1], *value = strstr(rule, ":=");
+            size_t len = value != NULL ? (size_t)(value - rule) : strlen(rule);
+            if ((len == 9 && strncmp(rule, "autostart", 9) == 0)
+                || (len == sizeof DEFAULT_NODE + 9
+                    && strncmp(rule, DEFAULT_NODE ":autostart", len) == 0)) {
+                off = value != NULL && strcasecmp(value + 2, "false") == 0;
+            }
+        } else if (ros && i + 1 < argc && strcmp(argv[i], "--params-file") == 0) {
+            int why_not, given = readable(argv[i + 1], &why_not)
+                ? file_autostart(argv[i + 1], rcl_get_default_allocator()) : -1;
+            if (given >= 0) {
+                file_off = given == 0;
+            }
+        }
+    }
+    if (off > 0 || (off < 0 && file_off)) {
+        return 0;
+    }
+    snprintf(msg, size, "config file '%s': cannot read: %s", bad, strerror(why));
+    return 1;
+}
+
 static void usage(FILE *to) {
     fprintf(to,
             "usage: " EXE " [-h] [--ros-args ...]\n\n"
@@ -1828,6 +1961,7 @@ int main(int argc, char **argv) {
     psr_ecu_params p;
     psr_ecu_error err;
     struct sigaction sa;
+    int autostart_off = 0;
 
     for (i = 1; i < argc; i++) {  /* our own arguments: only --help */
         if (strcmp(argv[i], "--ros-args") == 0) {
@@ -1838,6 +1972,10 @@ int main(int argc, char **argv) {
             usage(stdout);
             return EXIT_OK;
         }
+    }
+    if (unreadable_params_file(argc, argv, msg, sizeof msg)) {
+        error_line("%s", msg);
+        return EXIT_ERROR;
     }
     configure_transport(note, sizeof note);
     n->alloc = rcl_get_default_allocator();
@@ -1869,21 +2007,33 @@ int main(int argc, char **argv) {
     }
     snprintf(n->name, sizeof n->name, "%s", rcl_node_get_name(&n->node));
     g_log = rcl_node_get_logger_name(&n->node);
-    if (load_settings(n, msg, sizeof msg) != 0) {
-        error_line("%s", msg);
-        fini(n);
-        return EXIT_ERROR;
+    /* values given at start are validated at start: with autostart, a refusal is the
+       process's one line (exit 1); with autostart false, configure's to refuse (named) */
+    if (load_settings(n, msg, sizeof msg, &autostart_off) != 0) {
+        if (!autostart_off) {
+            error_line("%s", msg);
+            fini(n);
+            return EXIT_ERROR;
+        }
+        refuse_start(n, msg);
     }
-    n->realtime = strcmp(n->set.mode, "realtime") == 0;
-    n->integrated = strcmp(n->set.configuration, "integrated") == 0;
-    /* lockstep judges staleness in sim time, and only an integrated plant waits for us */
-    n->judged = n->realtime || n->integrated;
-    law_params(n, &p);  /* values given at start are validated at start (exit 1) */
+    derive_settings(n);
+    law_params(n, &p);
     if (psr_ecu_init(&n->st, &p, &err) != PSR_ECU_OK) {
-        error_line("%s: %s refused by psr_ecu", psr_ecu_status_param(err.status),
-                   psr_ecu_status_range(err.status));
-        fini(n);
-        return EXIT_ERROR;
+        snprintf(msg, sizeof msg, "%s: %s refused by psr_ecu", psr_ecu_status_param(err.status),
+                 psr_ecu_status_range(err.status));
+        if (n->set.autostart) {
+            error_line("%s", msg);
+            fini(n);
+            return EXIT_ERROR;
+        }
+        refuse_start(n, msg);
+        law_params(n, &p);
+        if (psr_ecu_init(&n->st, &p, &err) != PSR_ECU_OK) {  /* the defaults: never */
+            error_line("the default parameters refused by psr_ecu");
+            fini(n);
+            return EXIT_ERROR;
+        }
     }
     n->dt_ns = (int64_t)llround(n->set.dt * 1e9);
     n->stale_ns = n->set.stale_ticks * n->dt_ns;
@@ -1937,10 +2087,12 @@ int main(int argc, char **argv) {
              sizeof(psr_real) == sizeof(double) ? "double" : "float",
              rcl_node_get_fully_qualified_name(&n->node));
     LOG_INFO("%s", note);
-    if (!set_realtime_priority(n->set.sched_priority)) {
-        set_fair_slice(n->set.sched_slice_us);
+    if (!n->start_error[0]) {  /* refused: no scheduling applied (pi_controller's too) */
+        if (!set_realtime_priority(n->set.sched_priority)) {
+            set_fair_slice(n->set.sched_slice_us);
+        }
+        set_timer_slack(n->set.timer_slack_ns);
     }
-    set_timer_slack(n->set.timer_slack_ns);
     if (!n->set.autostart) {
         LOG_INFO("unconfigured: waiting for a lifecycle client (pneumatic-suspension lifecycle "
                  "%s configure)", n->name);
