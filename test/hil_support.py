@@ -76,7 +76,11 @@ class Status:
     message: str
     values: dict[str, str]
 
-    def num(self, key: str) -> float:
+    def num(self, key: str, missing: float | None = None) -> float:
+        """`key`'s value; `missing` where the status has no such key (a managed node's
+        report while unconfigured has no counts), else KeyError."""
+        if missing is not None and key not in self.values:
+            return missing
         return float(self.values[key])
 
 

@@ -477,23 +477,30 @@ def test_a_node_already_told_to_stop_gets_no_second_sigint(tmp_path):
 class FakeLifecycle:
     """A LifecycleDriver that records what it was asked, and which nodes had started."""
 
-    def __init__(self, tmp_path: Path, refuse: str = "") -> None:
+    def __init__(self, tmp_path: Path, refuse: str = "", gone: str = "") -> None:
         self.tmp_path = tmp_path
         self.refuse = refuse
+        self.gone = gone  # its activate waits, as a service client does, until it ended
         self.calls: list[tuple[str, str, tuple[str, ...]]] = []
 
     def _started(self) -> tuple[str, ...]:
         return tuple(sorted(p.stem for p in self.tmp_path.glob("*.log")))
 
-    def configure(self, node: str, leave_inactive: bool) -> str:
+    def configure(self, node: str, leave_inactive: bool, alive=lambda: True) -> str:
         self.calls.append(("configure_only" if leave_inactive else "configure", node,
                            self._started()))
         if node == self.refuse:
             raise RuntimeError(f"/{node}: configure refused; state unconfigured")
         return f"{node}: configured"
 
-    def activate(self, node: str) -> str:
+    def activate(self, node: str, alive=lambda: True) -> str:
         self.calls.append(("activate", node, self._started()))
+        if node == self.gone:
+            deadline = time.monotonic() + 10.0
+            while alive():
+                assert time.monotonic() < deadline, f"{node} still alive after 10 s"
+                time.sleep(0.01)
+            raise RuntimeError(f"/{node} ended while its lifecycle service was asked")
         return f"{node}: active"
 
     def disengage(self, node: str) -> str | None:
@@ -557,6 +564,46 @@ def test_a_refused_bring_up_fails_the_run_and_starts_nothing_more(tmp_path):
     assert "run_suite: controller: /controller: configure refused; state unconfigured" in err
     assert not (tmp_path / "plant.log").exists()
     assert [c[0] for c in driver.calls] == ["configure_only"]
+
+
+def test_a_node_that_ended_before_its_activation_is_skipped_and_the_run_goes_on(tmp_path):
+    """A rig run's controller ends by its own start timeout while a slow node still starts:
+    run_suite says so and goes on to the end rules, instead of waiting out its client's
+    service timeout (60 s) for a process that is gone."""
+    scripts = {"controller": after_up(tmp_path, "plant"), "plant": WAITS,
+               "metrics": after_up(tmp_path, "plant")}
+    graph = Graph(tuple(NodeSpec(n, n) for n in scripts), (EndRule("metrics", 10.0),),
+                  managed={"controller": True, "plant": True},
+                  activation=("plant", "controller"), first_off="controller")
+    driver = FakeLifecycle(tmp_path, gone="controller")
+    t0 = time.monotonic()
+    result, err, out = _run_fake(tmp_path, driver, graph, scripts)
+    assert time.monotonic() - t0 < 8.0
+    assert result.ok and result.codes == {"metrics": 0, "controller": 0, "plant": 0}, err
+    assert "run_suite: controller: ended (exit 0) before activate; its log says why\n" in out
+    # never deactivated: it was never active
+    assert [(c[0], c[1]) for c in driver.calls] == [
+        ("configure", "controller"), ("configure", "plant"), ("activate", "plant"),
+        ("activate", "controller"), ("disengage", "plant")]
+
+
+def test_a_node_that_ended_before_its_configure_fails_the_run(tmp_path):
+    scripts = {"controller": "import sys; sys.exit(3)", "plant": WAITS}
+    graph = Graph(tuple(NodeSpec(n, n) for n in scripts), (EndRule("plant", 1.0),),
+                  managed={"controller": True})
+
+    class Slow(FakeLifecycle):
+        def configure(self, node: str, leave_inactive: bool, alive=lambda: True) -> str:
+            deadline = time.monotonic() + 10.0
+            while alive():
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+            raise RuntimeError("no such service")
+
+    result, err, _ = _run_fake(tmp_path, Slow(tmp_path), graph, scripts)
+    assert result.failed == ["controller"], err
+    assert "run_suite: controller: ended (exit 3) before configure; its log says why" in err
+    assert not (tmp_path / "plant.log").exists()
 
 
 def test_a_graph_with_managed_nodes_needs_a_driver(tmp_path):

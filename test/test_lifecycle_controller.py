@@ -188,6 +188,8 @@ def test_states_drive_the_valve_deactivate_holds_zero_and_reactivate_resets(
     assert m.change("deactivate") and m.change("cleanup") and m.state() == "unconfigured"
     probe.spin_until(lambda: probe.node.count_publishers(m.valve_topic) == 0, 10.0,
                      "the valve writer gone after cleanup")
+    # (the reply to cleanup can come before its transition_event reaches the probe)
+    probe.spin_until(lambda: len(m.events) >= 12, 10.0, "the twelve transition events")
     goals = [e.msg.goal_state.label for e in m.events]
     assert goals == ["configuring", "inactive", "activating", "active", "deactivating",
                      "inactive", "activating", "active", "deactivating", "inactive",

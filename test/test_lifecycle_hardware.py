@@ -61,7 +61,12 @@ class Managed:
         assert self.change("deactivate")
         return time.time_ns()
 
-    def goals(self) -> list[str]:
+    def goals(self, count: int = 0) -> list[str]:
+        """The transition events' goal states, once at least `count` arrived: the service's
+        reply can reach the client before the last transition_event reaches the probe."""
+        if count:
+            self.probe.spin_until(lambda: len(self.events) >= count, WAIT,
+                                  f"{count} transition events from /{self.name}")
         return [e.msg.goal_state.label for e in self.events]
 
     def log(self) -> str:
@@ -126,7 +131,7 @@ def test_plant_inactive_holds_still_active_steps_deactivate_stops_and_resumes(
     assert m.change("cleanup") and m.client.get_state() == "unconfigured"
     probe.spin_until(lambda: probe.node.count_publishers("/sprung_accel") == 0, WAIT,
                      "the plant's writers gone after cleanup")
-    assert m.goals() == CYCLE
+    assert m.goals(len(CYCLE)) == CYCLE
     assert m.change("shutdown")
     assert m.proc.wait(timeout=WAIT) == 0, m.log()
 
@@ -148,7 +153,7 @@ def test_road_inactive_does_not_advance_active_publishes_deactivate_stops_and_re
     assert stamp_ns(road[0].msg.header.stamp) == 0
     m.deactivate()
     assert m.change("cleanup") and m.client.get_state() == "unconfigured"
-    assert m.goals() == CYCLE
+    assert m.goals(len(CYCLE)) == CYCLE
     assert m.change("shutdown")
     assert m.proc.wait(timeout=WAIT) == 0, m.log()
 
@@ -205,7 +210,7 @@ def test_rig_adapter_inactive_forwards_sensors_and_tells_the_rig_only_zero(
     assert m.change("activate") and relayed(tick(-2.0)) == -2.0
     m.deactivate()
     assert m.change("cleanup")
-    assert m.goals() == CYCLE
+    assert m.goals(len(CYCLE)) == CYCLE
     assert m.change("shutdown")
     assert m.proc.wait(timeout=WAIT) == 0, m.log()
 
@@ -226,7 +231,7 @@ def test_a_bad_start_value_refuses_configure_naming_it_and_stays_unconfigured(
     assert m.proc.poll() is None  # still up, for the operator to see why
     probe.spin_until(lambda: f"configure refused: {named}" in m.log(), 10.0,
                      "the refusal in the log")
-    assert m.goals() == ["configuring", "unconfigured"]
+    assert m.goals(2) == ["configuring", "unconfigured"]
     assert m.change("shutdown")
     assert m.proc.wait(timeout=WAIT) == 0
 

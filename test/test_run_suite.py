@@ -155,7 +155,8 @@ def test_ctrl_c_stops_every_node_and_keeps_the_bag(spawn, ros_env, probe, tmp_pa
     wait_until(recorder_ready, 60, "the recorder subscribed to /suspension_state",
                abort=exited(suite, lambda: spawn.output(suite)))
     # a couple of thousand realtime ticks, as the plant's own 1 Hz report counts them
-    probe.wait_status("plant", lambda s: s.num("sample") >= 2000, timeout=60,
+    # (the plant's first reports, while it is still unconfigured, have no count)
+    probe.wait_status("plant", lambda s: s.num("sample", missing=0.0) >= 2000, timeout=60,
                       what="the plant past sample 2000")
     os.killpg(suite.pid, signal.SIGINT)  # what Ctrl-C in a terminal sends
     code = suite.wait(60)

@@ -42,11 +42,15 @@ class LifecycleDriver(Protocol):
     """The run's lifecycle client (nodes/lifecycle_client.LaunchLifecycle: ROS lives there).
 
     Each method returns a line for the run's log, or raises with a one-line reason.
+    ``alive()`` says whether the node's process still runs: a client stops waiting
+    for a node that has ended (a rig run's controller ends by its own start timeout
+    while a slow node is still starting).
     """
 
-    def configure(self, node: str, leave_inactive: bool) -> str: ...
+    def configure(self, node: str, leave_inactive: bool,
+                  alive: Callable[[], bool] = lambda: True) -> str: ...
 
-    def activate(self, node: str) -> str: ...
+    def activate(self, node: str, alive: Callable[[], bool] = lambda: True) -> str: ...
 
     def disengage(self, node: str) -> str | None: ...
 
@@ -113,6 +117,16 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
             print(f"{prefix}{name} exited with {code}", file=err, flush=True)
             result.failed.append(name)
 
+    def running(name: str) -> Callable[[], bool]:
+        return lambda: procs[name].poll() is None
+
+    def ended(name: str, transition: str) -> str:
+        """The line for a node whose process ended before `transition`; "" if it runs."""
+        code = procs[name].poll()
+        if code is None:
+            return ""
+        return f"ended (exit {shell_code(code)}) before {transition}; its log says why"
+
     def wait(proc: LoggedProcess, timeout: float | None) -> bool:
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
@@ -131,9 +145,11 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
                                            name=log_prefix + spec.name)
             if spec.name in graph.managed and lifecycle is not None:
                 try:
-                    line = lifecycle.configure(spec.name, not graph.managed[spec.name])
+                    line = lifecycle.configure(spec.name, not graph.managed[spec.name],
+                                               alive=running(spec.name))
                 except Exception as exc:  # noqa: BLE001  the run fails, naming the node
-                    print(f"{prefix}{spec.name}: {exc}", file=err, flush=True)
+                    print(f"{prefix}{spec.name}: {ended(spec.name, 'configure') or exc}",
+                          file=err, flush=True)
                     result.failed.append(spec.name)
                     break
                 engaged.append(spec.name)
@@ -142,8 +158,13 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
             if not graph.managed[name]:
                 continue  # left inactive for an operator (--engage manual)
             try:
-                line = lifecycle.activate(name)  # type: ignore[union-attr]
+                line = lifecycle.activate(name, alive=running(name))  # type: ignore[union-attr]
             except Exception as exc:  # noqa: BLE001  the run fails, naming the node
+                why = ended(name, "activate")
+                if why:  # it ended by its own rule (or failed: its code says which, below)
+                    engaged.remove(name)
+                    print(f"{prefix}{name}: {why}", file=out, flush=True)
+                    continue
                 print(f"{prefix}{name}: {exc}", file=err, flush=True)
                 result.failed.append(name)
                 break

@@ -11,7 +11,7 @@ import argparse
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
@@ -38,6 +38,8 @@ class LifecycleClient:
 
     def __init__(self, node: Node, target: str, executor: Any, timeout: float = 10.0) -> None:
         self.target = _target(target)
+        #: whether the node's process still runs, where the caller knows it (run_suite)
+        self.alive: Callable[[], bool] = lambda: True
         self.node = node
         self.executor = executor
         self.timeout = timeout
@@ -47,17 +49,25 @@ class LifecycleClient:
                                                f"{self.target}/get_available_transitions")
 
     def _call(self, client: Any, request: Any) -> Any:
+        """The service's answer; stops waiting once `self.alive()` says the node has ended."""
         deadline = time.monotonic() + self.timeout
         while not client.service_is_ready():
-            if time.monotonic() > deadline:
-                raise LifecycleError(f"{client.srv_name}: no such service within "
-                                     f"{self.timeout:g} s (is {self.target} running?)")
+            self._check(deadline, f"{client.srv_name}: no such service within "
+                                  f"{self.timeout:g} s (is {self.target} running?)")
             self.executor.spin_once(timeout_sec=0.02)
         future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, max(deadline - time.monotonic(), 0.1))
-        if not future.done() or future.result() is None:
+        while not future.done():
+            self._check(deadline, f"{client.srv_name}: no answer within {self.timeout:g} s")
+            self.executor.spin_once(timeout_sec=0.02)
+        if future.result() is None:
             raise LifecycleError(f"{client.srv_name}: no answer within {self.timeout:g} s")
         return future.result()
+
+    def _check(self, deadline: float, timed_out: str) -> None:
+        if not self.alive():
+            raise LifecycleError(f"{self.target} ended while its lifecycle service was asked")
+        if time.monotonic() > deadline:
+            raise LifecycleError(timed_out)
 
     def get_state(self) -> str:
         return str(self._call(self._get, GetState.Request()).current_state.label)
@@ -110,17 +120,23 @@ class LaunchLifecycle:
             self.clients[name] = LifecycleClient(self.node, name, self.executor, self.timeout)
         return self.clients[name]
 
-    def configure(self, node: str, leave_inactive: bool) -> str:
+    def _client_of(self, node: str, alive: Callable[[], bool]) -> LifecycleClient:
+        client = self._client(node)
+        client.alive = alive
+        return client
+
+    def configure(self, node: str, leave_inactive: bool,
+                  alive: Callable[[], bool] = lambda: True) -> str:
         """Configure `node` and check it is inactive; the line for the run's log."""
-        self._client(node).require("configure", "inactive")
+        self._client_of(node, alive).require("configure", "inactive")
         if not leave_inactive:
             return f"{node}: configured, checked inactive"
         return (f"{node}: configured, left inactive (valve 0 V); engage it with "
                 f"`pneumatic-suspension lifecycle {node} activate` "
                 f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})")
 
-    def activate(self, node: str) -> str:
-        self._client(node).require("activate", "active")
+    def activate(self, node: str, alive: Callable[[], bool] = lambda: True) -> str:
+        self._client_of(node, alive).require("activate", "active")
         return f"{node}: activated"
 
     def disengage(self, node: str) -> str | None:
