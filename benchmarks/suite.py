@@ -273,13 +273,15 @@ def controller_cpu(stats: dict) -> float:
 
 
 def serial_ratio_bound(pair: dict[str, tuple[dict, dict]]) -> float:
-    """The ecu / python lockstep rate the pair's CPU a tick allows at best.
+    """The ecu / python lockstep rate the pair's CPU a tick predicts, in series.
 
     Why: a lockstep tick is the plant's step, then the controller's answer,
-    one after the other (the plant waits for it), so a tick takes at least
+    one after the other (the plant waits for it), so a tick takes about
     plant CPU + controller CPU; the C controller can shorten only its own
-    part. (plant + python) / (plant + ecu) is therefore the most its speed
-    can give, however the processes are scheduled.
+    part. (plant + python) / (plant + ecu), each run's own plant CPU, is what
+    its speed can give; a run's measured ratio lands near it (2026-12-22:
+    1.45-1.46 measured against 1.42-1.44 predicted: the plant's own CPU a tick
+    differs a little between the two runs).
     """
     def tick_us(stats: dict) -> float:
         return stats.get("cpu_us_per_tick", {}).get("plant", math.nan) + controller_cpu(stats)
@@ -343,7 +345,7 @@ def ecu_targets(pairs: list[dict[str, tuple[dict, dict]]], floor: dict | None = 
         (f"ecu_controller CPU a tick <= {ECU_CPU_TARGET_US:g} us{echo}",
          all(controller_cpu(p["ecu"][0]) <= ECU_CPU_TARGET_US for p in both)),
         (f"lockstep >= {ECU_LOCKSTEP_RATIO_TARGET:g}x the Python controller's rate (same pair"
-         + (f"; plant + controller CPU a tick allows at most {bound_text})"
+         + (f"; plant + controller CPU a tick in series predicts {bound_text})"
             if bound_text else ")"),
          all(_ratio(p["ecu"][0]["tick_rate_hz"], p["python"][0]["tick_rate_hz"])
              >= ECU_LOCKSTEP_RATIO_TARGET for p in both)),

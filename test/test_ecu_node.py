@@ -366,7 +366,7 @@ def test_bench_suite_prints_both_controllers_and_judges_the_ecu_targets():
             stats["cpu_us_per_tick"]["plant"] = plant
     # (300 + 200) / (300 + 25) and (350 + 250) / (350 + 18): the serial tick's best case
     assert ecu_targets(pairs)[1][0] == ("lockstep >= 1.3x the Python controller's rate (same "
-                                        "pair; plant + controller CPU a tick allows at most "
+                                        "pair; plant + controller CPU a tick in series predicts "
                                         "1.54, 1.63 (range 1.54-1.63)x)")
 
 
