@@ -60,33 +60,16 @@ class ZeroCommand:
     why: str
 
 
-class ValveStates:
-    """The valve's side of the lifecycle: which state, what an answer is, when 0 V is due.
+class _PrimaryStates:
+    """The standard state machine both kinds of managed node share (TRANSITIONS)."""
 
-    The node calls the transition methods from its transition callbacks and
-    `answer()` for every sample its input guard let through; `poll(now)`
-    after every wake-up says whether a held 0 V is due. Time is passed in
-    (steady ns in realtime, sim ns in lockstep), so tests use a fake clock.
-    """
-
-    def __init__(self, dt_ns: int, hold_period_ns: int) -> None:
-        if dt_ns <= 0:
-            raise ValueError(f"dt_ns: {dt_ns!r} must be positive")
-        if hold_period_ns <= 0:
-            raise ValueError(f"hold_period_ns: {hold_period_ns!r} must be positive")
-        self.dt_ns = dt_ns
-        self.hold_period_ns = hold_period_ns
+    def __init__(self) -> None:
         self.state = UNCONFIGURED
         #: plain attributes, not properties: read twice per sample on the hot path
-        self.drives = False       # active: the law's output may reach the valve
-        self.configured = False   # inactive or active: every sample is answered
+        self.drives = False       # active: the node drives (valve law, plant, road, rig)
+        self.configured = False   # inactive or active
         self.activations = 0
-        self.zero_answers = 0      # samples answered 0 V because not active
-        self.held_zeros = 0        # 0 V commands repeated without samples
-        self._last_stamp_ns: int | None = None  # newest command's stamp (answer or 0 V)
-        self._last_sent_ns: int | None = None   # when a command last went out
 
-    # -- transitions ------------------------------------------------------------
     def _go(self, transition: Transition) -> str:
         """Take `transition`; the state it left."""
         was = self.state
@@ -104,14 +87,38 @@ class ValveStates:
     def configure(self) -> None:
         self._go(Transition.CONFIGURE)
 
+    def activate(self) -> None:
+        self._go(Transition.ACTIVATE)
+        self.activations += 1
+
+
+class ValveStates(_PrimaryStates):
+    """The valve's side of the lifecycle: which state, what an answer is, when 0 V is due.
+
+    The node calls the transition methods from its transition callbacks and
+    `answer()` for every sample its input guard let through; `poll(now)`
+    after every wake-up says whether a held 0 V is due. Time is passed in
+    (steady ns in realtime, sim ns in lockstep), so tests use a fake clock.
+    """
+
+    def __init__(self, dt_ns: int, hold_period_ns: int) -> None:
+        if dt_ns <= 0:
+            raise ValueError(f"dt_ns: {dt_ns!r} must be positive")
+        if hold_period_ns <= 0:
+            raise ValueError(f"hold_period_ns: {hold_period_ns!r} must be positive")
+        super().__init__()
+        self.dt_ns = dt_ns
+        self.hold_period_ns = hold_period_ns
+        self.zero_answers = 0      # samples answered 0 V because not active
+        self.held_zeros = 0        # 0 V commands repeated without samples
+        self._last_stamp_ns: int | None = None  # newest command's stamp (answer or 0 V)
+        self._last_sent_ns: int | None = None   # when a command last went out
+
+    # -- transitions (configure; activate: the caller resets the law before the next
+    # sample) -------------------------------------------------------------------
     def cleanup(self) -> None:
         self._go(Transition.CLEANUP)
         self._last_stamp_ns = self._last_sent_ns = None
-
-    def activate(self) -> None:
-        """The law must start from a reset state (the caller resets it before the next sample)."""
-        self._go(Transition.ACTIVATE)
-        self.activations += 1
 
     def deactivate(self, now_ns: int) -> ZeroCommand:
         self._go(Transition.DEACTIVATE)
@@ -172,7 +179,7 @@ class ValveStates:
         return ZeroCommand(stamp, why)
 
 
-class HardwareStates:
+class HardwareStates(_PrimaryStates):
     """The lifecycle state of a node that is the loop's hardware: plant, rig_adapter, road.
 
     What the states mean is ros2_control's for a hardware component
@@ -185,34 +192,11 @@ class HardwareStates:
     """
 
     def __init__(self) -> None:
-        self.state = UNCONFIGURED
-        self.drives = False       # active
-        self.configured = False   # inactive or active
-        self.activations = 0
+        super().__init__()
         self.deactivations = 0
-
-    def _go(self, transition: Transition) -> str:
-        was = self.state
-        goal = TRANSITIONS[was].get(transition)
-        if goal is None:
-            raise LifecycleRefused(f"{transition.value} is not a transition of state {was!r}")
-        self._set(goal)
-        return was
-
-    def _set(self, state: str) -> None:
-        self.state = state
-        self.drives = state == ACTIVE
-        self.configured = state in (INACTIVE, ACTIVE)
-
-    def configure(self) -> None:
-        self._go(Transition.CONFIGURE)
 
     def cleanup(self) -> None:
         self._go(Transition.CLEANUP)
-
-    def activate(self) -> None:
-        self._go(Transition.ACTIVATE)
-        self.activations += 1
 
     def deactivate(self) -> None:
         self._go(Transition.DEACTIVATE)
