@@ -15,6 +15,8 @@ test_lifecycle_controller.py, for both.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 
 import pytest
@@ -270,3 +272,53 @@ def test_a_plant_error_while_active_goes_through_error_processing_and_exits_1(
                          "errorprocessing", "unconfigured"]
     log = m.log()
     assert "plant diverged at sample" in log and "error processing (diverged:" in log
+
+
+#: in a process of its own (rclpy's default context): a rig adapter whose relay to the rig
+#: raises while active, as a middleware that fails a write would
+RELAY_FAULT = r"""
+import rclpy
+from sensor_msgs.msg import JointState
+from pneumatic_suspension_ros.nodes.rig_adapter import RigAdapterNode
+
+rclpy.init(args=["rig_adapter", "--ros-args", "-p", "mode:=realtime", "-p",
+                 "duration:=60.0", "-p", "autostart:=false", "-p", "valve_relay:=true"])
+node = RigAdapterNode()
+node.trigger_configure()
+node.trigger_activate()
+print("state", node.hw.state, flush=True)
+real = node.pub_valve.publish
+sent = []
+
+def publish(msg):
+    if msg.effort[0] != 0.0:
+        raise RuntimeError("rig link down")
+    sent.append(msg.effort[0])
+    real(msg)
+
+node.pub_valve.publish = publish
+command = JointState(name=["servo_valve"], effort=[2.5])
+command.header.stamp.nanosec = 5_000_000
+node._on_valve(command, None)
+print("state", node.hw.state, "relayed", node.relayed, flush=True)
+print("zeros", len(sent), "others", sum(v != 0.0 for v in sent), flush=True)
+node._on_valve(command, None)  # not active: the rig is told 0 V, never the command
+print("after", len(sent), "others", sum(v != 0.0 for v in sent), flush=True)
+"""
+
+
+def test_rig_adapter_an_error_while_active_sends_zero_and_ends_unconfigured(ros_env) -> None:
+    """A relay that raises while active: the fail-safe 0 V to the rig, then deactivate ->
+    error processing -> unconfigured (issue 20: an error while active), the reason logged."""
+    done = subprocess.run([sys.executable, "-c", RELAY_FAULT], env=ros_env, text=True,
+                          capture_output=True, timeout=60)
+    out = done.stdout + done.stderr
+    assert done.returncode == 0, out
+    assert "state active\n" in out
+    # the failed write was not counted; 0 V went out (deactivate's, error processing's)
+    assert "state unconfigured relayed 0\n" in out, out
+    zeros = int(out.split("zeros ")[1].split()[0])
+    assert zeros >= 1 and "others 0\n" in out, out
+    assert f"after {zeros + 1} others 0\n" in out, out
+    assert "valve relay failed: RuntimeError: rig link down" in out
+    assert "error processing (valve relay: RuntimeError: rig link down): not driving" in out
