@@ -46,9 +46,13 @@ class Managed:
 
     def __init__(self, spawn, install_exe, probe, exe: str, *params: str) -> None:
         self.probe, self.spawn, self.name = probe, spawn, exe
-        self.proc = spawn(node_cmd(install_exe, exe, *params), name=exe)
+        # the probe's endpoints before the node exists: the node learns of the event reader
+        # with the service client, so its first transition_event is not sent before its
+        # writer matched the reader (volatile: a sample sent before the match is lost;
+        # the probe's own match, ready(), says nothing of the writer's)
         self.client = LifecycleClient(probe.node, exe, probe.executor, timeout=WAIT)
         self.events = probe.subscribe(TransitionEvent, f"/{exe}/transition_event")
+        self.proc = spawn(node_cmd(install_exe, exe, *params), name=exe)
 
     def ready(self) -> str:
         state = self.client.get_state()
