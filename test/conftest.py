@@ -247,6 +247,15 @@ class ProcessGroups(ProcessGroup):
                             f'{_tail(out)}', pytrace=False)
             time.sleep(0.02)
 
+    def exit_code(self, proc: LoggedProcess, timeout: float) -> int:
+        """The process's exit code; a failure showing its output when it is still running
+        after ``timeout`` s (a bare ``wait`` raises TimeoutExpired, and its log is lost)."""
+        try:
+            return proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f'{proc.name} still running after {timeout} s:\n'
+                        f'{_tail(proc.output())}', pytrace=False)
+
     def stop(self, proc: LoggedProcess, timeout: float = 10.0) -> int:  # type: ignore[override]
         """Stop the process and its group; the leader's exit code (SIGINT gets ``timeout`` s)."""
         self.stopped.append(proc)
@@ -286,8 +295,8 @@ def spawn(request, tmp_path, ros_env):
     try:
         yield groups
     finally:
-        report = getattr(request.node, '_psr_report_call', None)
-        if report is not None and report.failed:
+        if any(getattr(getattr(request.node, f'_psr_report_{when}', None), 'failed', False)
+               for when in ('setup', 'call')):
             groups.dump_logs()
         groups.stop_all()
 

@@ -73,7 +73,7 @@ def subscribe(spawn, out: Path, *specs: str, clock: bool = False, idle: float = 
 
 
 def finish(spawn, proc, out: Path) -> dict:
-    assert proc.wait(timeout=45) == 0, spawn.output(proc)
+    assert spawn.exit_code(proc, 45) == 0, spawn.output(proc)
     return json.loads(out.read_text())
 
 
@@ -86,7 +86,7 @@ def play_at_rate_2_with_clock(spawn, install_exe, bag: Path, tmp_path: Path) -> 
     player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p", "rate:=2.0",
                     "-p", "clock:=true", "-p", "clock_frequency:=50.0",
                     "-p", "wait_for_subscribers:=1"], name="player")
-    assert player.wait(timeout=40) == 0, spawn.output(player)
+    assert spawn.exit_code(player, 40) == 0, spawn.output(player)
     assert f"played {N_ACCEL + N_ROAD} messages" in spawn.output(player)
     # a sample lost to discovery is sent again within 50 ms, not Fast DDS's 3 s
     assert "writers' heartbeat every 50 ms" in spawn.output(player)
@@ -184,7 +184,7 @@ def test_start_offset_and_topic_selection(spawn, install_exe, bag, tmp_path):
                     "-p", "rate:=4.0", "-p", "start_offset:=0.6",
                     "-p", "topics:=['road_height']", "-p", "wait_for_subscribers:=1"],
                    name="player")
-    assert player.wait(timeout=40) == 0, spawn.output(player)
+    assert spawn.exit_code(player, 40) == 0, spawn.output(player)
     topics = finish(spawn, sub, out)["topics"]
     assert topics["/sprung_accel"] == []  # not selected
     got = topics["/road_height"]
@@ -206,7 +206,7 @@ def test_topic_selection_and_remaps(spawn, install_exe, bag, tmp_path):
                     "-r", "road_height:=/replayed/road",
                     "-p", "topics:=['/sprung_accel', 'road_height']",
                     "-p", "wait_for_subscribers:=1"], name="player")
-    assert player.wait(timeout=40) == 0, spawn.output(player)
+    assert spawn.exit_code(player, 40) == 0, spawn.output(player)
     got = finish(spawn, sub, out)["topics"]
     assert [h for _, h in got["/replayed/road"]] == recorded_payloads(bag, "/road_height")
     assert [h for _, h in got["/x/accel"]] == recorded_payloads(bag, "/sprung_accel")
@@ -238,5 +238,5 @@ def test_loop_replays_until_stopped(spawn, install_exe, tmp_path):
 def test_bad_bag_exits_1_naming_it(spawn, install_exe, tmp_path):
     missing = tmp_path / "missing_bag"
     player = spawn([install_exe("bag_player"), missing], name="player")
-    assert player.wait(timeout=20) == 1
+    assert spawn.exit_code(player, 20) == 1
     assert str(missing) in spawn.output(player)

@@ -55,7 +55,7 @@ def run_publisher(spawn, duration: float, progress: Path | None = None, wait: bo
     pub = spawn(cmd, name="publisher")
     if not wait:
         return pub
-    assert pub.wait(timeout=60) == 0, spawn.output(pub)
+    assert spawn.exit_code(pub, 60) == 0, spawn.output(pub)
     return json.loads(spawn.output(pub).strip().splitlines()[-1])["published"]
 
 
@@ -139,7 +139,7 @@ def test_drain_after_a_topic_not_recorded_is_refused(spawn, install_exe, tmp_pat
     rec = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}",
                  "-p", "topics:=['sprung_accel']", "-p", "drain_after:=valve_voltage"],
                 name="recorder")
-    assert rec.wait(timeout=20) == 1
+    assert spawn.exit_code(rec, 20) == 1
     out = spawn.output(rec)
     assert "drain_after: /valve_voltage is not among the recorded topics ['/sprung_accel']" \
         in out, out
@@ -153,7 +153,7 @@ def test_all_topics_and_sigterm(spawn, install_exe, tmp_path):
                          "-p", "custom_data:=['case=step', 'configuration=integrated']")
     published = run_publisher(spawn, duration=1.0)  # every sample acknowledged
     os.killpg(rec.pid, signal.SIGTERM)
-    assert rec.wait(timeout=20) == 0
+    assert spawn.exit_code(rec, 20) == 0
     assert "SIGTERM: finishing the bag" in spawn.output(rec)
     check_bag(bag, published)
     reader = BagReader(bag)
@@ -205,8 +205,8 @@ def record_then_sigkill(spawn, install_exe, tmp_path) -> tuple[dict, dict[str, i
     before = on_disk(bag, tmp_path / "snap")
     published_before_kill = int(progress.read_text())
     os.killpg(rec.pid, signal.SIGKILL)
-    assert rec.wait(timeout=10) == -signal.SIGKILL
-    assert pub.wait(timeout=30) == 0
+    assert spawn.exit_code(rec, 10) == -signal.SIGKILL
+    assert spawn.exit_code(pub, 30) == 0
     assert not (bag / "metadata.yaml").exists()
 
     result = recover_bag(bag)
@@ -253,7 +253,7 @@ def test_refuses_existing_output(spawn, install_exe, tmp_path):
     bag.mkdir()
     rec = spawn([install_exe("bag_recorder"), "--ros-args", "-p", f"output:={bag}"],
                 name="recorder")
-    assert rec.wait(timeout=20) == 1
+    assert spawn.exit_code(rec, 20) == 1
     out = spawn.output(rec)
     assert str(bag) in out and "already exists" in out
     assert list(bag.iterdir()) == []

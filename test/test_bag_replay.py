@@ -62,13 +62,16 @@ def record_live_run(spawn, install_exe, tmp_path: Path) -> tuple[Path, dict]:
     metrics = node(spawn, install_exe, "rms_metrics", "-p", f"summary_path:={summary}")
     road = node(spawn, install_exe, "road_profile", "-p", "wait_subscribers:=2")
     recorder_ready(spawn, rec, "road_height", "valve_voltage")
-    # the plant starts only when the recorder (as well as pi_controller and
-    # rms_metrics) listens, so the bag holds every sample of the run
+    # the plant starts only when its writers matched the recorder's readers (and
+    # pi_controller's and rms_metrics'), so the bag holds every sample of the run: the
+    # recorder's "subscribed" lines say only that its readers exist (without waiting on
+    # sprung_displacement and air_spring_pressure a bag once held 716 of 801 samples)
     plant = node(spawn, install_exe, "plant", "-p", "wait_state_subscribers:=2",
-                 "-p", "wait_accel_subscribers:=2")
-    assert plant.wait(timeout=40) == 0, spawn.output(plant)
-    assert metrics.wait(timeout=20) == 0, spawn.output(metrics)
-    assert road.wait(timeout=20) == 0, spawn.output(road)
+                 "-p", "wait_accel_subscribers:=2", "-p", "wait_displacement_subscribers:=1",
+                 "-p", "wait_pressure_subscribers:=1")
+    assert spawn.exit_code(plant, 40) == 0, spawn.output(plant)
+    assert spawn.exit_code(metrics, 20) == 0, spawn.output(metrics)
+    assert spawn.exit_code(road, 20) == 0, spawn.output(road)
     assert spawn.stop(pi) == 0
     assert spawn.stop(rec) == 0
     counts = BagReader(bag).topic_counts()
@@ -95,7 +98,7 @@ def play(spawn, install_exe, bag: Path, topics, *params: str) -> None:
     listed = ", ".join(f"'{t}'" for t in topics)
     player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p", f"topics:=[{listed}]",
                     "-p", "wait_for_subscribers:=1", *params], name="player")
-    assert player.wait(timeout=40) == 0, spawn.output(player)
+    assert spawn.exit_code(player, 40) == 0, spawn.output(player)
 
 
 @pytest.mark.timeout(120)
@@ -129,7 +132,7 @@ def test_replayed_state_gives_the_live_metrics(spawn, install_exe, live_run, tmp
     metrics = node(spawn, install_exe, "rms_metrics", "-p", f"summary_path:={replay_summary}",
                    label="rms_metrics-replay")
     play(spawn, install_exe, live, ["/suspension_state"], "-p", "rate:=2.0")
-    assert metrics.wait(timeout=30) == 0, spawn.output(metrics)
+    assert spawn.exit_code(metrics, 30) == 0, spawn.output(metrics)
     replayed = json.loads(replay_summary.read_text())
     assert replayed["complete"] and replayed["missing"] == 0
     assert replayed["metrics"] == live_summary["metrics"]
@@ -155,7 +158,7 @@ def test_replayed_road_and_valve_drive_the_plant_like_live(spawn, install_exe, l
                  "-p", "wait_accel_subscribers:=1", label="plant-replay")
     recorder_ready(spawn, rec, "suspension_state", "sprung_accel")
     play(spawn, install_exe, live, ["/road_height", "/valve_voltage"])
-    assert plant.wait(timeout=40) == 0, spawn.output(plant)
+    assert spawn.exit_code(plant, 40) == 0, spawn.output(plant)
     assert spawn.stop(rec) == 0
 
     def positions(m):

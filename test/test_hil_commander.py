@@ -85,16 +85,24 @@ def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_n
     # (From sample 50 it once answered none: it had 50 samples to take through
     # spin_once and its writer's match to wait for before its first answer, and the
     # 500-tick run took 0.19 s of wall at 2 630 ticks/s with idle CPUs polling.)
-    # The plant starts only once its valve reader matched the intruder's writer too
-    # (wait_valve_publishers 2): matched one way only, all 500 answers were dropped in 1
-    # of 8 runs beside a busy process (the run was over before the writer's heartbeat).
-    intruder = start_intruder(spawn, "--from-sample", "1")
-    # the plant waits for the probe too (suspension_state: metrics + probe), so the probe's
-    # /diagnostics reader, discovered with it, hears the plant's last word
+    # The plant starts only once both of its matches with the intruder are made on both
+    # sides: sprung_accel (the plant's writer: wait_accel_subscribers 2; the intruder's
+    # reader) and valve_voltage (the plant's reader: wait_valve_publishers 2; the
+    # intruder's writer). The intruder subscribes suspension_state only when its two
+    # sides are (--ready-reader; no command sent, it would be the first heard), and the
+    # plant waits for that reader too. With the plant's sides alone none of the 500
+    # answers was heard in CI and 3 of ~25 runs here (the intruder: sent 500, its writer
+    # matched 0.1 ms before its first answer): its reader had not yet matched the plant's
+    # writer, so the samples came only by repair from the writer's 1000-deep history,
+    # after the run (0.19-0.6 s of wall).
+    intruder = start_intruder(spawn, "--from-sample", "1", "--ready-reader",
+                              "/suspension_state", "--no-ready-command")
+    # the plant waits for the probe too (suspension_state: metrics + intruder + probe), so
+    # the probe's /diagnostics reader, discovered with it, hears the plant's last word
     probe.subscribe(JointState, "suspension_state")
     cfg = paper_config("case3_step_integrated", duration=0.5, mode="lockstep")
     run = run_suite(spawn, install_exe, tmp_path, cfg, "first_heard", controller=controller, extra={
-        "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=2",
+        "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=3",
                   "-p", "wait_valve_publishers:=2"]})
     assert spawn.stop(intruder) == 0
     assert run.codes["plant"] == 0 and run.codes["rms_metrics"] == 0, describe(run)
@@ -194,7 +202,7 @@ def test_bag_player_refuses_valve_voltage_beside_a_publisher_unless_allowed(
     # when it finds the publisher)
     player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p", "command_check_time:=15.0"],
                    name="player-refuses")
-    assert player.wait(timeout=30) == 1, spawn.output(player)
+    assert spawn.exit_code(player, 30) == 1, spawn.output(player)
     log = spawn.output(player)
     assert "refusing to play /valve_voltage" in log and INTRUDER_NAME in log, log
     assert "allow_command_topics:=true" in log
@@ -206,9 +214,9 @@ def test_bag_player_refuses_valve_voltage_beside_a_publisher_unless_allowed(
     player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p",
                     "allow_command_topics:=true", "-p", "wait_for_subscribers:=1"],
                    name="player-allowed")
-    assert player.wait(timeout=30) == 0, spawn.output(player)
+    assert spawn.exit_code(player, 30) == 0, spawn.output(player)
     assert "played 20 messages" in spawn.output(player)
-    assert sub.wait(timeout=45) == 0, spawn.output(sub)
+    assert spawn.exit_code(sub, 45) == 0, spawn.output(sub)
     heard = {payload for _, payload in json.loads(out.read_text())["topics"]["/valve_voltage"]}
     played = [m.data.hex() for m in BagReader(bag).messages(topics=["/valve_voltage"])]
     assert len(played) == 20 and set(played) == heard
@@ -219,5 +227,5 @@ def test_bag_player_plays_valve_voltage_when_nobody_else_publishes_it(
     bag = _valve_bag(tmp_path / "valve_bag", n=5)
     player = spawn([install_exe("bag_player"), bag, "--ros-args", "-p",
                     "command_check_time:=0.3"], name="player-alone")
-    assert player.wait(timeout=30) == 0, spawn.output(player)
+    assert spawn.exit_code(player, 30) == 0, spawn.output(player)
     assert "played 5 messages" in spawn.output(player)

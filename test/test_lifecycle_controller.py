@@ -195,7 +195,7 @@ def test_states_drive_the_valve_deactivate_holds_zero_and_reactivate_resets(
                      "inactive", "activating", "active", "deactivating", "inactive",
                      "cleaningup", "unconfigured"]
     assert m.change("shutdown")
-    assert m.proc.wait(timeout=WAIT) == 0
+    assert m.spawn.exit_code(m.proc, WAIT) == 0
 
 
 def test_activate_starts_from_a_law_that_heard_no_inactive_sample(
@@ -315,7 +315,7 @@ def test_a_bad_start_value_refuses_every_configure_with_pi_controllers_message(
     assert st.level == 0, st.message
     assert m.proc.poll() is None, m.log()
     assert m.change("shutdown")
-    assert m.proc.wait(timeout=WAIT) == 0, m.log()
+    assert m.spawn.exit_code(m.proc, WAIT) == 0, m.log()
     refusals = [line for line in m.log().splitlines() if "configure refused: " in line]
     assert [line.split("configure refused: ", 1)[1] for line in refusals] == [message] * 2
     assert all("ERROR" in line for line in refusals), refusals

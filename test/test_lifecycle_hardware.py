@@ -139,7 +139,7 @@ def test_plant_inactive_holds_still_active_steps_deactivate_stops_and_resumes(
                      "the plant's writers gone after cleanup")
     assert m.goals(len(CYCLE)) == CYCLE
     assert m.change("shutdown")
-    assert m.proc.wait(timeout=WAIT) == 0, m.log()
+    assert m.spawn.exit_code(m.proc, WAIT) == 0, m.log()
 
 
 def test_road_inactive_does_not_advance_active_publishes_deactivate_stops_and_resumes(
@@ -161,7 +161,7 @@ def test_road_inactive_does_not_advance_active_publishes_deactivate_stops_and_re
     assert m.change("cleanup") and m.client.get_state() == "unconfigured"
     assert m.goals(len(CYCLE)) == CYCLE
     assert m.change("shutdown")
-    assert m.proc.wait(timeout=WAIT) == 0, m.log()
+    assert m.spawn.exit_code(m.proc, WAIT) == 0, m.log()
 
 
 def test_rig_adapter_inactive_forwards_sensors_and_tells_the_rig_only_zero(
@@ -218,7 +218,7 @@ def test_rig_adapter_inactive_forwards_sensors_and_tells_the_rig_only_zero(
     assert m.change("cleanup")
     assert m.goals(len(CYCLE)) == CYCLE
     assert m.change("shutdown")
-    assert m.proc.wait(timeout=WAIT) == 0, m.log()
+    assert m.spawn.exit_code(m.proc, WAIT) == 0, m.log()
 
 
 REFUSED = {"plant": ("clock_every:=0", "clock_every: 0"),
@@ -239,7 +239,7 @@ def test_a_bad_start_value_refuses_configure_naming_it_and_stays_unconfigured(
                      "the refusal in the log")
     assert m.goals(2) == ["configuring", "unconfigured"]
     assert m.change("shutdown")
-    assert m.proc.wait(timeout=WAIT) == 0
+    assert m.spawn.exit_code(m.proc, WAIT) == 0
 
 
 @pytest.mark.parametrize("exe", sorted(REFUSED))
@@ -247,7 +247,7 @@ def test_with_autostart_a_bad_start_value_still_exits_1_with_one_line(
         spawn, install_exe, exe: str) -> None:
     bad, named = REFUSED[exe]
     proc = spawn(node_cmd(install_exe, exe, "mode:=realtime", bad), name=exe)
-    assert proc.wait(timeout=WAIT) == 1
+    assert spawn.exit_code(proc, WAIT) == 1
     errors = [line for line in spawn.output(proc).splitlines() if ": error: " in line]
     assert len(errors) == 1 and named in errors[0], spawn.output(proc)
 
@@ -268,7 +268,7 @@ def test_a_plant_error_while_active_goes_through_error_processing_and_exits_1(
         set_stamp(sample, k * MS)
         sample.point.z = 0.3 if k >= 10 else 0.0
         road.publish(sample)
-    assert m.proc.wait(timeout=WAIT) == 1, m.log()
+    assert m.spawn.exit_code(m.proc, WAIT) == 1, m.log()
     probe.spin_until(lambda: m.goals()[-3:] == ["deactivating", "errorprocessing",
                                                 "unconfigured"], 10.0,
                      "deactivating, errorprocessing, unconfigured")

@@ -465,14 +465,14 @@ def test_ros_env_connects_processes_in_its_domain_only(spawn, ros_env):
     spawn.wait_for_output(talker, 'talker ready', timeout=60)
 
     same = spawn([python, '-c', LISTENER, '30'], name='listener_same_domain')
-    assert same.wait(timeout=90) == 0, spawn.output(same)
+    assert spawn.exit_code(same, 90) == 0, spawn.output(same)
     assert 'rmw_fastrtps_cpp received' in spawn.output(same)
 
     other_id, lock_fd = acquire_domain_id()
     try:
         other_env = dict(ros_env, ROS_DOMAIN_ID=str(other_id))
         other = spawn([python, '-c', LISTENER, '3'], name='listener_other_domain', env=other_env)
-        assert other.wait(timeout=90) == 0, spawn.output(other)
+        assert spawn.exit_code(other, 90) == 0, spawn.output(other)
     finally:
         os.close(lock_fd)
     assert 'rmw_fastrtps_cpp nothing' in spawn.output(other)

@@ -42,6 +42,11 @@ def main() -> int:
                     help="subscribe to this JointState topic only once our sprung_accel "
                          "reader and valve_voltage writer have both matched a peer: a plant "
                          "waiting for readers there waits until we can hear and answer it")
+    ap.add_argument("--no-ready-command", action="store_true",
+                    help="with --ready-reader: send no command before the run and signal "
+                         "once our writer matched a valve_voltage reader (under the first-"
+                         "heard rule a command would make us the commander); the plant's "
+                         "wait_valve_publishers 2 then stands for its side of the match")
     ap.add_argument("--from-sample", type=int, default=0,
                     help="answer only samples from this index on (1 kHz stamps): the "
                          "controller is heard first")
@@ -56,11 +61,15 @@ def main() -> int:
     sent = 0
     stopped = []
 
+    answered_at: list[float] = []  # wall time of the first and of the last answer
+
     def send(stamp: object) -> None:
         nonlocal sent
         out.header.stamp = stamp
         pub.publish(out)
         sent += 1
+        now = time.time()
+        answered_at[:] = [answered_at[0] if answered_at else now, now]
 
     first_ns = args.from_sample * 1_000_000
 
@@ -71,11 +80,11 @@ def main() -> int:
         shows (the plant's among them). The plant subscribes only once it sees a publisher
         and may run at once; an answer sent before our side of the match is lost, and a
         0.3 s lockstep run (0.12 s of wall time) once ended before it: nothing to refuse."""
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and pub.get_subscription_count() < max(
+        start = time.monotonic()
+        while time.monotonic() < start + 5.0 and pub.get_subscription_count() < max(
                 1, node.count_subscribers("/valve_voltage")):
             time.sleep(0.001)
-        matched.append(True)
+        matched.append(round(time.monotonic() - start, 4))
 
     def on_sample(msg: Imu) -> None:
         out.header.stamp = msg.header.stamp
@@ -98,11 +107,13 @@ def main() -> int:
             return
         # one command before the run: a plant with commander_node set refuses it (counted
         # as ours, once); with the first-heard rule it would make us the commander, so
-        # that rule's tests do without --ready-reader (the plant's wait_valve_publishers)
-        if not probed:
+        # that rule's tests signal without it (--no-ready-command)
+        if args.no_ready_command:
+            pass
+        elif not probed:
             pub.publish(out)
             probed.append(True)
-        if pub.wait_for_all_acked(Duration(seconds=0)):
+        if args.no_ready_command or pub.wait_for_all_acked(Duration(seconds=0)):
             ready_reader.append(node.create_subscription(
                 JointState, args.ready_reader, lambda _msg: None, QOS))
     if args.period > 0:
@@ -117,7 +128,10 @@ def main() -> int:
                            else 0.05)
         if args.ready_reader and not ready_reader:
             signal_ready()
-    print(json.dumps({"sent": sent}), flush=True)
+    # (waited_s: how long the first answer waited for our writer's match; answered: the
+    # wall times of the first and the last, to set beside the plant's log)
+    print(json.dumps({"sent": sent, "waited_s": matched[0] if matched else None,
+                      "answered": answered_at}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
