@@ -20,6 +20,7 @@ import pytest
 from conftest import import_rclpy  # noqa: E402
 
 from pneumatic_suspension_ros.launch.graph import CONTROLLER_EXES, CONTROLLERS  # noqa: E402
+from pneumatic_suspension_ros.nodes.lifecycle_client import RESEND_AFTER_S  # noqa: E402
 
 rclpy = import_rclpy()
 
@@ -201,6 +202,25 @@ class Probe:
                 pytest.fail(f"timed out after {timeout} s waiting for {what or predicate}",
                             pytrace=False)
             self._spin_ready(0.005)
+
+    def call(self, client: Any, request: Any, timeout: float, what: str) -> Any:
+        """A service's answer, the request sent again while none comes (after 1 s, then 2 s,
+        ...: nodes/lifecycle_client.RESEND_AFTER_S): rmw_fastrtps drops a response whose
+        client reader has not matched the service's writer within 100 ms, as a client just
+        created beside a busy process may not have. For requests that may be repeated."""
+        self.spin_until(client.service_is_ready, timeout, f"{what}: the service")
+        end, wait = time.monotonic() + timeout, RESEND_AFTER_S
+        while True:
+            future = client.call_async(request)
+            resend_at = min(time.monotonic() + wait, end)
+            while not future.done() and time.monotonic() < resend_at:
+                self._spin_ready(0.005)
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+            if time.monotonic() >= end:
+                pytest.fail(f"timed out after {timeout} s waiting for {what}", pytrace=False)
+            wait *= 2
 
     def wait_for_subscribers(self, pub: Any, count: int = 1, timeout: float = 20.0) -> None:
         self.spin_until(lambda: pub.get_subscription_count() >= count, timeout,

@@ -34,7 +34,10 @@ from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
-from pneumatic_suspension_ros.nodes.lifecycle_client import LifecycleClient  # noqa: E402
+from pneumatic_suspension_ros.nodes.lifecycle_client import (  # noqa: E402
+    LifecycleClient,
+    LifecycleError,
+)
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -233,15 +236,13 @@ def test_activate_starts_from_a_law_that_heard_no_inactive_sample(
 
 def _set_double(probe, node: str, values: dict[str, float]) -> list[bool]:
     client = probe.node.create_client(SetParameters, f"/{node}/set_parameters")
-    probe.spin_until(client.service_is_ready, WAIT, f"/{node}/set_parameters")
     request = SetParameters.Request(parameters=[
         ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
                                                      double_value=v))
         for name, v in values.items()])
-    future = client.call_async(request)
-    probe.spin_until(future.done, WAIT, "set_parameters' answer")
+    answer = probe.call(client, request, WAIT, f"/{node}/set_parameters' answer")
     probe.node.destroy_client(client)
-    return [r.successful for r in future.result().results]
+    return [r.successful for r in answer.results]
 
 
 def test_a_refused_configure_names_the_value_and_stays_unconfigured(
@@ -300,14 +301,17 @@ def test_a_bad_start_value_refuses_every_configure_with_pi_controllers_message(
     m = Managed(spawn, install_exe, probe, controller, VALVES["realtime"], *BAD_START[case])
     assert m.ready() == "unconfigured"
     assert m.client.available_transitions() == ["configure", "shutdown"]
+    def tries() -> int:  # each configure the client sent again (its answer lost) counts
+        return attempt + m.client.resent.count("change_state configure")
+
     for attempt in (1, 2):
         assert not m.change("configure")
         assert m.state() == "unconfigured"
-        probe.spin_until(lambda: m.log().count("configure refused: ") == attempt, 10.0,
+        probe.spin_until(lambda: m.log().count("configure refused: ") == tries(), 10.0,
                          f"refusal {attempt} in the log")
     assert m.proc.poll() is None, m.log()  # still up, for the operator to see why
-    probe.spin_until(lambda: len(m.events) >= 4, 10.0, "the four transition events")
-    assert [e.msg.goal_state.label for e in m.events] == ["configuring", "unconfigured"] * 2
+    probe.spin_until(lambda: len(m.events) >= 2 * tries(), 10.0, "the transition events")
+    assert [e.msg.goal_state.label for e in m.events] == ["configuring", "unconfigured"] * tries()
     assert probe.node.count_publishers(m.valve_topic) == 0
     # its state on /diagnostics (the first report a second after start: still up after it)
     st = probe.wait_status(m.name, lambda s: s.values.get("lifecycle_state") == "unconfigured",
@@ -464,3 +468,27 @@ def test_the_lifecycle_cli_drives_the_node_and_exits_by_the_outcome(
         1, f"/{m.name}: deactivate refused; state inactive\n")
     assert cli("engage").returncode == 2  # not a transition: the usage
     assert m.state() == "inactive"
+
+
+def test_the_client_stops_waiting_once_the_caller_says_the_node_ended(probe) -> None:
+    """LifecycleClient (run_suite's): a node that is not there is waited for until the
+    timeout, naming its service; one whose process the caller saw end, not at all."""
+    client = LifecycleClient(probe.node, "/no_such_node", probe.executor, timeout=0.5)
+    t0 = time.monotonic()
+    with pytest.raises(LifecycleError, match=r"/no_such_node/change_state: no such service "
+                                             r"within 0.5 s \(is /no_such_node running\?\)"):
+        client.change_state("configure")
+    assert time.monotonic() - t0 >= 0.5
+    asked = []
+
+    def alive() -> bool:  # ended after the first look
+        asked.append(True)
+        return len(asked) < 2
+
+    client.timeout = 60.0
+    t0 = time.monotonic()
+    with pytest.raises(LifecycleError, match=r"^/no_such_node ended while its lifecycle "
+                                             r"service was asked$"):
+        client.require("configure", "inactive", alive)
+    assert len(asked) == 2 and time.monotonic() - t0 < 5.0
+    client.close()

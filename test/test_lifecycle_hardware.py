@@ -237,7 +237,9 @@ def test_a_bad_start_value_refuses_configure_naming_it_and_stays_unconfigured(
     assert m.proc.poll() is None  # still up, for the operator to see why
     probe.spin_until(lambda: f"configure refused: {named}" in m.log(), 10.0,
                      "the refusal in the log")
-    assert m.goals(2) == ["configuring", "unconfigured"]
+    # (each configure the client sent again, its answer lost, was refused again)
+    tries = 1 + m.client.resent.count("change_state configure")
+    assert m.goals(2 * tries) == ["configuring", "unconfigured"] * tries
     assert m.change("shutdown")
     assert m.spawn.exit_code(m.proc, WAIT) == 0
 

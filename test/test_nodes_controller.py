@@ -28,9 +28,7 @@ def _set(probe, client, name: str, value: float):
     req = SetParameters.Request()
     req.parameters = [ParameterMsg(name=name, value=ParameterValue(
         type=ParameterType.PARAMETER_DOUBLE, double_value=value))]
-    future = client.call_async(req)
-    probe.spin_until(future.done, 10.0, f"set {name}")
-    return future.result().results[0]
+    return probe.call(client, req, 10.0, f"set {name}").results[0]
 
 
 @pytest.mark.parametrize("exe", ["pi_controller", "ecu_controller"])
