@@ -482,6 +482,9 @@ class FakeLifecycle:
         self.refuse = refuse
         self.gone = gone  # its activate waits, as a service client does, until it ended
         self.calls: list[tuple[str, str, tuple[str, ...]]] = []
+        self.group: ProcessGroup | None = None  # the run's (_run_fake): who got SIGINT
+        #: nodes asked to deactivate after their SIGINT (the run must ask before it)
+        self.signalled_first: list[str] = []
 
     def _started(self) -> tuple[str, ...]:
         return tuple(sorted(p.stem for p in self.tmp_path.glob("*.log")))
@@ -505,6 +508,8 @@ class FakeLifecycle:
 
     def disengage(self, node: str) -> str | None:
         self.calls.append(("disengage", node, ()))
+        if self.group is not None and self.group.get(node).interrupted:
+            self.signalled_first.append(node)
         return f"{node}: deactivated"
 
     def close(self) -> None:
@@ -522,6 +527,7 @@ def _managed_fake(tmp_path, driver, activate: bool = True):
 def _run_fake(tmp_path, driver, graph, scripts):
     group = ProcessGroup(tmp_path, deadlines=StopDeadlines(1.0, 1.0, 2.0))
     err, out = io.StringIO(), io.StringIO()
+    driver.group = group
     result = run_graph(graph, group, lambda exe: [PY, "-c", scripts[exe]], err=err, out=out,
                        stop_grace=1.0, lifecycle=driver)
     assert group.procs == []
@@ -537,6 +543,7 @@ def test_managed_nodes_are_configured_before_the_next_starts_and_disengaged_firs
     assert driver.calls == [("configure", "controller", ("controller",)),
                             ("activate", "controller", ("controller", "plant")),
                             ("disengage", "controller", ())]
+    assert driver.signalled_first == []  # (no first_off here: then_stop's node itself)
     assert out == ("run_suite: controller: configured\nrun_suite: controller: active\n"
                    "run_suite: controller: deactivated\n")
 
@@ -555,6 +562,7 @@ def test_activation_in_the_graphs_order_and_the_controller_deactivated_first(tmp
         ("configure", "controller"), ("configure", "road"), ("configure", "plant"),
         ("activate", "plant"), ("activate", "controller"), ("activate", "road"),
         ("disengage", "controller"), ("disengage", "road"), ("disengage", "plant")]
+    assert driver.signalled_first == []
 
 
 def test_a_refused_bring_up_fails_the_run_and_starts_nothing_more(tmp_path):

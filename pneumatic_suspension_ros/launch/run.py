@@ -180,9 +180,14 @@ def run_graph(graph: Graph, group: ProcessGroup, command: Callable[[str], list[s
                     result.overdue.append(rule.node)
                     result.failed.append(rule.node)
             note(rule.node, shell_code(group.stop_many([proc], interrupt=10.0)[proc.name]))
-            if rule.then_stop:
+            if rule.then_stop and graph.first_off:
                 disengage(graph.first_off)
             for name in rule.then_stop:
+                # a managed node is deactivated before its SIGINT, first_off or not (without
+                # this, a graph with no first_off signalled it first, and deactivated it
+                # after only if it was still running: the fake test's node was not, 1 in 4
+                # runs beside a busy process)
+                disengage(name)
                 if name in procs and procs[name].poll() is None:
                     procs[name].signal_group(signal.SIGINT)
         disengage()
