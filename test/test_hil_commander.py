@@ -85,22 +85,26 @@ def test_plant_keeps_the_first_commander_refuses_a_later_one_and_reports_error_n
     # (From sample 50 it once answered none: it had 50 samples to take through
     # spin_once and its writer's match to wait for before its first answer, and the
     # 500-tick run took 0.19 s of wall at 2 630 ticks/s with idle CPUs polling.)
+    # 2 000 ticks, not 500: with every match made on both sides (below), a fresh-clone CI
+    # run here still had the intruder's first answer 0.33 s after the run's start, the
+    # 500-tick run over 0.19 s after it, so none was heard; the plant's sprung_accel flush
+    # took 0.17 s (0.03 s when it passed), so the intruder's reader had the samples late.
+    # Why, not found (its end line now says when it took its first sample); a run of
+    # 0.7-2.5 s of wall leaves it that time.
     # The plant starts only once both of its matches with the intruder are made on both
     # sides: sprung_accel (the plant's writer: wait_accel_subscribers 2; the intruder's
     # reader) and valve_voltage (the plant's reader: wait_valve_publishers 2; the
     # intruder's writer). The intruder subscribes suspension_state only when its two
     # sides are (--ready-reader; no command sent, it would be the first heard), and the
-    # plant waits for that reader too. With the plant's sides alone none of the 500
-    # answers was heard in CI and 3 of ~25 runs here (the intruder: sent 500, its writer
-    # matched 0.1 ms before its first answer): its reader had not yet matched the plant's
-    # writer, so the samples came only by repair from the writer's 1000-deep history,
-    # after the run (0.19-0.6 s of wall).
+    # plant waits for that reader too. (With the plant's sides alone none of the 500
+    # answers was heard in CI and 3 of ~25 runs here, the intruder's writer matched 0.1 ms
+    # before its first answer; the late intruder above is the same symptom.)
     intruder = start_intruder(spawn, "--from-sample", "1", "--ready-reader",
                               "/suspension_state", "--no-ready-command")
     # the plant waits for the probe too (suspension_state: metrics + intruder + probe), so
     # the probe's /diagnostics reader, discovered with it, hears the plant's last word
     probe.subscribe(JointState, "suspension_state")
-    cfg = paper_config("case3_step_integrated", duration=0.5, mode="lockstep")
+    cfg = paper_config("case3_step_integrated", duration=2.0, mode="lockstep")
     run = run_suite(spawn, install_exe, tmp_path, cfg, "first_heard", controller=controller, extra={
         "plant": ["-p", "wait_accel_subscribers:=2", "-p", "wait_state_subscribers:=3",
                   "-p", "wait_valve_publishers:=2"]})

@@ -86,7 +86,11 @@ def main() -> int:
             time.sleep(0.001)
         matched.append(round(time.monotonic() - start, 4))
 
+    first_sample_at: list[float] = []  # wall time the first sample was taken
+
     def on_sample(msg: Imu) -> None:
+        if not first_sample_at:
+            first_sample_at.append(time.time())
         out.header.stamp = msg.header.stamp
         t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if not args.no_answers and t_ns >= first_ns:
@@ -128,10 +132,11 @@ def main() -> int:
                            else 0.05)
         if args.ready_reader and not ready_reader:
             signal_ready()
-    # (waited_s: how long the first answer waited for our writer's match; answered: the
-    # wall times of the first and the last, to set beside the plant's log)
+    # (waited_s: how long the first answer waited for our writer's match; first_sample and
+    # answered: wall times, of the first sample taken and of the first and the last answer,
+    # to set beside the plant's log)
     print(json.dumps({"sent": sent, "waited_s": matched[0] if matched else None,
-                      "answered": answered_at}), flush=True)
+                      "first_sample": first_sample_at, "answered": answered_at}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0
